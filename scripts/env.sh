@@ -1,0 +1,22 @@
+# Sourced by the scripts in this folder: makes ./.venv with the project and the given extra
+# installed, reinstalling only when the packaging files changed.
+# Usage: source scripts/env.sh <extra>
+set -euo pipefail
+extra="$1"
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+venv="$root/.venv"
+stamp="$venv/.installed-$extra"
+want="$(cat setup.cfg pyproject.toml | sha256sum | cut -d' ' -f1)"
+if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+fi
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    # torch is pinned and installed first so pip takes the local CPU wheel.
+    "$venv/bin/python" -m pip install --quiet --upgrade pip
+    "$venv/bin/python" -m pip install --quiet "torch==2.13.0"
+    "$venv/bin/python" -m pip install --quiet -e ".[$extra]"
+    echo "$want" > "$stamp"
+fi
+export PATH="$venv/bin:$PATH"
+export MPLBACKEND=Agg

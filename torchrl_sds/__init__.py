@@ -1,0 +1,21 @@
+"""torchrl-sds: Simple Data Sharing (SDS, a.k.a. CODA) for contextual goal-oriented offline RL.
+
+Unlabeled dynamics transitions plus positive context-goal examples become batches of an
+action-augmented MDP, on which stock TorchRL losses learn context-conditioned policies.
+"""
+from torchrl_sds.actions import FICTITIOUS_FLAG, AugmentedActionSpace
+from torchrl_sds.env import AugmentedActionTransform, ContextTransform
+from torchrl_sds.goals import ContextGoalDataset
+from torchrl_sds.transform import REWARD_SCHEMES, SDSTransform
+
+__all__ = [
+    "AugmentedActionSpace",
+    "AugmentedActionTransform",
+    "ContextGoalDataset",
+    "ContextTransform",
+    "FICTITIOUS_FLAG",
+    "REWARD_SCHEMES",
+    "SDSTransform",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,318 @@
+"""SDSTransform: replay-buffer batches of the action-augmented MDP."""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from tensordict import NestedKey, TensorDictBase, unravel_key
+from torchrl.data import TensorSpec
+from torchrl.envs.transforms import Transform
+
+from torchrl_sds.actions import AugmentedActionSpace
+from torchrl_sds.goals import ContextGoalDataset
+
+__all__ = ["SDSTransform", "REWARD_SCHEMES"]
+
+#: ``reward_scheme`` -> (reward of a fictitious row, reward of a relabelled row). Both give the
+#: same optimal policy; ``"minus_one_zero"`` is the shifted scheme the paper uses in practice.
+REWARD_SCHEMES = {"zero_one": (1.0, 0.0), "minus_one_zero": (0.0, -1.0)}
+
+
+def _under_next(key: NestedKey) -> tuple:
+    key = unravel_key(key)
+    return ("next", *key) if isinstance(key, tuple) else ("next", key)
+
+
+class SDSTransform(Transform):
+    """Turns sampled dynamics transitions into a batch of the action-augmented MDP of SDS.
+
+    SDS (Simple Data Sharing, a.k.a. CODA) solves a contextual goal-oriented (CGO) problem
+    from unlabeled transitions ``(s, a, s')`` and positive examples ``(c, g)`` by adding one
+    fictitious action ``a+``: taken in ``g`` under ``c`` it earns reward 1 and ends the
+    episode. Stock offline-RL losses trained on batches of that MDP learn a
+    context-conditioned policy with no reward model.
+
+    Appended to a replay buffer holding the dynamics data, each sample of ``B`` transitions
+    (any batch shape; ``B`` its number of elements) comes back with the same batch shape, and
+    **exactly** ``round(fictitious_ratio * B)`` of its elements (Python's ``round``, the first
+    ones of the flattened batch) are *fictitious*:
+
+    - the observation keys hold a goal example drawn uniformly from ``goal_data``, the
+      context is that example's context, the action is ``a+``, the next reward is ``1``
+      (``"zero_one"``) or ``0`` (``"minus_one_zero"``), next done and terminated are ``True``
+      and next truncated ``False``. The next observation (the absorbing state ``s+``, which
+      is never bootstrapped from because the row is terminal) is a copy of the goal
+      observation, which keeps it finite and in the range networks have seen.
+
+    The other elements are *relabelled*: the sampled observation, action and next observation
+    are kept, the context is drawn from the training contexts (uniformly over the rows of
+    ``goal_data`` by default, or from ``context_sampler``), the next reward is ``0`` or ``-1``
+    and next done, terminated and truncated are ``False``. Rewards and done flags stored with
+    the dynamics data are discarded (root done flags, when present, are set to ``False``: only
+    ``s+`` is terminal).
+
+    The context is written at ``context_key`` and ``("next", context_key)``, and a boolean
+    mask of the fictitious elements, of the batch's shape, at ``fictitious_key``. Actions are
+    mapped into the augmented action space (see :class:`~torchrl_sds.AugmentedActionSpace`);
+    build networks from :attr:`augmented_action_spec`.
+
+    Args:
+        goal_data (ContextGoalDataset): the positive context-goal examples.
+
+    Keyword Args:
+        action_spec (TensorSpec): the spec of one real action of the dynamics data, without
+            batch dimensions (e.g. ``env.action_spec_unbatched``).
+        fictitious_ratio (float, optional): share of fictitious elements per batch, in
+            ``[0, 1]``. Defaults to ``0.5`` (the paper's choice).
+        reward_scheme (str, optional): ``"zero_one"`` (default) or ``"minus_one_zero"``.
+        context_key (NestedKey, optional): where the context is written. Defaults to
+            ``"context"``.
+        observation_keys (list of NestedKey, optional): the keys of the state that the goal
+            examples replace; ``goal_data.goals`` must hold each of them. Defaults to
+            ``("observation",)``.
+        action_key (NestedKey, optional): the action key. Defaults to ``"action"``.
+        reward_key, done_key, terminated_key, truncated_key (NestedKey, optional): written
+            under ``"next"``. Default to TorchRL's ``"reward"``, ``"done"``, ``"terminated"``,
+            ``"truncated"``.
+        fictitious_key (NestedKey, optional): where the mask of fictitious elements is
+            written. Defaults to ``"is_fictitious"``.
+        context_sampler (callable, optional): ``context_sampler(n) -> Tensor[n, *context_shape]``
+            draws training contexts for the relabelled elements, e.g. from a continuous
+            distribution. It must return the dtype of ``goal_data.contexts``. Defaults to a
+            uniform draw over ``goal_data``'s contexts.
+
+    .. note:: Random draws use the global RNG of the batch's device, so results are
+        reproducible under :func:`torch.manual_seed`. The transform keeps no copy of the
+        dynamics data: its extra memory is the goal data (one copy per device it has been
+        used on) and O(B) per batch. The sampled rows that become fictitious are drawn from
+        storage and dropped.
+
+    .. note:: This is a replay-buffer transform; appending it to an environment raises. To
+        evaluate a policy in an environment use :class:`~torchrl_sds.ContextTransform` and
+        :class:`~torchrl_sds.AugmentedActionTransform`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl_sds import ContextGoalDataset, SDSTransform
+        >>> _ = torch.manual_seed(0)
+        >>> dynamics = TensorDict(
+        ...     observation=torch.randn(100, 3),
+        ...     action=torch.rand(100, 2) * 2 - 1,
+        ...     next=TensorDict(observation=torch.randn(100, 3), batch_size=[100]),
+        ...     batch_size=[100],
+        ... )
+        >>> goal_data = ContextGoalDataset(torch.tensor([0, 1, 1]), torch.randn(3, 3))
+        >>> transform = SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), transform=transform)
+        >>> _ = rb.extend(dynamics)
+        >>> batch = rb.sample(8)
+        >>> batch["is_fictitious"]
+        tensor([ True,  True,  True,  True, False, False, False, False])
+        >>> batch["action"].shape, batch["next", "reward"].squeeze(-1)
+        (torch.Size([8, 3]), tensor([1., 1., 1., 1., 0., 0., 0., 0.]))
+        >>> batch["next", "terminated"].squeeze(-1)
+        tensor([ True,  True,  True,  True, False, False, False, False])
+    """
+
+    ENV_ERR = (
+        "SDSTransform is a replay-buffer transform and cannot be used in an environment. "
+        "Use ContextTransform and AugmentedActionTransform to run a policy in an env."
+    )
+
+    def __init__(
+        self,
+        goal_data: ContextGoalDataset,
+        *,
+        action_spec: TensorSpec,
+        fictitious_ratio: float = 0.5,
+        reward_scheme: str = "zero_one",
+        context_key: NestedKey = "context",
+        observation_keys: Sequence[NestedKey] = ("observation",),
+        action_key: NestedKey = "action",
+        reward_key: NestedKey = "reward",
+        done_key: NestedKey = "done",
+        terminated_key: NestedKey = "terminated",
+        truncated_key: NestedKey = "truncated",
+        fictitious_key: NestedKey = "is_fictitious",
+        context_sampler: Callable[[int], torch.Tensor] | None = None,
+    ):
+        if not isinstance(goal_data, ContextGoalDataset):
+            raise TypeError(
+                f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}."
+            )
+        if reward_scheme not in REWARD_SCHEMES:
+            raise ValueError(
+                f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}."
+            )
+        if isinstance(observation_keys, str):
+            observation_keys = [observation_keys]
+        observation_keys = [unravel_key(key) for key in observation_keys]
+        if not observation_keys:
+            raise ValueError("observation_keys is empty.")
+        goal_keys = set(goal_data.goals.keys(True, True))
+        missing = [key for key in observation_keys if key not in goal_keys]
+        if missing:
+            raise KeyError(
+                f"goal_data.goals lacks the observation key(s) {missing}; it holds "
+                f"{sorted(goal_keys, key=str)}."
+            )
+        self.action_space = AugmentedActionSpace(action_spec, action_key=action_key)
+        self.observation_keys = observation_keys
+        self.action_key = unravel_key(action_key)
+        self.context_key = unravel_key(context_key)
+        self.fictitious_key = unravel_key(fictitious_key)
+        self.reward_key = _under_next(reward_key)
+        self.end_keys = {
+            name: unravel_key(key)
+            for name, key in (
+                ("done", done_key),
+                ("terminated", terminated_key),
+                ("truncated", truncated_key),
+            )
+        }
+        in_keys = [*observation_keys, *map(_under_next, observation_keys), self.action_key]
+        out_keys = [
+            *in_keys,
+            self.context_key,
+            _under_next(self.context_key),
+            self.fictitious_key,
+            self.reward_key,
+            *(_under_next(key) for key in self.end_keys.values()),
+        ]
+        super().__init__(in_keys=in_keys, out_keys=out_keys)
+        self.fictitious_ratio = fictitious_ratio
+        self.reward_scheme = reward_scheme
+        self.context_sampler = context_sampler
+        self._goal_data = {goal_data.device: goal_data}
+
+    @property
+    def goal_data(self) -> ContextGoalDataset:
+        """The positive examples, on the device they were given on."""
+        return next(iter(self._goal_data.values()))
+
+    @property
+    def augmented_action_spec(self) -> TensorSpec:
+        """The action spec of the augmented MDP (build Q-networks and actors from it)."""
+        return self.action_space.spec
+
+    @property
+    def fictitious_ratio(self) -> float:
+        return self._fictitious_ratio
+
+    @fictitious_ratio.setter
+    def fictitious_ratio(self, value: float) -> None:
+        value = float(value)
+        if not 0.0 <= value <= 1.0:  # also rejects NaN
+            raise ValueError(f"fictitious_ratio must be in [0, 1], got {value}.")
+        self._fictitious_ratio = value
+
+    def num_fictitious(self, batch_numel: int) -> int:
+        """How many of ``batch_numel`` sampled elements become fictitious."""
+        return round(self._fictitious_ratio * batch_numel)
+
+    def _goal_data_on(self, device: torch.device | None) -> ContextGoalDataset:
+        goal_data = self._goal_data.get(device)
+        if goal_data is None:
+            goal_data = self._goal_data[device] = self.goal_data.to(device)
+        return goal_data
+
+    def _training_contexts(self, goal_data: ContextGoalDataset, num: int, device) -> torch.Tensor:
+        if self.context_sampler is None:
+            index = torch.randint(len(goal_data), (num,), device=device)
+            return goal_data.contexts[index]
+        contexts = torch.as_tensor(self.context_sampler(num), device=device)
+        expected = torch.Size([num, *goal_data.context_shape])
+        if contexts.shape != expected or contexts.dtype != goal_data.contexts.dtype:
+            raise ValueError(
+                f"context_sampler({num}) returned shape {tuple(contexts.shape)} and dtype "
+                f"{contexts.dtype}; expected shape {tuple(expected)} and dtype "
+                f"{goal_data.contexts.dtype}, like goal_data.contexts."
+            )
+        return contexts
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch_shape = tensordict.batch_size
+        # Write into a reshaped copy of the TensorDict's structure: entries are replaced, never
+        # modified in place, because the sample may be a view of the storage.
+        flat = tensordict.reshape(-1)
+        num = flat.batch_size[0]
+        num_fictitious = self.num_fictitious(num)
+        action = self._get(flat, self.action_key)
+        device = action.device
+        goal_data = self._goal_data_on(device)
+        goal_index = torch.randint(len(goal_data), (num_fictitious,), device=device)
+        goals = goal_data.goals[goal_index]
+
+        for key in self.observation_keys:
+            goal = goals.get(key)
+            for obs_key in (key, _under_next(key)):
+                observation = self._get(flat, obs_key)
+                if observation.shape[1:] != goal.shape[1:] or observation.dtype != goal.dtype:
+                    raise ValueError(
+                        f"Goal examples at {key!r} have shape {tuple(goal.shape[1:])} and dtype "
+                        f"{goal.dtype}, but the sampled {obs_key!r} has shape "
+                        f"{tuple(observation.shape[1:])} and dtype {observation.dtype}."
+                    )
+                flat.set(obs_key, torch.cat([goal, observation[num_fictitious:]]))
+
+        self.action_space.check(action, self.action_key)
+        flat.set(
+            self.action_key,
+            torch.cat(
+                [
+                    self.action_space.fictitious((num_fictitious,), device),
+                    self.action_space.embed(action[num_fictitious:]),
+                ]
+            ),
+        )
+
+        context = torch.cat(
+            [
+                goal_data.contexts[goal_index],
+                self._training_contexts(goal_data, num - num_fictitious, device),
+            ]
+        )
+        flat.set(self.context_key, context)
+        flat.set(_under_next(self.context_key), context)
+
+        is_fictitious = torch.arange(num, device=device) < num_fictitious
+        flat.set(self.fictitious_key, is_fictitious)
+        goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
+        reward = torch.full((num, 1), step_reward, device=device)
+        reward[:num_fictitious] = goal_reward
+        flat.set(self.reward_key, reward)
+        terminal = is_fictitious.unsqueeze(-1)
+        not_terminal = torch.zeros_like(terminal)
+        next_flags = {"done": terminal, "terminated": terminal, "truncated": not_terminal}
+        for name, key in self.end_keys.items():
+            flat.set(_under_next(key), next_flags[name])
+            if key in flat.keys(True):
+                flat.set(key, torch.zeros_like(flat.get(key), dtype=torch.bool))
+        return flat.reshape(batch_shape)
+
+    @staticmethod
+    def _get(tensordict: TensorDictBase, key: NestedKey) -> torch.Tensor:
+        value = tensordict.get(key, None)
+        if value is None:
+            raise KeyError(
+                f"SDSTransform: the sampled batch has no entry {key!r}; it holds "
+                f"{sorted(tensordict.keys(True, True), key=str)}."
+            )
+        return value
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        raise RuntimeError(self.ENV_ERR)
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        raise RuntimeError(self.ENV_ERR)
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(num_goal_examples={len(self.goal_data)}, "
+            f"fictitious_ratio={self.fictitious_ratio}, reward_scheme={self.reward_scheme!r}, "
+            f"action_kind={self.action_space.kind!r}, context_key={self.context_key!r})"
+        )
