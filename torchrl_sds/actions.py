@@ -169,7 +169,7 @@ class AugmentedActionSpace:
     ) -> torch.Tensor:
         """``a+`` for every element of a batch of shape ``batch_shape``."""
         a_plus = self._fictitious if device is None else self._fictitious.to(device)
-        return a_plus.expand(*batch_shape, *a_plus.shape).clone()
+        return a_plus.expand(torch.Size([*batch_shape, *a_plus.shape])).clone()
 
     def split(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Maps augmented actions back to real ones.
