@@ -302,6 +302,15 @@ class SDSTransform(Transform):
             )
         return value
 
+    def set_container(self, container) -> None:
+        super().set_container(container)
+        if self.parent is not None:
+            raise RuntimeError(self.ENV_ERR)
+
+    # Reached when the transform sits in a Compose appended to an env afterwards.
+    def transform_output_spec(self, output_spec):
+        raise RuntimeError(self.ENV_ERR)
+
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError(self.ENV_ERR)
 
