@@ -26,7 +26,8 @@ class ContextTransform(Transform):
 
     On partial resets of batched envs (a ``"_reset"`` mask) only the resetting elements get a
     new context from the sampler or the fixed value; the others keep theirs. Without a sampler
-    or a fixed context, a reset must be given the context.
+    or a fixed context, every reset must be given the context (so a rollout that resets
+    itself, ``break_when_any_done=False``, needs a sampler).
 
     Args:
         context (torch.Tensor, optional): a fixed context, ``[*context_shape]``.
@@ -121,6 +122,18 @@ class ContextTransform(Transform):
         spec = self.context_spec.expand(*observation_spec.shape, *self.context_spec.shape)
         observation_spec[self.context_key] = spec.to(observation_spec.device)
         return observation_spec
+
+    # The context is also a state entry, as for TensorDictPrimer: that is what lets a reset
+    # TensorDict carry a user-set context into ``_reset``.
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        if input_spec["full_state_spec"] is None:
+            input_spec["full_state_spec"] = Composite(
+                shape=input_spec.shape, device=input_spec.device
+            )
+        input_spec["full_state_spec"] = self.transform_observation_spec(
+            input_spec["full_state_spec"]
+        )
+        return input_spec
 
 
 class AugmentedActionTransform(Transform):
