@@ -1,0 +1,176 @@
+"""D4RL-style play data for gymnasium-robotics mazes, recorded as Minari datasets.
+
+The point mass follows waypoints of the maze planner with a PD controller (how D4RL's maze2d
+data were made), with Gaussian action noise:
+
+- ``"diverse"``: each new target is a uniformly random free cell, episodes start anywhere;
+- ``"play"``: targets and starts are drawn from a fixed, hand-picked-like subset of the
+  cells (a quarter of them, chosen by a fixed seed), as D4RL's antmaze ``play`` data command
+  the robot between hand-picked locations;
+- ``"random"``: uniformly random actions, for any robot (the ant has no trained controller
+  here: its random-action data only exercise the code path).
+
+The data carry no context and no terminal flag: episodes end by time limit only, and the
+environment's own reward (its built-in goal) is recorded by Minari but ignored by SDS.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+from tqdm import tqdm
+
+from torchrl_sds.tasks.maze import MazeGeometry, PDWaypointController
+
+__all__ = ["KINDS", "env_id", "make_maze_gym_env", "play_cells", "record_maze_dataset"]
+
+KINDS = ("play", "diverse", "random")
+_ENV_IDS = {"point": "PointMaze_{}-v3", "ant": "AntMaze_{}-v5"}
+
+
+def env_id(maze: str, robot: str) -> str:
+    """The gymnasium-robotics id, e.g. ``env_id("Medium", "point") == "PointMaze_Medium-v3"``."""
+    if robot not in _ENV_IDS:
+        raise ValueError(f"Unknown robot {robot!r}; expected one of {sorted(_ENV_IDS)}.")
+    return _ENV_IDS[robot].format(maze)
+
+
+def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -> gym.Env:
+    """A gymnasium-robotics maze that never ends on its own built-in goal."""
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    return gym.make(
+        env_id(maze, robot),
+        continuing_task=True,
+        reset_target=False,
+        max_episode_steps=max_episode_steps,
+        **kwargs,
+    )
+
+
+def play_cells(maze: MazeGeometry, seed: int = 1234) -> torch.Tensor:
+    """The fixed subset of cells that ``"play"`` data travel between."""
+    generator = torch.Generator().manual_seed(seed)
+    count = max(4, len(maze.free_cells) // 4)
+    return maze.free_cells[torch.randperm(len(maze.free_cells), generator=generator)[:count]]
+
+
+@contextlib.contextmanager
+def _minari_root(root: str | Path | None):
+    if root is None:
+        yield
+        return
+    previous = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        yield
+    finally:
+        if previous is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = previous
+
+
+def record_maze_dataset(
+    dataset_id: str,
+    *,
+    maze: str = "Medium",
+    robot: str = "point",
+    kind: str = "diverse",
+    num_steps: int = 100_000,
+    episode_length: int = 1000,
+    noise: float = 0.3,
+    seed: int = 0,
+    root: str | Path | None = None,
+    progress: bool = True,
+):
+    """Records ``num_steps`` steps of maze play data as the Minari dataset ``dataset_id``.
+
+    Args:
+        dataset_id: a Minari id, ``"namespace/name-v0"``.
+
+    Keyword Args:
+        maze: ``"UMaze"``, ``"Medium"`` or ``"Large"``.
+        robot: ``"point"`` or ``"ant"`` (``"ant"`` only with ``kind="random"``).
+        kind: one of :data:`KINDS`.
+        num_steps: total number of transitions (the last episode is cut to fit).
+        episode_length: steps per episode.
+        noise: standard deviation of the Gaussian noise on the controller's actions.
+        seed: seeds the environment, the targets and the noise.
+        root: the Minari datasets folder (default: Minari's, or ``MINARI_DATASETS_PATH``).
+        progress: show a progress bar.
+
+    Returns:
+        the created :class:`minari.MinariDataset`.
+
+    Raises:
+        FileExistsError: if ``dataset_id`` already exists under the root: it is never
+            overwritten.
+
+    Examples:
+        >>> import tempfile
+        >>> root = tempfile.mkdtemp()
+        >>> data = record_maze_dataset("sds/pointmaze-umaze-diverse-v0", maze="UMaze", num_steps=300,
+        ...                            episode_length=100, root=root, progress=False)
+        >>> data.total_steps, data.total_episodes
+        (300, 3)
+    """
+    import minari
+    from minari import DataCollector
+
+    if kind not in KINDS:
+        raise ValueError(f"Unknown kind {kind!r}; expected one of {KINDS}.")
+    if robot != "point" and kind != "random":
+        raise ValueError(
+            f"Only kind='random' data can be recorded for robot {robot!r}: the waypoint "
+            "controller drives the point mass only."
+        )
+    with _minari_root(root):
+        if dataset_id in minari.list_local_datasets():
+            raise FileExistsError(
+                f"The Minari dataset {dataset_id!r} already exists under "
+                f"{root or 'the Minari root'}; it is never overwritten. Delete it or pick another id."
+            )
+        geometry = MazeGeometry.named(maze, robot)
+        cells = play_cells(geometry) if kind == "play" else geometry.free_cells
+        controller = PDWaypointController(geometry, noise=noise)
+        generator = torch.Generator().manual_seed(seed)
+        env = DataCollector(make_maze_gym_env(maze, robot, episode_length), record_infos=False)
+        env.action_space.seed(seed)
+        steps, episode = 0, 0
+        bar = tqdm(total=num_steps, desc=f"recording {dataset_id}", disable=not progress, mininterval=1)
+        while steps < num_steps:
+            start = cells[torch.randint(len(cells), (1,), generator=generator)][0]
+            obs, _ = env.reset(seed=seed + episode, options={"reset_cell": start.numpy()})
+            target = geometry.sample_free_xy(1, generator, cells)[0]
+            for _ in range(min(episode_length, num_steps - steps)):
+                if kind == "random":
+                    action = env.action_space.sample()
+                else:
+                    state = torch.as_tensor(obs["observation"], dtype=torch.float32)
+                    if (state[:2] - target).norm() < 0.5 * geometry.scaling:
+                        target = geometry.sample_free_xy(1, generator, cells)[0]
+                    action = controller(state[:2], state[2:4], target, generator).numpy()
+                obs, _, terminated, truncated, _ = env.step(action)
+                steps += 1
+                bar.update()
+            episode += 1
+            if not (terminated or truncated):
+                # the last, shortened episode: Minari stores an episode when the next one starts
+                env.reset(seed=seed + episode)
+        bar.close()
+        dataset = env.create_dataset(
+            dataset_id=dataset_id,
+            eval_env=env.spec,
+            algorithm_name=f"sds-{kind}-planner-pd" if kind != "random" else "random-actions",
+            description=(
+                f"{kind} data on {env_id(maze, robot)}: {num_steps} steps, episodes of "
+                f"{episode_length} steps, action noise {noise}, seed {seed}. Made by torchrl-sds."
+            ),
+        )
+        env.close()
+    return dataset
