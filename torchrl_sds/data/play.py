@@ -65,7 +65,7 @@ def _minari_root(root: str | Path | None):
         yield
         return
     previous = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())  # minari needs it absolute
     try:
         yield
     finally:
@@ -166,6 +166,9 @@ def record_maze_dataset(
         dataset = env.create_dataset(
             dataset_id=dataset_id,
             eval_env=env.spec,
+            author="torchrl-sds",
+            author_email="torchrl-sds@users.noreply.github.com",
+            code_permalink="https://github.com/torchrl-sds/torchrl-sds",
             algorithm_name=f"sds-{kind}-planner-pd" if kind != "random" else "random-actions",
             description=(
                 f"{kind} data on {env_id(maze, robot)}: {num_steps} steps, episodes of "

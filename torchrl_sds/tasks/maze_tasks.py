@@ -26,6 +26,8 @@ __all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "make
 STEPS_PER_CELL = {"point": 20, "ant": 60}
 #: Time limit = this factor x the oracle's shortest-path time from the start.
 TIME_LIMIT_FACTOR = 1.5
+# cdist's matmul shortcut errs by ~1e-3: too coarse at a goal ball's boundary
+_EXACT = "donot_use_mm_for_euclid_dist"
 
 
 @dataclass
@@ -80,6 +82,11 @@ class MazeTask:
         target_cell = self.maze.xy_to_cell(self.oracle_target(context))
         cells = self.maze.path_length(self.start_cell.expand_as(target_cell), target_cell)
         return torch.ceil(TIME_LIMIT_FACTOR * STEPS_PER_CELL[self.robot] * cells.clamp_min(1)).long()
+
+    def max_time_limit(self) -> int:
+        """The longest time limit of any context: the farthest free cell's."""
+        farthest = self.maze.distance[self.maze.cell_index(self.start_cell)].max().clamp_min(1)
+        return int(torch.ceil(TIME_LIMIT_FACTOR * STEPS_PER_CELL[self.robot] * farthest))
 
     def start_xy(self) -> torch.Tensor:
         return self.maze.cell_to_xy(self.start_cell)
@@ -255,8 +262,8 @@ class RandomCellsTask(_BallTask):
     """Contexts = random free 2D locations; goal set = L2 ball of half a cell (2 in AntMaze units).
 
     Training contexts cover the maze except a *shifted* area, the quarter of the free cells
-    farthest from the start (by path length), plus a one-cell buffer around it, so that no
-    training goal ball reaches it. Test sets: ``"same"`` (the training distribution) and
+    farthest from the start (by path length), and the cells touching it on the grid, so that
+    no training goal ball reaches it. Test sets: ``"same"`` (the training distribution) and
     ``"shifted"`` (uniform over the shifted area).
 
     Examples:
@@ -278,8 +285,11 @@ class RandomCellsTask(_BallTask):
         shifted = distance.argsort(descending=True)[:num_shifted]
         is_shifted = torch.zeros(len(distance), dtype=torch.bool)
         is_shifted[shifted] = True
-        # buffer: free cells one move away from the shifted area
-        near = (self.maze.distance[:, is_shifted] <= 1).any(-1)
+        # buffer: free cells touching the shifted area on the grid (diagonals and across
+        # walls included, since goal balls ignore walls), so training balls never reach it
+        cells = self.maze.free_cells
+        gap = (cells[:, None, :] - cells[None, is_shifted, :]).abs().amax(-1)
+        near = (gap <= 1).any(-1)
         self.shifted_cells = self.maze.free_cells[is_shifted]
         self.train_cells = self.maze.free_cells[~near]
 
@@ -305,7 +315,7 @@ class RandomCellsTask(_BallTask):
         xy = states[:, :2]
         picked_contexts, picked = [], []
         for context in contexts.split(256):
-            inside = (torch.cdist(context, xy) <= self.radius)  # [chunk, N]
+            inside = torch.cdist(context, xy, compute_mode=_EXACT) <= self.radius  # [chunk, N]
             # a uniform random subset of each context's in-ball states, via random scores
             scores = torch.where(inside, torch.rand(inside.shape, generator=generator), -1.0)
             top = scores.topk(min(per_context, scores.shape[1]), dim=1)
@@ -321,12 +331,18 @@ class RandomCellsTask(_BallTask):
 
 TASKS = {task.name: task for task in (OriginalTask, FourRoomsTask, RandomCellsTask)}
 
+#: Evaluation start cells: a central junction of each maze. From a corner (D4RL's start) the
+#: maze's corridors funnel a context-blind wanderer toward some rooms: on Medium, the
+#: play-data behaviour scored 0.42 on four_rooms from cell (1, 1) and 0.32 (chance: 1/3) from
+#: (3, 3); 0.46 vs 0.10 on random_cells (50 episodes each).
+START_CELLS = {"UMaze": (2, 3), "Medium": (3, 3), "Large": (3, 6)}
+
 
 def make_task(name: str, maze: str = "Medium", robot: str = "point") -> MazeTask:
-    """``make_task("four_rooms", "Medium", "point")``."""
+    """``make_task("four_rooms", "Medium", "point")``: a task with the maze's start cell."""
     if name not in TASKS:
         raise ValueError(f"Unknown task {name!r}; expected one of {sorted(TASKS)}.")
-    return TASKS[name](MazeGeometry.named(maze, robot), robot)
+    return TASKS[name](MazeGeometry.named(maze, robot), robot, torch.tensor(START_CELLS[maze]))
 
 
 def _require(index: torch.Tensor, where: str) -> None:

@@ -1,0 +1,244 @@
+"""Evaluating context-conditioned policies on the maze CGO tasks, in TorchRL envs.
+
+The evaluation env is a batch of gymnasium-robotics mazes (through TorchRL's ``GymEnv``)
+starting at the task's start cell, with the episode's context in the observation
+(:class:`~torchrl_sds.ContextTransform`), the augmented action space of SDS
+(:class:`~torchrl_sds.AugmentedActionTransform`), and :class:`GoalSetTermination`, which ends
+an episode when the oracle says the goal set is reached or the context's time limit is up.
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Binary, Composite
+from torchrl.envs import CatTensors, Compose, GymEnv, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs.transforms import Transform
+
+from torchrl_sds.actions import AugmentedActionSpace
+from torchrl_sds.env import AugmentedActionTransform, ContextTransform
+from torchrl_sds.tasks.maze import PDWaypointController
+from torchrl_sds.tasks.maze_tasks import MazeTask
+
+__all__ = [
+    "GoalSetTermination",
+    "OraclePolicy",
+    "WanderingPolicy",
+    "evaluate",
+    "make_eval_env",
+]
+
+
+class GoalSetTermination(Transform):
+    """Ends episodes on success (``terminated``) or at the context's time limit (``truncated``).
+
+    Writes ``("next", "success")``. Reads the position from the first two entries of the
+    observation, the context from ``context_key`` and the step count from a
+    :class:`~torchrl.envs.StepCounter` placed before it.
+
+    Args:
+        task (MazeTask): its :meth:`~MazeTask.success` oracle and :meth:`~MazeTask.time_limit`.
+    """
+
+    def __init__(self, task: MazeTask, *, context_key="context", observation_key="observation"):
+        super().__init__(in_keys=[observation_key, context_key, "step_count"], out_keys=["success"])
+        self.task = task
+        self.context_key = context_key
+        self.observation_key = observation_key
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        context = next_tensordict.get(self.context_key)
+        success = self.task.success(next_tensordict.get(self.observation_key)[..., :2], context)
+        limit = self.task.time_limit(context.cpu()).to(success.device)
+        out_of_time = next_tensordict.get("step_count").squeeze(-1) >= limit
+        success, out_of_time = success.unsqueeze(-1), out_of_time.unsqueeze(-1)
+        terminated = next_tensordict.get("terminated") | success
+        truncated = next_tensordict.get("truncated", torch.zeros_like(terminated)) | (out_of_time & ~success)
+        next_tensordict.set("success", success)
+        next_tensordict.set("terminated", terminated)
+        next_tensordict.set("truncated", truncated)
+        next_tensordict.set("done", terminated | truncated)
+        return next_tensordict
+
+    def _reset(self, tensordict, tensordict_reset):
+        shape = (*tensordict_reset.batch_size, 1)
+        tensordict_reset.set("success", torch.zeros(shape, dtype=torch.bool, device=tensordict_reset.device))
+        return tensordict_reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec["success"] = Binary(
+            n=1, shape=(*observation_spec.shape, 1), dtype=torch.bool, device=observation_spec.device
+        )
+        return observation_spec
+
+    def transform_done_spec(self, done_spec: Composite) -> Composite:
+        if "truncated" not in done_spec.keys():
+            done_spec["truncated"] = done_spec["done"].clone()
+        return done_spec
+
+
+def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymEnv:
+    from torchrl_sds.data.play import env_id, make_maze_gym_env
+
+    layout = copy.deepcopy(task.maze.layout)
+    row, col = task.start_cell.tolist()
+    layout[row][col] = "r"  # gymnasium-robotics resets the robot in the cell marked "r"
+    make_maze_gym_env(maze_name, task.robot, max_episode_steps)  # registers the ids
+    return GymEnv(
+        env_id(maze_name, task.robot),
+        maze_map=layout,
+        continuing_task=True,
+        reset_target=False,
+        max_episode_steps=max_episode_steps,
+    )
+
+
+def make_eval_env(task: MazeTask, maze_name: str, *, num_envs: int = 25, context_sampler=None,
+                  augmented_actions: bool = True) -> TransformedEnv:
+    """A batch of ``num_envs`` mazes for ``task``, contexts drawn per episode by ``context_sampler``.
+
+    ``context_sampler(n) -> Tensor[n, *context_shape]`` defaults to the task's training
+    distribution. With ``augmented_actions`` the env takes SDS's augmented actions.
+    """
+    sampler = context_sampler or task.sample_train_contexts
+    base = SerialEnv(num_envs, lambda: _gym_maze(maze_name, task, 10**6))
+    transforms = []
+    if task.robot == "ant":  # D4RL's 29-dim layout: (x, y) first, then the ant's own state
+        transforms.append(
+            CatTensors(["achieved_goal", "observation"], out_key="observation", del_keys=False)
+        )
+    transforms += [
+        ContextTransform(
+            sampler=lambda shape: sampler(shape.numel()).reshape(*shape, *task.context_spec.shape),
+            context_spec=task.context_spec,
+        ),
+        StepCounter(),
+        GoalSetTermination(task),
+    ]
+    if augmented_actions:
+        transforms.append(AugmentedActionTransform())
+    return TransformedEnv(base, Compose(*transforms))
+
+
+class OraclePolicy(TensorDictModuleBase):
+    """The scripted oracle: planner + PD controller toward a point of the context's goal set.
+
+    It reads the task's oracle target (the learner never has it), so it is a reference, not a
+    baseline. Point mass only.
+
+    Args:
+        task (MazeTask): the task whose oracle targets it follows.
+        action_space (AugmentedActionSpace, optional): if given, actions are embedded in it.
+    """
+
+    def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None):
+        super().__init__()
+        if task.robot != "point":
+            raise ValueError("The scripted oracle drives the point mass only.")
+        self.in_keys, self.out_keys = ["observation", "context"], ["action"]
+        self.task = task
+        self.controller = PDWaypointController(task.maze)
+        self.action_space = action_space
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        observation = tensordict.get("observation")
+        target = self.task.oracle_target(tensordict.get("context"))
+        action = self.controller(observation[..., :2], observation[..., 2:4], target)
+        if self.action_space is not None:
+            action = self.action_space.embed(action)
+        return tensordict.set("action", action)
+
+
+class WanderingPolicy(TensorDictModuleBase):
+    """The context-blind play behaviour: planner + PD toward random cells, new one on arrival.
+
+    This is how the ``diverse`` play data were made; it ignores the context, so its success
+    is what a policy that learned nothing about contexts would score.
+    """
+
+    def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None,
+                 noise: float = 0.3, seed: int = 0):
+        super().__init__()
+        self.in_keys, self.out_keys = ["observation", "step_count"], ["action"]
+        self.task = task
+        self.controller = PDWaypointController(task.maze, noise=noise)
+        self.action_space = action_space
+        self.generator = torch.Generator().manual_seed(seed)
+        self.targets = None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        observation = tensordict.get("observation")
+        xy = observation[..., :2]
+        fresh = tensordict.get("step_count").squeeze(-1) == 0
+        if self.targets is None or self.targets.shape != xy.shape:
+            self.targets = self.task.maze.sample_free_xy(xy.shape[:-1].numel(), self.generator).reshape(xy.shape)
+        arrived = (xy - self.targets).norm(dim=-1) < 0.5 * self.task.maze.scaling
+        renew = fresh | arrived
+        if renew.any():
+            new = self.task.maze.sample_free_xy(int(renew.sum()), self.generator)
+            self.targets[renew] = new
+        action = self.controller(xy, observation[..., 2:4], self.targets, self.generator)
+        if self.action_space is not None:
+            action = self.action_space.embed(action)
+        return tensordict.set("action", action)
+
+
+@torch.no_grad()
+def evaluate(task: MazeTask, maze_name: str, policy, *, test_set: str | None = None,
+             num_episodes: int = 100, num_envs: int = 25, seed: int = 0,
+             augmented_actions: bool = True) -> dict:
+    """Success rate of ``policy`` over ``num_episodes`` episodes of ``task``.
+
+    Each env's first episode counts; contexts come from ``task.test_sets[test_set]`` (the
+    first test set by default). Returns the overall success rate with a 95% Wilson interval,
+    the success per context for discrete contexts, and per-episode tensors.
+    """
+    test_set = test_set or next(iter(task.test_sets))
+    sampler = task.test_sets[test_set]
+    generator = torch.Generator().manual_seed(seed)
+    env = make_eval_env(task, maze_name, num_envs=num_envs, augmented_actions=augmented_actions,
+                        context_sampler=lambda n: sampler(n, generator))
+    env.set_seed(seed)
+    horizon = task.max_time_limit()
+    contexts, successes, lengths = [], [], []
+    try:
+        for _ in range(math.ceil(num_episodes / num_envs)):
+            rollout = env.rollout(horizon, policy, break_when_any_done=False)
+            done = rollout["next", "done"].squeeze(-1)
+            first = done.float().argmax(-1)  # every episode ends by its time limit <= horizon
+            rows = torch.arange(len(first))
+            successes.append(rollout["next", "success"].squeeze(-1)[rows, first])
+            contexts.append(rollout["context"][:, 0])
+            lengths.append(first + 1)
+    finally:
+        env.close()
+    success = torch.cat(successes)[:num_episodes]
+    context = torch.cat(contexts)[:num_episodes]
+    result = {
+        "test_set": test_set,
+        "num_episodes": len(success),
+        "success": success.float().mean().item(),
+        "ci95": wilson_interval(int(success.sum()), len(success)),
+        "episode_success": success,
+        "episode_context": context,
+        "episode_length": torch.cat(lengths)[:num_episodes],
+    }
+    if not context.is_floating_point():
+        result["success_per_context"] = {
+            int(c): success[context == c].float().mean().item() for c in context.unique()
+        }
+    return result
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate."""
+    if trials == 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    denominator = 1 + z**2 / trials
+    centre = (p + z**2 / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denominator
+    return (max(0.0, centre - half), min(1.0, centre + half))

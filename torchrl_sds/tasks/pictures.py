@@ -1,0 +1,77 @@
+"""Pictures of maze CGO tasks: walls, dataset coverage, goal examples per context, test contexts."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from torchrl_sds.goals import ContextGoalDataset
+from torchrl_sds.tasks.maze_tasks import MazeTask
+
+__all__ = ["draw_maze", "draw_task"]
+
+
+def draw_maze(ax, task: MazeTask) -> None:
+    """Walls in grey, the start cell marked, axes in simulator units."""
+    import matplotlib.patches as patches
+
+    maze = task.maze
+    for r in range(maze.rows):
+        for c in range(maze.cols):
+            if maze.layout[r][c] == 1:
+                x, y = maze.cell_to_xy(torch.tensor([r, c])).tolist()
+                half = maze.scaling / 2
+                ax.add_patch(patches.Rectangle((x - half, y - half), maze.scaling, maze.scaling, color="0.35"))
+    start = task.start_xy().tolist()
+    ax.plot(*start, marker="*", color="black", markersize=14, label="start")
+    extent = maze.half_extent.tolist()
+    ax.set(xlim=(-extent[0], extent[0]), ylim=(-extent[1], extent[1]), aspect="equal")
+
+
+def draw_task(task: MazeTask, states: torch.Tensor, goal_data: ContextGoalDataset, path: str | Path,
+              num_test_contexts: int = 200, seed: int = 0) -> Path:
+    """Draws ``task`` as a PNG at ``path``: coverage of ``states``, goals, test contexts."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_data, ax_goals) = plt.subplots(1, 2, figsize=(12, 6))
+    extent = task.maze.half_extent.tolist()
+    xy = states[:, :2]
+    ax_data.hist2d(xy[:, 0].numpy(), xy[:, 1].numpy(), bins=80, cmap="Blues",
+                   range=[[-extent[0], extent[0]], [-extent[1], extent[1]]])
+    draw_maze(ax_data, task)
+    ax_data.set_title(f"dataset coverage ({len(states)} states)")
+
+    draw_maze(ax_goals, task)
+    goals_xy = goal_data.goals["observation"][:, :2]
+    contexts = goal_data.contexts
+    if contexts.is_floating_point():
+        subset = torch.randperm(len(contexts), generator=torch.Generator().manual_seed(seed))[:3000]
+        ax_goals.scatter(*goals_xy[subset].T.numpy(), s=2, c="tab:blue", alpha=0.4, label="goal examples")
+        ax_goals.scatter(*contexts[subset].T.numpy(), s=2, c="tab:cyan", alpha=0.2, label="their contexts")
+    else:
+        for c in contexts.unique().tolist():
+            mine = goals_xy[contexts == c]
+            ax_goals.scatter(*mine[:3000].T.numpy(), s=2, alpha=0.4, label=f"goal examples, context {c}")
+    generator = torch.Generator().manual_seed(seed)
+    markers = iter(["x", "+", "1", "2"])
+    for name, sampler in task.test_sets.items():
+        test = sampler(num_test_contexts, generator)
+        if test.is_floating_point():
+            ax_goals.scatter(*task.oracle_target(test).T.numpy(), marker=next(markers), s=25,
+                             color="tab:red" if name == "shifted" else "tab:orange",
+                             label=f"test contexts: {name}")
+        else:
+            targets = task.oracle_target(test.unique())
+            ax_goals.scatter(*targets.T.numpy(), marker=next(markers), s=80, color="tab:red",
+                             label=f"test rooms ({name}): oracle targets")
+    ax_goals.legend(loc="upper right", fontsize=7, markerscale=2)
+    ax_goals.set_title(f"{task.name}: {len(goal_data)} goal examples")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
