@@ -39,10 +39,15 @@ def env_id(maze: str, robot: str) -> str:
 
 
 def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -> gym.Env:
-    """A gymnasium-robotics maze that never ends on its own built-in goal."""
+    """A gymnasium-robotics maze that never ends on its own built-in goal.
+
+    The ant's observation leaves out contact forces, as D4RL's antmaze does (27 dims).
+    """
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
+    if robot == "ant":
+        kwargs.setdefault("include_cfrc_ext_in_observation", False)
     return gym.make(
         env_id(maze, robot),
         continuing_task=True,

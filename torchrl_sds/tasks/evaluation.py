@@ -1,6 +1,6 @@
 """Evaluating context-conditioned policies on the maze CGO tasks, in TorchRL envs.
 
-The evaluation env is a batch of gymnasium-robotics mazes (through TorchRL's ``GymEnv``)
+The evaluation env is a batch of gymnasium-robotics mazes (through TorchRL's ``GymWrapper``)
 starting at the task's start cell, with the episode's context in the observation
 (:class:`~torchrl_sds.ContextTransform`), the augmented action space of SDS
 (:class:`~torchrl_sds.AugmentedActionTransform`), and :class:`GoalSetTermination`, which ends
@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Composite
-from torchrl.envs import CatTensors, Compose, GymEnv, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import CatTensors, Compose, DoubleToFloat, GymWrapper, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.transforms import Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
@@ -80,20 +80,13 @@ class GoalSetTermination(Transform):
         return done_spec
 
 
-def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymEnv:
-    from torchrl_sds.data.play import env_id, make_maze_gym_env
+def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymWrapper:
+    from torchrl_sds.data.play import make_maze_gym_env
 
     layout = copy.deepcopy(task.maze.layout)
     row, col = task.start_cell.tolist()
     layout[row][col] = "r"  # gymnasium-robotics resets the robot in the cell marked "r"
-    make_maze_gym_env(maze_name, task.robot, max_episode_steps)  # registers the ids
-    return GymEnv(
-        env_id(maze_name, task.robot),
-        maze_map=layout,
-        continuing_task=True,
-        reset_target=False,
-        max_episode_steps=max_episode_steps,
-    )
+    return GymWrapper(make_maze_gym_env(maze_name, task.robot, max_episode_steps, maze_map=layout))
 
 
 def make_eval_env(task: MazeTask, maze_name: str, *, num_envs: int = 25, context_sampler=None,
@@ -105,7 +98,7 @@ def make_eval_env(task: MazeTask, maze_name: str, *, num_envs: int = 25, context
     """
     sampler = context_sampler or task.sample_train_contexts
     base = SerialEnv(num_envs, lambda: _gym_maze(maze_name, task, 10**6))
-    transforms = []
+    transforms = [DoubleToFloat()]  # MuJoCo observes in float64; the learner's data are float32
     if task.robot == "ant":  # D4RL's 29-dim layout: (x, y) first, then the ant's own state
         transforms.append(
             CatTensors(["achieved_goal", "observation"], out_key="observation", del_keys=False)

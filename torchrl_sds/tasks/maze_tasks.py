@@ -21,8 +21,9 @@ from torchrl_sds.tasks.maze import MazeGeometry
 
 __all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "make_task", "TASKS"]
 
-#: Steps the planner + PD oracle needs per maze cell, measured on PointMaze (about 17-19
-#: steps per cell on Medium and Large, including acceleration), rounded up.
+#: Steps the planner + PD oracle needs per maze cell, measured on PointMaze (about 20 steps
+#: per cell on Medium and Large: 139 steps for 7 cells, 240 for 12). The ant's is a guess
+#: (no trained ant controller here) until one is measured.
 STEPS_PER_CELL = {"point": 20, "ant": 60}
 #: Time limit = this factor x the oracle's shortest-path time from the start.
 TIME_LIMIT_FACTOR = 1.5
@@ -334,8 +335,9 @@ TASKS = {task.name: task for task in (OriginalTask, FourRoomsTask, RandomCellsTa
 #: Evaluation start cells: a central junction of each maze. From a corner (D4RL's start) the
 #: maze's corridors funnel a context-blind wanderer toward some rooms: on Medium, the
 #: play-data behaviour scored 0.42 on four_rooms from cell (1, 1) and 0.32 (chance: 1/3) from
-#: (3, 3); 0.46 vs 0.10 on random_cells (50 episodes each).
-START_CELLS = {"UMaze": (2, 3), "Medium": (3, 3), "Large": (3, 6)}
+#: (3, 3); 0.46 vs 0.10 on random_cells (50 episodes each). Each lies inside one room
+#: (UMaze's middle row straddles the rooms' boundary, so its start is the corner cell).
+START_CELLS = {"UMaze": (1, 3), "Medium": (3, 3), "Large": (3, 6)}
 
 
 def make_task(name: str, maze: str = "Medium", robot: str = "point") -> MazeTask:

@@ -1,0 +1,113 @@
+"""Maze play data: recorded through Minari's DataCollector, loaded back exactly; AntMaze path."""
+from __future__ import annotations
+
+import minari
+import pytest
+import torch
+
+from torchrl_sds.data.maze_data import build_goal_examples, learner_transitions
+from torchrl_sds.data.minari_io import load_minari_transitions
+from torchrl_sds.data.play import play_cells, record_maze_dataset
+from torchrl_sds.tasks.evaluation import make_eval_env
+from torchrl_sds.tasks.maze import MazeGeometry
+from torchrl_sds.tasks.maze_tasks import make_task
+
+
+class _TappedCollector(minari.DataCollector):
+    """Minari's DataCollector, keeping a copy of what was stepped."""
+
+    stepped = []
+
+    def reset(self, *args, **kwargs):
+        obs, info = super().reset(*args, **kwargs)
+        self.stepped.append({"obs": [obs["observation"].copy()], "act": []})
+        return obs, info
+
+    def step(self, action):
+        out = super().step(action)
+        self.stepped[-1]["obs"].append(out[0]["observation"].copy())
+        self.stepped[-1]["act"].append(action.copy())
+        return out
+
+
+@pytest.fixture
+def tapped(monkeypatch):
+    _TappedCollector.stepped = []
+    monkeypatch.setattr(minari, "DataCollector", _TappedCollector)
+    return _TappedCollector.stepped
+
+
+@pytest.mark.parametrize("kind", ["diverse", "play"])
+def test_recorded_play_data_load_back_exactly(tmp_path, tapped, kind):
+    record_maze_dataset("sds/test-v0", maze="UMaze", kind=kind, num_steps=250, episode_length=100,
+                        root=tmp_path, progress=False)
+    raw = load_minari_transitions("sds/test-v0", root=tmp_path)
+    episodes = [e for e in tapped if e["act"]]
+    assert raw["episode"].unique().tolist() == list(range(len(episodes))) == [0, 1, 2]
+    for i, episode in enumerate(episodes):
+        rows = raw["episode"] == i
+        observations = torch.tensor(episode["obs"], dtype=torch.float32)
+        torch.testing.assert_close(raw["observation", "observation"][rows], observations[:-1], rtol=0, atol=0)
+        torch.testing.assert_close(raw["next", "observation", "observation"][rows], observations[1:], rtol=0, atol=0)
+        torch.testing.assert_close(raw["action"][rows], torch.tensor(episode["act"], dtype=torch.float32), rtol=0, atol=0)
+    assert raw["observation", "observation"].abs().sum() > 0 and raw["action"].abs().sum() > 0
+    assert raw["action"].abs().max() <= 1.0
+    assert not raw["next", "terminated"].any()  # play data end by time limit only
+    data = learner_transitions(raw)
+    assert set(data.keys(True, True)) == {"observation", "action", "episode", "step", ("next", "observation")}
+
+
+def test_play_data_travel_between_play_cells(tmp_path):
+    maze = MazeGeometry.named("Medium", "point")
+    cells = play_cells(maze)
+    assert len(cells) == len(maze.free_cells) // 4 and (play_cells(maze) == cells).all()
+    record_maze_dataset("sds/play-v0", maze="Medium", kind="play", num_steps=400, episode_length=200,
+                        root=tmp_path, progress=False, seed=3)
+    raw = load_minari_transitions("sds/play-v0", root=tmp_path)
+    starts = maze.xy_to_cell(raw["observation", "observation"][raw["step"] == 0][:, :2])
+    assert all((cells == start).all(-1).any() for start in starts)
+
+
+def test_existing_dataset_is_never_overwritten(tmp_path):
+    record_maze_dataset("sds/keep-v0", maze="UMaze", num_steps=50, episode_length=50, root=tmp_path,
+                        progress=False)
+    before = load_minari_transitions("sds/keep-v0", root=tmp_path)
+    with pytest.raises(FileExistsError, match="never overwritten"):
+        record_maze_dataset("sds/keep-v0", maze="UMaze", num_steps=50, root=tmp_path, progress=False, seed=1)
+    assert (load_minari_transitions("sds/keep-v0", root=tmp_path) == before).all()
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="Only kind='random'"):
+        record_maze_dataset("sds/x-v0", robot="ant", kind="diverse")
+    with pytest.raises(ValueError, match="Unknown kind"):
+        record_maze_dataset("sds/x-v0", kind="expert")
+    with pytest.raises(ValueError, match="Unknown task"):
+        make_task("five_rooms")
+    with pytest.raises(ValueError, match="source must be"):
+        build_goal_examples(make_task("original"), torch.zeros(4, 4), source="model")
+
+
+class TestAntMaze:
+    """The same code path for the ant, on a tiny random-action dataset."""
+
+    def test_dataset_tasks_and_eval_env(self, tmp_path):
+        record_maze_dataset("sds/ant-random-v0", maze="UMaze", robot="ant", kind="random",
+                            num_steps=40, episode_length=20, root=tmp_path, progress=False)
+        data = learner_transitions(load_minari_transitions("sds/ant-random-v0", root=tmp_path), "ant")
+        assert data["observation"].shape == (40, 29)  # D4RL's layout: x, y, then 27 ant dims
+        assert data["action"].shape == (40, 8)
+        # x, y first: the ant starts near a free cell centre of the 4-unit grid
+        maze = MazeGeometry.named("UMaze", "ant")
+        assert maze.is_free(data["observation"][:, :2]).all()
+        for name in ("original", "four_rooms", "random_cells"):
+            task = make_task(name, "UMaze", robot="ant")
+            goal_data = task.oracle_goal_examples(data["observation"], 16, generator=torch.Generator().manual_seed(0))
+            assert goal_data.goals["observation"].shape == (16, 29)
+        task = make_task("four_rooms", "UMaze", robot="ant")
+        env = make_eval_env(task, "UMaze", num_envs=2, context_sampler=task.test_sets["other_rooms"])
+        rollout = env.rollout(3)
+        assert rollout["observation"].shape == (2, 3, 29) and rollout["action"].shape == (2, 3, 9)
+        assert rollout["observation"].dtype == torch.float32
+        assert rollout["next", "success"].shape == (2, 3, 1)
+        env.close()
