@@ -1,0 +1,208 @@
+"""SDS + IQL on a PointMaze CGO task, from locally generated play data.
+
+The learner sees unlabeled play transitions (recorded as a Minari dataset and loaded back)
+and positive context-goal examples; no reward, no oracle. SDSTransform turns replay-buffer
+samples into batches of the action-augmented MDP, TorchRL's stock IQLLoss trains on them,
+and the policy is evaluated in batched gymnasium-robotics mazes with the context in the
+observation. Ends with success rates (with 95% intervals), a plot and a summary JSON.
+
+    python examples/sds_iql_maze.py                      # four_rooms on PointMaze_Medium
+    python examples/sds_iql_maze.py --task random_cells  # any task of torchrl_sds.tasks
+    python examples/sds_iql_maze.py --help               # every setting
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import IQLLoss, SoftUpdate
+from tqdm import tqdm
+
+from torchrl_sds import SDSTransform
+from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
+from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate
+from torchrl_sds.tasks.maze_tasks import make_task
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+@dataclass
+class Config:
+    task: str = "four_rooms"  # original | four_rooms | random_cells
+    maze: str = "Medium"
+    data_kind: str = "diverse"  # play data: diverse | play
+    data_size: str = "quick"  # quick (100k transitions) | full (1M)
+    goal_source: str = "dataset"  # dataset states (the paper) | oracle (outside the data)
+    data_root: str = "data/minari"
+    seed: int = 0
+    fictitious_ratio: float = 0.5  # share of goal examples per batch (paper: 0.5)
+    reward_scheme: str = "minus_one_zero"  # -1 per step: the paper's practice
+    actor_on_relabelled_only: bool = True  # the paper never trains the actor on a+
+    steps: int = 20_000
+    batch_size: int = 256
+    lr: float = 3e-4
+    hidden: int = 256  # 2 hidden layers for every network
+    gamma: float = 0.99
+    expectile: float = 0.9
+    temperature: float = 10.0  # IQL's beta
+    tau: float = 0.005  # target-network EMA
+    eval_every: int = 5000
+    eval_episodes: int = 100
+    output_dir: str = "outputs/maze"
+
+
+def context_features(task):
+    """Room ids become one-hot vectors; 2D targets are used as they are."""
+    spec = task.context_spec
+    if spec.dtype.is_floating_point:
+        return TensorDictModule(lambda c: c, in_keys=["context"], out_keys=["context_features"]), spec.shape[-1]
+    n = spec.space.n
+    encode = lambda c: torch.nn.functional.one_hot(c.long(), n).float()  # noqa: E731
+    return TensorDictModule(encode, in_keys=["context"], out_keys=["context_features"]), n
+
+
+def make_networks(task, observation_dim, action_spec, hidden):
+    encoder, context_dim = context_features(task)
+    state_keys = ["observation", "context_features"]
+    state_dim = observation_dim + context_dim
+    action_dim = action_spec.shape[-1]
+
+    def mlp(in_features, out_features):
+        return MLP(in_features=in_features, out_features=out_features, num_cells=[hidden, hidden])
+
+    actor = ProbabilisticActor(
+        TensorDictSequential(
+            encoder,
+            TensorDictModule(mlp(state_dim, 2 * action_dim), in_keys=state_keys, out_keys=["params"]),
+            TensorDictModule(NormalParamExtractor(), in_keys=["params"], out_keys=["loc", "scale"]),
+        ),
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+    )
+    qvalue = TensorDictSequential(
+        encoder, ValueOperator(mlp(state_dim + action_dim, 1), in_keys=[*state_keys, "action"])
+    )
+    value = TensorDictSequential(encoder, ValueOperator(mlp(state_dim, 1), in_keys=state_keys))
+    return actor, qvalue, value
+
+
+def main(cfg: Config) -> dict:
+    torch.manual_seed(cfg.seed)
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    task = make_task(cfg.task, cfg.maze)
+
+    # 1. Data: play transitions from a local Minari dataset, goal examples of the task.
+    play = load_or_record(cfg.maze, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root, seed=cfg.seed)
+    goal_data = build_goal_examples(task, play["observation"], source=cfg.goal_source, seed=cfg.seed)
+    print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
+
+    # 2. SDSTransform labels every sample of the replay buffer.
+    sds = SDSTransform(
+        goal_data,
+        action_spec=Bounded(-1.0, 1.0, shape=(2,)),  # the point mass's force
+        fictitious_ratio=cfg.fictitious_ratio,
+        reward_scheme=cfg.reward_scheme,
+    )
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(play.numel()), transform=sds, batch_size=cfg.batch_size
+    )
+    buffer.extend(play.exclude("episode", "step"))
+
+    # 3. Stock IQL on the augmented action space.
+    actor, qvalue, value = make_networks(task, play["observation"].shape[-1], sds.augmented_action_spec, cfg.hidden)
+    loss_module = IQLLoss(
+        actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature,
+        reduction="none",  # per-row losses, so the actor can skip the fictitious rows
+        scalar_output_mode="exclude",
+    )
+    loss_module.make_value_estimator(gamma=cfg.gamma)
+    target_updater = SoftUpdate(loss_module, tau=cfg.tau)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+
+    def evaluate_all(policy, exploration=ExplorationType.DETERMINISTIC):
+        with set_exploration_type(exploration):
+            return {name: evaluate(task, cfg.maze, policy, test_set=name, num_episodes=cfg.eval_episodes,
+                                   num_envs=50, seed=cfg.seed + 1)
+                    for name in task.test_sets}
+
+    blind = evaluate_all(WanderingPolicy(task, sds.action_space, seed=cfg.seed))
+    history, start = [], time.perf_counter()
+    for step in tqdm(range(1, cfg.steps + 1), desc="SDS + IQL", mininterval=5):
+        batch = buffer.sample()
+        losses = loss_module(batch)
+        actor_rows = ~batch["is_fictitious"] if cfg.actor_on_relabelled_only else slice(None)
+        loss = (
+            losses["loss_actor"][actor_rows].mean()
+            + losses["loss_qvalue"].mean()
+            + losses["loss_value"].mean()
+        )
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        target_updater.step()
+        if step % cfg.eval_every == 0 or step == cfg.steps:
+            results = evaluate_all(actor)
+            history.append((step, {name: r["success"] for name, r in results.items()}))
+            tqdm.write(f"step {step}: " + ", ".join(f"{n} {r['success']:.2f}" for n, r in results.items()))
+    train_seconds = time.perf_counter() - start
+
+    summary = {
+        "success": {name: r["success"] for name, r in results.items()},
+        "ci95": {name: r["ci95"] for name, r in results.items()},
+        "success_per_context": {name: r.get("success_per_context") for name, r in results.items()},
+        "context_blind_success": {name: r["success"] for name, r in blind.items()},
+        "history": history,
+        "train_seconds": round(train_seconds, 1),
+        "dataset_transitions": play.numel(),
+        "goal_examples": len(goal_data),
+        "config": dataclasses.asdict(cfg),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    plot_curves(out / "learning_curve.png", history, blind, cfg)
+    for name, r in results.items():
+        low, high = r["ci95"]
+        print(f"{cfg.task}/{name}: success {r['success']:.2f} [{low:.2f}, {high:.2f}] over "
+              f"{r['num_episodes']} episodes (context-blind {blind[name]['success']:.2f})")
+    print(f"plot: {out / 'learning_curve.png'}")
+    return summary
+
+
+def plot_curves(path, history, blind, cfg):
+    fig, ax = plt.subplots(figsize=(6, 4))
+    steps = [s for s, _ in history]
+    for k, name in enumerate(blind):
+        color = plt.cm.tab10(k)
+        ax.plot(steps, [h[name] for _, h in history], marker="o", color=color, label=f"SDS + IQL ({name})")
+        ax.axhline(blind[name]["success"], color=color, ls="--", label=f"context-blind ({name})")
+    ax.set(xlabel="gradient steps", ylabel="success rate", ylim=(0, 1.02),
+           title=f"{cfg.task} on PointMaze_{cfg.maze} ({cfg.data_kind} data)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def parse_args() -> Config:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(Config):
+        kind = (lambda s: s.lower() in ("1", "true", "yes")) if f.type in ("bool", bool) else type(f.default)
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
+    return Config(**vars(parser.parse_args()))
+
+
+if __name__ == "__main__":
+    main(parse_args())
