@@ -32,6 +32,7 @@ from torchrl_sds import SDSTransform
 from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate
 from torchrl_sds.tasks.maze_tasks import make_task
+from torchrl_sds.tasks.pictures import draw_maze
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -49,7 +50,7 @@ class Config:
     fictitious_ratio: float = 0.5  # share of goal examples per batch (paper: 0.5)
     reward_scheme: str = "minus_one_zero"  # -1 per step: the paper's practice
     actor_on_relabelled_only: bool = True  # the paper never trains the actor on a+
-    steps: int = 20_000
+    steps: int = 5_000  # quick: ~3 min here; success was the same at 5k, 10k, 15k, 20k (README)
     batch_size: int = 256
     lr: float = 3e-4
     hidden: int = 256  # 2 hidden layers for every network
@@ -57,7 +58,7 @@ class Config:
     expectile: float = 0.9
     temperature: float = 10.0  # IQL's beta
     tau: float = 0.005  # target-network EMA
-    eval_every: int = 5000
+    eval_every: int = 2500
     eval_episodes: int = 100
     output_dir: str = "outputs/maze"
 
@@ -133,8 +134,8 @@ def main(cfg: Config) -> dict:
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
 
-    def evaluate_all(policy, exploration=ExplorationType.DETERMINISTIC):
-        with set_exploration_type(exploration):
+    def evaluate_all(policy):
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
             return {name: evaluate(task, cfg.maze, policy, test_set=name, num_episodes=cfg.eval_episodes,
                                    num_envs=50, seed=cfg.seed + 1)
                     for name in task.test_sets}
@@ -172,25 +173,36 @@ def main(cfg: Config) -> dict:
         "config": dataclasses.asdict(cfg),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    plot_curves(out / "learning_curve.png", history, blind, cfg)
+    plot_results(out / "sds_iql_maze.png", task, results, history, blind, cfg)
     for name, r in results.items():
         low, high = r["ci95"]
         print(f"{cfg.task}/{name}: success {r['success']:.2f} [{low:.2f}, {high:.2f}] over "
               f"{r['num_episodes']} episodes (context-blind {blind[name]['success']:.2f})")
-    print(f"plot: {out / 'learning_curve.png'}")
+        for context, value in (r.get("success_per_context") or {}).items():
+            print(f"    context {context}: {value:.2f}")
+    print(f"plot: {out / 'sds_iql_maze.png'}")
     return summary
 
 
-def plot_curves(path, history, blind, cfg):
-    fig, ax = plt.subplots(figsize=(6, 4))
+def plot_results(path, task, results, history, blind, cfg):
+    """Left: evaluation episodes on the maze, by context. Right: success over training."""
+    fig, (ax_map, ax_curve) = plt.subplots(1, 2, figsize=(12, 5))
+    draw_maze(ax_map, task)
+    first = next(iter(results.values()))
+    contexts = first["episode_context"]
+    keys = contexts.tolist() if not contexts.is_floating_point() else [0] * len(contexts)
+    colors = {key: plt.cm.tab10(k) for k, key in enumerate(sorted(set(keys)))}
+    for key, xy, success in list(zip(keys, first["episode_xy"], first["episode_success"]))[:40]:
+        ax_map.plot(xy[:, 0], xy[:, 1], color=colors[key], lw=1, alpha=0.8, ls="-" if success else ":")
+    ax_map.set_title(f"{cfg.task}: 40 evaluation episodes (colour: context, dotted: failed)", fontsize=9)
     steps = [s for s, _ in history]
     for k, name in enumerate(blind):
         color = plt.cm.tab10(k)
-        ax.plot(steps, [h[name] for _, h in history], marker="o", color=color, label=f"SDS + IQL ({name})")
-        ax.axhline(blind[name]["success"], color=color, ls="--", label=f"context-blind ({name})")
-    ax.set(xlabel="gradient steps", ylabel="success rate", ylim=(0, 1.02),
-           title=f"{cfg.task} on PointMaze_{cfg.maze} ({cfg.data_kind} data)")
-    ax.legend(fontsize=8)
+        ax_curve.plot(steps, [h[name] for _, h in history], marker="o", color=color, label=f"SDS + IQL ({name})")
+        ax_curve.axhline(blind[name]["success"], color=color, ls="--", label=f"context-blind ({name})")
+    ax_curve.set(xlabel="gradient steps", ylabel="success rate", ylim=(0, 1.02),
+                 title=f"PointMaze_{cfg.maze}, {cfg.data_kind} data")
+    ax_curve.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
-# The main job: a small SDS + IQL training on CPU, ending with a success rate and a plot.
+# The main job: SDS + IQL on a locally generated PointMaze CGO task (four_rooms), on the CPU,
+# ending with success rates and a plot. Options: --help.
 source "$(dirname "$0")/env.sh" examples
-python examples/sds_iql_point_nav.py "$@"
+python examples/sds_iql_maze.py "$@"

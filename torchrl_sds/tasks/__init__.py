@@ -1,4 +1,24 @@
-"""Contextual goal-oriented tasks: environments, play data, goal examples and oracles."""
-from torchrl_sds.tasks.point_nav import STEP_SIZE, PointNavEnv, PointNavTask
+"""Contextual goal-oriented tasks over gymnasium-robotics mazes: oracles, contexts, evaluation."""
+from torchrl_sds.tasks.maze import MAZE_LAYOUTS, MazeGeometry, PDWaypointController
+from torchrl_sds.tasks.maze_tasks import (
+    START_CELLS,
+    TASKS,
+    FourRoomsTask,
+    MazeTask,
+    OriginalTask,
+    RandomCellsTask,
+    make_task,
+)
 
-__all__ = ["PointNavEnv", "PointNavTask", "STEP_SIZE"]
+__all__ = [
+    "MAZE_LAYOUTS",
+    "START_CELLS",
+    "TASKS",
+    "FourRoomsTask",
+    "MazeGeometry",
+    "MazeTask",
+    "OriginalTask",
+    "PDWaypointController",
+    "RandomCellsTask",
+    "make_task",
+]

@@ -187,7 +187,8 @@ def evaluate(task: MazeTask, maze_name: str, policy, *, test_set: str | None = N
 
     Each env's first episode counts; contexts come from ``task.test_sets[test_set]`` (the
     first test set by default). Returns the overall success rate with a 95% Wilson interval,
-    the success per context for discrete contexts, and per-episode tensors.
+    the success per context for discrete contexts, and per-episode tensors (success, context,
+    length, and the ``(x, y)`` path).
     """
     test_set = test_set or next(iter(task.test_sets))
     sampler = task.test_sets[test_set]
@@ -196,7 +197,7 @@ def evaluate(task: MazeTask, maze_name: str, policy, *, test_set: str | None = N
                         context_sampler=lambda n: sampler(n, generator))
     env.set_seed(seed)
     horizon = task.max_time_limit()
-    contexts, successes, lengths = [], [], []
+    contexts, successes, lengths, paths = [], [], [], []
     try:
         for _ in range(math.ceil(num_episodes / num_envs)):
             rollout = env.rollout(horizon, policy, break_when_any_done=False)
@@ -206,6 +207,8 @@ def evaluate(task: MazeTask, maze_name: str, policy, *, test_set: str | None = N
             successes.append(rollout["next", "success"].squeeze(-1)[rows, first])
             contexts.append(rollout["context"][:, 0])
             lengths.append(first + 1)
+            xy = rollout["next", "observation"][..., :2]
+            paths += [xy[i, : int(first[i]) + 1] for i in rows]
     finally:
         env.close()
     success = torch.cat(successes)[:num_episodes]
@@ -218,6 +221,7 @@ def evaluate(task: MazeTask, maze_name: str, policy, *, test_set: str | None = N
         "episode_success": success,
         "episode_context": context,
         "episode_length": torch.cat(lengths)[:num_episodes],
+        "episode_xy": paths[:num_episodes],
     }
     if not context.is_floating_point():
         result["success_per_context"] = {
