@@ -1,0 +1,88 @@
+"""Sampling throughput: a TensorDictReplayBuffer with SDSTransform vs the same buffer without it.
+
+AntMaze-sized transitions (29-float observations, 8-float actions), LazyTensorStorage, uniform
+sampling. Both buffers share one storage and are timed side by side, interleaved, in one run;
+the ratio is the median over repeats of (time with SDS) / (time without).
+
+    python benchmarks/sampling.py [--sizes 100000 1000000] [--batch-sizes 256 1024 4096]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import Compose
+
+from torchrl_sds import ContextGoalDataset, SDSTransform
+
+OBS_DIM, ACTION_DIM, NUM_GOALS = 29, 8, 20_000
+
+
+def make_storage(size: int, device) -> LazyTensorStorage:
+    data = TensorDict(
+        observation=torch.randn(size, OBS_DIM),
+        action=torch.rand(size, ACTION_DIM) * 2 - 1,
+        next=TensorDict(observation=torch.randn(size, OBS_DIM), batch_size=[size]),
+        batch_size=[size],
+    )
+    storage = LazyTensorStorage(size, device=device)
+    TensorDictReplayBuffer(storage=storage).extend(data)
+    return storage
+
+
+def time_samples(buffer, batch_size, iterations, device) -> float:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    for _ in range(iterations):
+        buffer.sample(batch_size)
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    return (time.perf_counter() - start) / iterations
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024, 4096])
+    parser.add_argument("--iterations", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    args = parser.parse_args()
+    device = torch.device(args.device)
+    torch.manual_seed(0)
+    goal_data = ContextGoalDataset(torch.randint(4, (NUM_GOALS,)), torch.randn(NUM_GOALS, OBS_DIM)).to(device)
+    action_spec = Bounded(-1.0, 1.0, shape=(ACTION_DIM,), device=device)
+
+    print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}")
+    print("| transitions | batch | plain (us) | identity transform (us) | SDS (us) | SDS / plain | identity / plain |")
+    print("|---|---|---|---|---|---|---|")
+    for size in args.sizes:
+        storage = make_storage(size, device)
+        buffers = {
+            "plain": TensorDictReplayBuffer(storage=storage),
+            "identity": TensorDictReplayBuffer(storage=storage, transform=Compose()),
+            "sds": TensorDictReplayBuffer(
+                storage=storage, transform=SDSTransform(goal_data, action_spec=action_spec)
+            ),
+        }
+        for batch_size in args.batch_sizes:
+            for buffer in buffers.values():  # warm-up
+                time_samples(buffer, batch_size, 10, device)
+            runs = {name: [] for name in buffers}
+            for _ in range(args.repeats):
+                for name, buffer in buffers.items():
+                    runs[name].append(time_samples(buffer, batch_size, args.iterations, device))
+            median = {name: statistics.median(values) for name, values in runs.items()}
+            sds_ratio = statistics.median(s / p for s, p in zip(runs["sds"], runs["plain"]))
+            identity_ratio = statistics.median(i / p for i, p in zip(runs["identity"], runs["plain"]))
+            print(f"| {size:,} | {batch_size} | {median['plain'] * 1e6:.0f} | {median['identity'] * 1e6:.0f} | "
+                  f"{median['sds'] * 1e6:.0f} | {sds_ratio:.2f}x | {identity_ratio:.2f}x |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
