@@ -163,7 +163,7 @@ class SDSTransform(Transform):
         self.action_key = unravel_key(action_key)
         self.context_key = unravel_key(context_key)
         self.fictitious_key = unravel_key(fictitious_key)
-        self.reward_key = _under_next(reward_key)
+        self.reward_key = unravel_key(reward_key)
         self.end_keys = {
             name: unravel_key(key)
             for name, key in (
@@ -178,19 +178,20 @@ class SDSTransform(Transform):
             self.context_key,
             _under_next(self.context_key),
             self.fictitious_key,
-            self.reward_key,
+            _under_next(self.reward_key),
             *(_under_next(key) for key in self.end_keys.values()),
         ]
         super().__init__(in_keys=in_keys, out_keys=out_keys)
         self.fictitious_ratio = fictitious_ratio
         self.reward_scheme = reward_scheme
         self.context_sampler = context_sampler
-        self._goal_data = {goal_data.device: goal_data}
+        self._goal_data = goal_data
+        self._goal_tensors = {}
 
     @property
     def goal_data(self) -> ContextGoalDataset:
         """The positive examples, on the device they were given on."""
-        return next(iter(self._goal_data.values()))
+        return self._goal_data
 
     @property
     def augmented_action_spec(self) -> TensorSpec:
@@ -212,92 +213,84 @@ class SDSTransform(Transform):
         """How many of ``batch_numel`` sampled elements become fictitious."""
         return round(self._fictitious_ratio * batch_numel)
 
-    def _goal_data_on(self, device: torch.device | None) -> ContextGoalDataset:
-        goal_data = self._goal_data.get(device)
-        if goal_data is None:
-            goal_data = self._goal_data[device] = self.goal_data.to(device)
-        return goal_data
+    def _goal_tensors_on(self, device: torch.device) -> tuple[torch.Tensor, dict]:
+        """``(contexts, {observation key: goals})`` on ``device``, cached per device."""
+        cached = self._goal_tensors.get(device)
+        if cached is None:
+            goal_data = self.goal_data.to(device)
+            goals = {key: goal_data.goals.get(key) for key in self.observation_keys}
+            cached = self._goal_tensors[device] = (goal_data.contexts, goals)
+        return cached
 
-    def _training_contexts(self, goal_data: ContextGoalDataset, num: int, device) -> torch.Tensor:
+    def _training_contexts(self, contexts: torch.Tensor, num: int, device) -> torch.Tensor:
         if self.context_sampler is None:
-            index = torch.randint(len(goal_data), (num,), device=device)
-            return goal_data.contexts[index]
-        contexts = torch.as_tensor(self.context_sampler(num), device=device)
-        expected = torch.Size([num, *goal_data.context_shape])
-        if contexts.shape != expected or contexts.dtype != goal_data.contexts.dtype:
+            return contexts[torch.randint(len(contexts), (num,), device=device)]
+        sampled = torch.as_tensor(self.context_sampler(num), device=device)
+        expected = torch.Size([num, *contexts.shape[1:]])
+        if sampled.shape != expected or sampled.dtype != contexts.dtype:
             raise ValueError(
-                f"context_sampler({num}) returned shape {tuple(contexts.shape)} and dtype "
-                f"{contexts.dtype}; expected shape {tuple(expected)} and dtype "
-                f"{goal_data.contexts.dtype}, like goal_data.contexts."
+                f"context_sampler({num}) returned shape {tuple(sampled.shape)} and dtype "
+                f"{sampled.dtype}; expected shape {tuple(expected)} and dtype "
+                f"{contexts.dtype}, like goal_data.contexts."
             )
-        return contexts
+        return sampled
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         batch_shape = tensordict.batch_size
-        # Write into a reshaped copy of the TensorDict's structure: entries are replaced, never
-        # modified in place, because the sample may be a view of the storage.
-        flat = tensordict.reshape(-1)
+        # Entries are replaced, never written into: the sample may be a view of the storage.
+        flat = tensordict if tensordict.batch_dims == 1 else tensordict.reshape(-1)
         num = flat.batch_size[0]
         num_fictitious = self.num_fictitious(num)
         action = self._get(flat, self.action_key)
         device = action.device
-        goal_data = self._goal_data_on(device)
-        goal_index = torch.randint(len(goal_data), (num_fictitious,), device=device)
-        goals = goal_data.goals[goal_index]
+        contexts, goals = self._goal_tensors_on(device)
+        goal_index = torch.randint(len(contexts), (num_fictitious,), device=device)
+        next_td = self._get(flat, "next")
 
         for key in self.observation_keys:
-            goal = goals.get(key)
-            for obs_key in (key, _under_next(key)):
-                observation = self._get(flat, obs_key)
+            goal = goals[key][goal_index]
+            for target, where in ((flat, key), (next_td, _under_next(key))):
+                observation = self._get(target, key, where)
                 if observation.shape[1:] != goal.shape[1:] or observation.dtype != goal.dtype:
                     raise ValueError(
                         f"Goal examples at {key!r} have shape {tuple(goal.shape[1:])} and dtype "
-                        f"{goal.dtype}, but the sampled {obs_key!r} has shape "
+                        f"{goal.dtype}, but the sampled {where!r} has shape "
                         f"{tuple(observation.shape[1:])} and dtype {observation.dtype}."
                     )
-                flat.set(obs_key, torch.cat([goal, observation[num_fictitious:]]))
+                target.set(key, torch.cat([goal, observation[num_fictitious:]]))
 
         self.action_space.check(action, self.action_key)
-        flat.set(
-            self.action_key,
-            torch.cat(
-                [
-                    self.action_space.fictitious((num_fictitious,), device),
-                    self.action_space.embed(action[num_fictitious:]),
-                ]
-            ),
-        )
+        a_plus = self.action_space.fictitious((num_fictitious,), device)
+        flat.set(self.action_key, torch.cat([a_plus, self.action_space.embed(action[num_fictitious:])]))
 
         context = torch.cat(
-            [
-                goal_data.contexts[goal_index],
-                self._training_contexts(goal_data, num - num_fictitious, device),
-            ]
+            [contexts[goal_index], self._training_contexts(contexts, num - num_fictitious, device)]
         )
         flat.set(self.context_key, context)
-        flat.set(_under_next(self.context_key), context)
+        next_td.set(self.context_key, context)
 
         is_fictitious = torch.arange(num, device=device) < num_fictitious
         flat.set(self.fictitious_key, is_fictitious)
         goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
+        terminal = is_fictitious.unsqueeze(-1)
         reward = torch.full((num, 1), step_reward, device=device)
         reward[:num_fictitious] = goal_reward
-        flat.set(self.reward_key, reward)
-        terminal = is_fictitious.unsqueeze(-1)
+        next_td.set(self.reward_key, reward)
         not_terminal = torch.zeros_like(terminal)
         next_flags = {"done": terminal, "terminated": terminal, "truncated": not_terminal}
         for name, key in self.end_keys.items():
-            flat.set(_under_next(key), next_flags[name])
-            if key in flat.keys(True):
-                flat.set(key, torch.zeros_like(flat.get(key), dtype=torch.bool))
-        return flat.reshape(batch_shape)
+            next_td.set(key, next_flags[name])
+            stale = flat.get(key, None)  # only s+ is terminal: root flags are cleared
+            if stale is not None:
+                flat.set(key, torch.zeros_like(stale, dtype=torch.bool))
+        return flat if flat is tensordict else flat.reshape(batch_shape)
 
     @staticmethod
-    def _get(tensordict: TensorDictBase, key: NestedKey) -> torch.Tensor:
+    def _get(tensordict: TensorDictBase, key: NestedKey, shown: NestedKey | None = None):
         value = tensordict.get(key, None)
         if value is None:
             raise KeyError(
-                f"SDSTransform: the sampled batch has no entry {key!r}; it holds "
+                f"SDSTransform: the sampled batch has no entry {shown or key!r}; it holds "
                 f"{sorted(tensordict.keys(True, True), key=str)}."
             )
         return value
