@@ -173,6 +173,7 @@ def main(cfg: Config) -> dict:
         "config": dataclasses.asdict(cfg),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
     plot_results(out / "sds_iql_maze.png", task, results, history, blind, cfg)
     for name, r in results.items():
         low, high = r["ci95"]
