@@ -21,6 +21,7 @@ from pathlib import Path
 
 import matplotlib
 import torch
+from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -32,7 +33,7 @@ from torchrl_sds import SDSTransform
 from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate
 from torchrl_sds.tasks.maze_tasks import make_task
-from torchrl_sds.tasks.pictures import draw_maze
+from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -174,6 +175,7 @@ def main(cfg: Config) -> dict:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
+    plot_value_maps(out / "value_maps.png", task, loss_module, play["observation"].shape[-1])
     plot_results(out / "sds_iql_maze.png", task, results, history, blind, cfg)
     for name, r in results.items():
         low, high = r["ci95"]
@@ -181,7 +183,7 @@ def main(cfg: Config) -> dict:
               f"{r['num_episodes']} episodes (context-blind {blind[name]['success']:.2f})")
         for context, value in (r.get("success_per_context") or {}).items():
             print(f"    context {context}: {value:.2f}")
-    print(f"plot: {out / 'sds_iql_maze.png'}")
+    print(f"plots: {out / 'sds_iql_maze.png'}, {out / 'value_maps.png'}")
     return summary
 
 
@@ -207,6 +209,20 @@ def plot_results(path, task, results, history, blind, cfg):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_value_maps(path, task, loss_module, observation_dim):
+    """V(s, c) over the maze at zero velocity, for a few test contexts."""
+    contexts = next(iter(task.test_sets.values()))(512, torch.Generator().manual_seed(0)).unique(dim=0)[:4]
+
+    def value_fn(xy, context):
+        observation = torch.cat([xy, xy.new_zeros(len(xy), observation_dim - 2)], -1)
+        td = TensorDict(observation=observation, context=context.expand(len(xy), *context.shape),
+                        batch_size=[len(xy)])
+        with loss_module.value_network_params.to_module(loss_module.value_network):
+            return loss_module.value_network(td)["state_value"].squeeze(-1)
+
+    draw_value_maps(task, value_fn, contexts, path)
 
 
 def parse_args() -> Config:

@@ -177,3 +177,21 @@ def test_wilson_interval():
     low, high = wilson_interval(50, 100)
     assert low < 0.5 < high and high - low == pytest.approx(0.19, abs=0.01)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+def test_pictures(tmp_path):
+    from torchrl_sds.tasks.pictures import draw_task, draw_value_maps
+
+    task = make_task("four_rooms", "Medium")
+    states = dataset_like_states(task.maze, n=2000)
+    goal_data = task.goal_examples(states, generator=torch.Generator().manual_seed(0))
+    picture = draw_task(task, states, goal_data, tmp_path / "task.png")
+    calls = []
+
+    def value_fn(xy, context):
+        calls.append(int(context))
+        return -(xy - task.oracle_target(context)).norm(dim=-1)
+
+    maps = draw_value_maps(task, value_fn, torch.arange(4), tmp_path / "values.png", resolution=20)
+    assert picture.stat().st_size > 10_000 and maps.stat().st_size > 10_000
+    assert calls == [0, 1, 2, 3]

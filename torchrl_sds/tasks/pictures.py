@@ -8,7 +8,7 @@ import torch
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.maze_tasks import MazeTask
 
-__all__ = ["draw_maze", "draw_task"]
+__all__ = ["draw_maze", "draw_task", "draw_value_maps"]
 
 
 def draw_maze(ax, task: MazeTask) -> None:
@@ -69,6 +69,42 @@ def draw_task(task: MazeTask, states: torch.Tensor, goal_data: ContextGoalDatase
                              label=f"test rooms ({name}): oracle targets")
     ax_goals.legend(loc="upper right", fontsize=7, markerscale=2)
     ax_goals.set_title(f"{task.name}: {len(goal_data)} goal examples")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def draw_value_maps(task: MazeTask, value_fn, contexts: torch.Tensor, path: str | Path,
+                    resolution: int = 60, titles=None) -> Path:
+    """Heat maps of a learned state value over the maze, one panel per context.
+
+    ``value_fn(xy, context) -> Tensor[n]`` evaluates the value at positions ``xy`` ``[n, 2]``
+    (the caller fills in the other state dimensions, e.g. zero velocity) for one context.
+    Walls are masked, so the picture shows how value spreads out from the goal examples.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    half = task.maze.half_extent
+    xs = torch.linspace(-half[0], half[0], resolution)
+    ys = torch.linspace(-half[1], half[1], resolution)
+    grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1).reshape(-1, 2)
+    free = task.maze.is_free(grid)
+    fig, axes = plt.subplots(1, len(contexts), figsize=(4 * len(contexts), 4), squeeze=False)
+    for k, (ax, context) in enumerate(zip(axes[0], contexts)):
+        with torch.no_grad():
+            value = value_fn(grid, context).float()
+        value[~free] = float("nan")
+        image = ax.imshow(value.reshape(resolution, resolution).numpy(), origin="lower", cmap="viridis",
+                          extent=(-half[0], half[0], -half[1], half[1]))
+        draw_maze(ax, task)
+        ax.set_title(titles[k] if titles else f"context {context.tolist()}", fontsize=9)
+        fig.colorbar(image, ax=ax, fraction=0.046)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
