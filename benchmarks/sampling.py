@@ -1,4 +1,4 @@
-"""Sampling throughput: a TensorDictReplayBuffer with SDSTransform vs the same buffer without it.
+"""Sampling throughput: SDSTransform and SDSReplayBuffer vs the same buffer without SDS.
 
 AntMaze-sized transitions (29-float observations, 8-float actions), LazyTensorStorage, uniform
 sampling. Both buffers share one storage and are timed side by side, interleaved, in one run;
@@ -17,7 +17,7 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose
 
-from torchrl_sds import ContextGoalDataset, SDSTransform
+from torchrl_sds import ContextGoalDataset, SDSReplayBuffer, SDSTransform
 
 OBS_DIM, ACTION_DIM, NUM_GOALS = 29, 8, 20_000
 
@@ -59,8 +59,9 @@ def main():
     action_spec = Bounded(-1.0, 1.0, shape=(ACTION_DIM,), device=device)
 
     print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}")
-    print("| transitions | batch | plain (us) | identity transform (us) | SDS (us) | SDS / plain | identity / plain |")
-    print("|---|---|---|---|---|---|---|")
+    print("| transitions | batch | plain (us) | identity transform (us) | SDSTransform (us) | SDSReplayBuffer (us) "
+          "| identity / plain | SDSTransform / plain | SDSReplayBuffer / plain |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for size in args.sizes:
         storage = make_storage(size, device)
         buffers = {
@@ -69,6 +70,7 @@ def main():
             "sds": TensorDictReplayBuffer(
                 storage=storage, transform=SDSTransform(goal_data, action_spec=action_spec)
             ),
+            "sds_buffer": SDSReplayBuffer(SDSTransform(goal_data, action_spec=action_spec), storage=storage),
         }
         for batch_size in args.batch_sizes:
             for buffer in buffers.values():  # warm-up
@@ -78,10 +80,13 @@ def main():
                 for name, buffer in buffers.items():
                     runs[name].append(time_samples(buffer, batch_size, args.iterations, device))
             median = {name: statistics.median(values) for name, values in runs.items()}
-            sds_ratio = statistics.median(s / p for s, p in zip(runs["sds"], runs["plain"]))
-            identity_ratio = statistics.median(i / p for i, p in zip(runs["identity"], runs["plain"]))
-            print(f"| {size:,} | {batch_size} | {median['plain'] * 1e6:.0f} | {median['identity'] * 1e6:.0f} | "
-                  f"{median['sds'] * 1e6:.0f} | {sds_ratio:.2f}x | {identity_ratio:.2f}x |", flush=True)
+            ratio = {
+                name: statistics.median(r / p for r, p in zip(runs[name], runs["plain"]))
+                for name in ("identity", "sds", "sds_buffer")
+            }
+            times = " | ".join(f"{median[name] * 1e6:.0f}" for name in buffers)
+            ratios = " | ".join(f"{ratio[name]:.2f}x" for name in ratio)
+            print(f"| {size:,} | {batch_size} | {times} | {ratios} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from torchrl.data import (
 from torchrl.envs import Compose, GymEnv, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.transforms import RenameTransform
 
-from torchrl_sds import REWARD_SCHEMES, AugmentedActionSpace, ContextGoalDataset, SDSTransform
+from torchrl_sds import REWARD_SCHEMES, AugmentedActionSpace, ContextGoalDataset, SDSReplayBuffer, SDSTransform
 
 NUM_ACTIONS = 4
 ACTION_SPECS = {
@@ -338,10 +338,45 @@ class TestBadInput:
 
     def test_action_unlike_spec(self):
         transform = SDSTransform(make_goal_data(), action_spec=Bounded(-1.0, 1.0, shape=(5,)))
-        with pytest.raises(ValueError, match="'action' has shape \\(8, 2\\)"):
+        with pytest.raises(ValueError, match="'action' has shape \\(4, 2\\).*spec's shape \\(5,\\)"):
             transform(make_dynamics(8, "bounded"))
 
     def test_context_sampler_wrong_output(self):
         transform = make_transform(context_sampler=lambda n: torch.zeros(n, 2))
         with pytest.raises(ValueError, match="context_sampler\\(4\\) returned shape \\(4, 2\\)"):
             transform(make_dynamics(8, "bounded"))
+
+
+class TestSDSReplayBuffer:
+    """The buffer that reads only the relabelled rows from storage gives the same batches."""
+
+    @pytest.mark.parametrize("kind", list(ACTION_SPECS))
+    @pytest.mark.parametrize("ratio", [0.0, 0.3, 0.5, 1.0])
+    @pytest.mark.parametrize("storage", [LazyTensorStorage, LazyMemmapStorage])
+    def test_semantics(self, kind, ratio, storage):
+        transform = make_transform(kind, fictitious_ratio=ratio)
+        buffer = SDSReplayBuffer(transform, storage=storage(64), batch_size=20)
+        buffer.extend(make_dynamics(64, kind))
+        batch = buffer.sample()
+        assert_sds_semantics(batch, transform, kind, (20,))
+        fict = batch["is_fictitious"]
+        assert (batch["index"][fict] == 0).all()  # entries SDS does not write: zero
+        assert (batch["index"][~fict] == batch["observation"][~fict, 0].long()).all()
+
+    def test_reads_only_relabelled_rows(self):
+        transform = make_transform(fictitious_ratio=0.75)
+        buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(64))
+        buffer.extend(make_dynamics(64, "bounded"))
+        reads = []
+        get = buffer._storage.get
+        buffer._storage.get = lambda index: reads.append(len(index)) or get(index)
+        assert buffer.sample(40).shape == (40,)
+        assert reads == [10]
+
+    def test_bad_input(self):
+        with pytest.raises(TypeError, match="sds must be an SDSTransform"):
+            SDSReplayBuffer(Compose(), storage=LazyTensorStorage(8))
+        buffer = SDSReplayBuffer(make_transform(), storage=LazyTensorStorage(8))
+        buffer.extend(make_dynamics(8, "bounded"))
+        with pytest.raises(RuntimeError, match="Pass a batch_size"):
+            buffer.sample()

@@ -4,6 +4,7 @@ Unlabeled dynamics transitions plus positive context-goal examples become batche
 action-augmented MDP, on which stock TorchRL losses learn context-conditioned policies.
 """
 from torchrl_sds.actions import FICTITIOUS_FLAG, AugmentedActionSpace
+from torchrl_sds.buffer import SDSReplayBuffer
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.transform import REWARD_SCHEMES, SDSTransform
@@ -15,6 +16,7 @@ __all__ = [
     "ContextTransform",
     "FICTITIOUS_FLAG",
     "REWARD_SCHEMES",
+    "SDSReplayBuffer",
     "SDSTransform",
 ]
 

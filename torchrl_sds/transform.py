@@ -4,7 +4,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import torch
-from tensordict import NestedKey, TensorDictBase, unravel_key
+from tensordict import NestedKey, TensorDict, TensorDictBase, unravel_key
 from torchrl.data import TensorSpec
 from torchrl.envs.transforms import Transform
 
@@ -224,7 +224,7 @@ class SDSTransform(Transform):
 
     def _training_contexts(self, contexts: torch.Tensor, num: int, device) -> torch.Tensor:
         if self.context_sampler is None:
-            return contexts[torch.randint(len(contexts), (num,), device=device)]
+            return contexts.index_select(0, torch.randint(len(contexts), (num,), device=device))
         sampled = torch.as_tensor(self.context_sampler(num), device=device)
         expected = torch.Size([num, *contexts.shape[1:]])
         if sampled.shape != expected or sampled.dtype != contexts.dtype:
@@ -237,53 +237,75 @@ class SDSTransform(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         batch_shape = tensordict.batch_size
-        # Entries are replaced, never written into: the sample may be a view of the storage.
-        flat = tensordict if tensordict.batch_dims == 1 else tensordict.reshape(-1)
-        num = flat.batch_size[0]
-        num_fictitious = self.num_fictitious(num)
-        action = self._get(flat, self.action_key)
+        flat = tensordict.reshape(-1) if tensordict.batch_dims != 1 else tensordict
+        num_fictitious = self.num_fictitious(flat.batch_size[0])
+        batch = self.assemble(flat[num_fictitious:], num_fictitious)
+        return batch if tensordict.batch_dims == 1 else batch.reshape(batch_shape)
+
+    def assemble(self, relabelled: TensorDictBase, num_fictitious: int) -> TensorDictBase:
+        """``num_fictitious`` goal-example rows followed by the rows of ``relabelled``, labelled.
+
+        ``relabelled`` is a flat batch of sampled dynamics transitions; the result has
+        ``num_fictitious + len(relabelled)`` rows with the semantics of the class docstring.
+        Entries that SDS does not write (e.g. a replay buffer's ``"index"``) are zero in the
+        fictitious rows. :meth:`forward` calls it on the sampled rows it keeps;
+        :class:`~torchrl_sds.SDSReplayBuffer` calls it on rows it drew for this purpose only.
+        """
+        num_relabelled = relabelled.batch_size[0]
+        num = num_fictitious + num_relabelled
+        action = self._get(relabelled, self.action_key)
         device = action.device
         contexts, goals = self._goal_tensors_on(device)
         goal_index = torch.randint(len(contexts), (num_fictitious,), device=device)
-        next_td = self._get(flat, "next")
+        next_relabelled = self._get(relabelled, "next")
+        labelled = {}  # full-batch entries, by nested key
 
         for key in self.observation_keys:
-            goal = goals[key][goal_index]
-            for target, where in ((flat, key), (next_td, _under_next(key))):
-                observation = self._get(target, key, where)
+            goal = goals[key].index_select(0, goal_index)  # about twice as fast as goals[key][idx]
+            for source, where in ((relabelled, key), (next_relabelled, _under_next(key))):
+                observation = self._get(source, key, where)
                 if observation.shape[1:] != goal.shape[1:] or observation.dtype != goal.dtype:
                     raise ValueError(
                         f"Goal examples at {key!r} have shape {tuple(goal.shape[1:])} and dtype "
                         f"{goal.dtype}, but the sampled {where!r} has shape "
                         f"{tuple(observation.shape[1:])} and dtype {observation.dtype}."
                     )
-                target.set(key, torch.cat([goal, observation[num_fictitious:]]))
+                labelled[where] = torch.cat([goal, observation])
 
         self.action_space.check(action, self.action_key)
         a_plus = self.action_space.fictitious((num_fictitious,), device)
-        flat.set(self.action_key, torch.cat([a_plus, self.action_space.embed(action[num_fictitious:])]))
-
+        labelled[self.action_key] = torch.cat([a_plus, self.action_space.embed(action)])
         context = torch.cat(
-            [contexts[goal_index], self._training_contexts(contexts, num - num_fictitious, device)]
+            [contexts.index_select(0, goal_index), self._training_contexts(contexts, num_relabelled, device)]
         )
-        flat.set(self.context_key, context)
-        next_td.set(self.context_key, context)
+        labelled[self.context_key] = labelled[_under_next(self.context_key)] = context
 
         is_fictitious = torch.arange(num, device=device) < num_fictitious
-        flat.set(self.fictitious_key, is_fictitious)
+        labelled[self.fictitious_key] = is_fictitious
         goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
-        terminal = is_fictitious.unsqueeze(-1)
         reward = torch.full((num, 1), step_reward, device=device)
         reward[:num_fictitious] = goal_reward
-        next_td.set(self.reward_key, reward)
-        not_terminal = torch.zeros_like(terminal)
-        next_flags = {"done": terminal, "terminated": terminal, "truncated": not_terminal}
+        labelled[_under_next(self.reward_key)] = reward
+        terminal = is_fictitious.unsqueeze(-1)
+        next_flags = {"done": terminal, "terminated": terminal, "truncated": torch.zeros_like(terminal)}
         for name, key in self.end_keys.items():
-            next_td.set(key, next_flags[name])
-            stale = flat.get(key, None)  # only s+ is terminal: root flags are cleared
+            labelled[_under_next(key)] = next_flags[name]
+            stale = relabelled.get(key, None)  # only s+ is terminal: root flags are cleared
             if stale is not None:
-                flat.set(key, torch.zeros_like(stale, dtype=torch.bool))
-        return flat if flat is tensordict else flat.reshape(batch_shape)
+                labelled[key] = torch.zeros((num, *stale.shape[1:]), dtype=torch.bool, device=device)
+
+        for key, value in relabelled.items(True, True):
+            if key not in labelled:
+                labelled[key] = torch.cat([value.new_zeros((num_fictitious, *value.shape[1:])), value])
+        # one constructor call over a nested dict is cheaper than a set() per entry
+        tree = {}
+        for key, value in labelled.items():
+            *parents, leaf = key if isinstance(key, tuple) else (key,)
+            node = tree
+            for parent in parents:
+                node = node.setdefault(parent, {})
+            node[leaf] = value
+        return TensorDict(tree, batch_size=[num], device=relabelled.device)
 
     @staticmethod
     def _get(tensordict: TensorDictBase, key: NestedKey, shown: NestedKey | None = None):
