@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +45,7 @@ class Config:
     task: str = "four_rooms"  # original | four_rooms | random_cells
     maze: str = "Medium"
     data_kind: str = "diverse"  # play data: diverse | play
-    data_size: str = "quick"  # quick (100k transitions) | full (1M)
+    data_size: str = "quick"  # quick (100k transitions) | full (1M) | tiny (2k, for tests)
     goal_source: str = "dataset"  # dataset states (the paper) | oracle (outside the data)
     data_root: str = "data/minari"
     seed: int = 0
@@ -61,6 +62,7 @@ class Config:
     tau: float = 0.005  # target-network EMA
     eval_every: int = 2500
     eval_episodes: int = 100
+    checkpoint_every: int = 1000  # also at the last step; a rerun resumes from the last one
     output_dir: str = "outputs/maze"
 
 
@@ -138,12 +140,21 @@ def main(cfg: Config) -> dict:
     def evaluate_all(policy):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return {name: evaluate(task, cfg.maze, policy, test_set=name, num_episodes=cfg.eval_episodes,
-                                   num_envs=50, seed=cfg.seed + 1)
+                                   num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1)
                     for name in task.test_sets}
 
     blind = evaluate_all(WanderingPolicy(task, sds.action_space, seed=cfg.seed))
-    history, start = [], time.perf_counter()
-    for step in tqdm(range(1, cfg.steps + 1), desc="SDS + IQL", mininterval=5):
+    checkpoint = out / "checkpoint.pt"
+    first_step, history = 1, []
+    if checkpoint.exists():  # resume exactly: weights, optimizer, RNG, curve so far
+        state = torch.load(checkpoint, weights_only=False)
+        loss_module.load_state_dict(state["loss_module"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["rng"])
+        first_step, history = state["step"] + 1, state["history"]
+        print(f"resumed from {checkpoint} at step {state['step']}")
+    start = time.perf_counter()
+    for step in tqdm(range(first_step, cfg.steps + 1), desc="SDS + IQL", mininterval=5):
         batch = buffer.sample()
         losses = loss_module(batch)
         actor_rows = ~batch["is_fictitious"] if cfg.actor_on_relabelled_only else slice(None)
@@ -160,6 +171,13 @@ def main(cfg: Config) -> dict:
             results = evaluate_all(actor)
             history.append((step, {name: r["success"] for name, r in results.items()}))
             tqdm.write(f"step {step}: " + ", ".join(f"{n} {r['success']:.2f}" for n, r in results.items()))
+        if step % cfg.checkpoint_every == 0 or step == cfg.steps:  # evaluation leaves the RNG alone
+            save_atomically(checkpoint, {
+                "step": step, "loss_module": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
+                "rng": torch.get_rng_state(), "history": history,
+            })
+    if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
+        results = evaluate_all(actor)
     train_seconds = time.perf_counter() - start
 
     summary = {
@@ -185,6 +203,13 @@ def main(cfg: Config) -> dict:
             print(f"    context {context}: {value:.2f}")
     print(f"plots: {out / 'sds_iql_maze.png'}, {out / 'value_maps.png'}")
     return summary
+
+
+def save_atomically(path: Path, state: dict) -> None:
+    """A write killed half-way never replaces the last good checkpoint."""
+    partial = path.with_name(path.name + ".partial")
+    torch.save(state, partial)
+    os.replace(partial, path)
 
 
 def plot_results(path, task, results, history, blind, cfg):

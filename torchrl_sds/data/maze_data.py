@@ -20,8 +20,8 @@ from torchrl_sds.tasks.maze_tasks import TASKS, MazeTask, make_task
 
 __all__ = ["SIZES", "dataset_id", "learner_transitions", "load_or_record", "build_goal_examples", "main"]
 
-#: Dataset sizes in transitions.
-SIZES = {"quick": 100_000, "full": 1_000_000}
+#: Dataset sizes in transitions ("tiny" is for tests).
+SIZES = {"tiny": 2_000, "quick": 100_000, "full": 1_000_000}
 
 
 def dataset_id(maze: str, robot: str = "point", kind: str = "diverse", size: str = "quick") -> str:

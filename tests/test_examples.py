@@ -1,0 +1,64 @@
+"""The SDS + IQL maze example: it trains, and a resumed run equals an uninterrupted one."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+EXAMPLE = Path(__file__).parents[1] / "examples" / "sds_iql_maze.py"
+
+
+@pytest.fixture(scope="module")
+def example():
+    spec = importlib.util.spec_from_file_location("sds_iql_maze", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("minari"))
+
+
+def tiny_config(example, data_root, output_dir, **overrides):
+    settings = dict(
+        maze="UMaze", data_size="tiny", goal_source="oracle", data_root=data_root, steps=30,
+        batch_size=32, hidden=32, eval_every=30, eval_episodes=2, checkpoint_every=10,
+        output_dir=str(output_dir),
+    )
+    settings.update(overrides)
+    return example.Config(**settings)
+
+
+def final_weights(output_dir):
+    return torch.load(Path(output_dir) / "loss_module.pt")
+
+
+def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path / "straight"))
+    # "interrupted" after 20 steps (checkpoints at 10 and 20), then run again to 30
+    example.main(tiny_config(example, data_root, tmp_path / "resumed", steps=20))
+    example.main(tiny_config(example, data_root, tmp_path / "resumed"))
+    straight, resumed = final_weights(tmp_path / "straight"), final_weights(tmp_path / "resumed")
+    assert straight.keys() == resumed.keys()
+    for key in straight:
+        torch.testing.assert_close(resumed[key], straight[key], rtol=0, atol=0, msg=key)
+    # and the weights did move: the check is not vacuous
+    fresh = tiny_config(example, data_root, tmp_path / "short", steps=10)
+    example.main(fresh)
+    assert any(not torch.equal(final_weights(tmp_path / "short")[k], straight[k]) for k in straight)
+
+
+def test_summary_and_plots(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path, task="random_cells", steps=10))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["success"]) == {"same", "shifted"}
+    assert 0.0 <= summary["success"]["same"] <= 1.0 and summary["dataset_transitions"] == 2000
+    for picture in ("sds_iql_maze.png", "value_maps.png"):
+        assert (tmp_path / picture).stat().st_size > 10_000
