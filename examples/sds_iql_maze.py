@@ -66,6 +66,10 @@ class Config:
     output_dir: str = "outputs/maze"
 
 
+# Settings a resumed run may change: how long it goes on, how it reports.
+_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every"}
+
+
 def context_features(task):
     """Room ids become one-hot vectors; 2D targets are used as they are."""
     spec = task.context_spec
@@ -148,6 +152,12 @@ def main(cfg: Config) -> dict:
     first_step, history = 1, []
     if checkpoint.exists():  # resume exactly: weights, optimizer, RNG, curve so far
         state = torch.load(checkpoint, weights_only=False)
+        resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
+        if resumable(state["config"]) != resumable(dataclasses.asdict(cfg)):
+            raise RuntimeError(
+                f"{checkpoint} comes from a run with another configuration; pass another "
+                f"--output-dir or delete {out} to start over."
+            )
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"])
@@ -174,7 +184,7 @@ def main(cfg: Config) -> dict:
         if step % cfg.checkpoint_every == 0 or step == cfg.steps:  # evaluation leaves the RNG alone
             save_atomically(checkpoint, {
                 "step": step, "loss_module": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
-                "rng": torch.get_rng_state(), "history": history,
+                "rng": torch.get_rng_state(), "history": history, "config": dataclasses.asdict(cfg),
             })
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
         results = evaluate_all(actor)
@@ -238,7 +248,8 @@ def plot_results(path, task, results, history, blind, cfg):
 
 def plot_value_maps(path, task, loss_module, observation_dim):
     """V(s, c) over the maze at zero velocity, for a few test contexts."""
-    contexts = next(iter(task.test_sets.values()))(512, torch.Generator().manual_seed(0)).unique(dim=0)[:4]
+    contexts = next(iter(task.test_sets.values()))(512, torch.Generator().manual_seed(0))
+    contexts = contexts[:4] if contexts.is_floating_point() else contexts.unique()[:4]
 
     def value_fn(xy, context):
         observation = torch.cat([xy, xy.new_zeros(len(xy), observation_dim - 2)], -1)

@@ -62,3 +62,9 @@ def test_summary_and_plots(example, data_root, tmp_path):
     assert 0.0 <= summary["success"]["same"] <= 1.0 and summary["dataset_transitions"] == 2000
     for picture in ("sds_iql_maze.png", "value_maps.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
+
+
+def test_resume_refuses_another_configuration(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path, steps=10))
+    with pytest.raises(RuntimeError, match="another configuration"):
+        example.main(tiny_config(example, data_root, tmp_path, steps=20, fictitious_ratio=0.3))

@@ -195,3 +195,13 @@ def test_pictures(tmp_path):
     maps = draw_value_maps(task, value_fn, torch.arange(4), tmp_path / "values.png", resolution=20)
     assert picture.stat().st_size > 10_000 and maps.stat().st_size > 10_000
     assert calls == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("name", ["original", "four_rooms", "random_cells"])
+@pytest.mark.parametrize("maze", MAZES)
+def test_oracle_goal_positions_are_in_the_goal_set(name, maze):
+    task = make_task(name, maze)
+    generator = torch.Generator().manual_seed(0)
+    contexts = task.sample_train_contexts(5000, generator)
+    xy = task.sample_goal_xy(contexts, generator)
+    assert task.success(xy, contexts).all() and task.maze.is_free(xy).all()

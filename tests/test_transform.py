@@ -380,3 +380,12 @@ class TestSDSReplayBuffer:
         buffer.extend(make_dynamics(8, "bounded"))
         with pytest.raises(RuntimeError, match="Pass a batch_size"):
             buffer.sample()
+
+
+def test_sds_replay_buffer_refuses_prioritized_sampling():
+    from torchrl.data import PrioritizedSampler
+
+    with pytest.raises(ValueError, match="prioritized"):
+        # not constructed: this torchrl build may lack the segment trees PrioritizedSampler needs
+        sampler = PrioritizedSampler.__new__(PrioritizedSampler)
+        SDSReplayBuffer(make_transform(), storage=LazyTensorStorage(8), sampler=sampler)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from tensordict import TensorDictBase
-from torchrl.data import TensorDictReplayBuffer
+from torchrl.data import PrioritizedSampler, TensorDictReplayBuffer
 
 from torchrl_sds.transform import SDSTransform
 
@@ -12,10 +12,13 @@ __all__ = ["SDSReplayBuffer"]
 class SDSReplayBuffer(TensorDictReplayBuffer):
     """A :class:`~torchrl.data.TensorDictReplayBuffer` whose samples are SDS batches.
 
-    The same batches as a buffer with ``transform=sds`` (same semantics, same exact split),
-    but only the ``B - round(fictitious_ratio * B)`` relabelled rows are read from storage:
-    the fictitious rows come from the goal examples, so sampling them from the dynamics data
-    first, as a transform must, would be wasted work.
+    Batches with the semantics and exact split of a buffer with ``transform=sds`` (not the
+    same random draws), but only the ``B - round(fictitious_ratio * B)`` relabelled rows are
+    read from storage: the fictitious rows come from the goal examples, so sampling them from
+    the dynamics data first, as a transform must, would be wasted work. Entries SDS does not
+    write are zero in fictitious rows (the ``"index"`` too): mask anything fed back to the
+    buffer with ``~batch["is_fictitious"]``. Prioritized samplers are refused, since their
+    weights would be zero on the goal rows.
 
     Args:
         sds (SDSTransform): the labelling. Any ``transform`` given too is applied to the
@@ -43,8 +46,16 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
     def __init__(self, sds: SDSTransform, **kwargs):
         if not isinstance(sds, SDSTransform):
             raise TypeError(f"sds must be an SDSTransform, got {type(sds).__name__}.")
+        sampler = kwargs.get("sampler")
+        if isinstance(sampler, PrioritizedSampler):
+            raise ValueError(
+                "SDSReplayBuffer does not support prioritized samplers: the fictitious rows have "
+                "no storage index and would get zero importance weights."
+            )
         super().__init__(**kwargs)
         self.sds = sds
+        # Sampling fewer rows than batch_size is the point here, not a conflict to warn about.
+        self._warned_batch_size_conflict = True
 
     def sample(self, batch_size: int | None = None, **kwargs) -> TensorDictBase:
         if kwargs.get("return_info"):

@@ -97,13 +97,13 @@ class ContextTransform(Transform):
         reset_mask = None if tensordict is None else tensordict.get("_reset", None)
         new = self._new_context(batch_shape, device)
         if previous is not None and (reset_mask is None or new is None):
-            context = previous  # set by the user, or kept on an auto-reset without a sampler
+            context = previous  # set by the user (with or without a "_reset" mask)
         elif new is None:
             raise KeyError(
                 f"ContextTransform has no sampler and no fixed context: pass the context at "
                 f"{self.context_key!r} in the reset TensorDict."
             )
-        elif previous is not None:
+        elif previous is not None:  # a manual partial reset that carries contexts and "_reset"
             keep = ~reset_mask.reshape(*batch_shape, -1).any(-1)
             keep = keep.reshape(*batch_shape, *([1] * len(self.context_spec.shape)))
             context = torch.where(keep, previous.to(new.device), new)

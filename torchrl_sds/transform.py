@@ -87,6 +87,11 @@ class SDSTransform(Transform):
         used on) and O(B) per batch. The sampled rows that become fictitious are drawn from
         storage and dropped.
 
+    .. note:: Fictitious rows have no storage row. Entries the transform does not write are
+        zero there, except that ``TensorDictReplayBuffer`` writes ``"index"`` after the
+        transform, so fictitious rows carry the indices of the dropped samples. Mask anything
+        fed back to the buffer, e.g. priorities, with ``~batch["is_fictitious"]``.
+
     .. note:: This is a replay-buffer transform; appending it to an environment raises. To
         evaluate a policy in an environment use :class:`~torchrl_sds.ContextTransform` and
         :class:`~torchrl_sds.AugmentedActionTransform`.
@@ -247,9 +252,9 @@ class SDSTransform(Transform):
 
         ``relabelled`` is a flat batch of sampled dynamics transitions; the result has
         ``num_fictitious + len(relabelled)`` rows with the semantics of the class docstring.
-        Entries that SDS does not write (e.g. a replay buffer's ``"index"``) are zero in the
-        fictitious rows. :meth:`forward` calls it on the sampled rows it keeps;
-        :class:`~torchrl_sds.SDSReplayBuffer` calls it on rows it drew for this purpose only.
+        Entries that SDS does not write are zero in the fictitious rows. :meth:`forward` calls
+        it on the sampled rows it keeps; :class:`~torchrl_sds.SDSReplayBuffer` calls it on rows
+        it drew for this purpose only.
         """
         num_relabelled = relabelled.batch_size[0]
         num = num_fictitious + num_relabelled

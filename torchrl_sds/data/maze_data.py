@@ -87,7 +87,8 @@ def main(argv=None) -> None:
     parser.add_argument("--size", default="quick", choices=sorted(SIZES))
     parser.add_argument("--root", default="data/minari", help="Minari datasets folder")
     parser.add_argument("--out", default="data/goals", help="goal examples and pictures")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seeds a new recording; existing datasets and goal folders are reused as they are")
     parser.add_argument("--no-pictures", action="store_true")
     args = parser.parse_args(argv)
 

@@ -160,13 +160,10 @@ def record_maze_dataset(
                     if (state[:2] - target).norm() < 0.5 * geometry.scaling:
                         target = geometry.sample_free_xy(1, generator, cells)[0]
                     action = controller(state[:2], state[2:4], target, generator).numpy()
-                obs, _, terminated, truncated, _ = env.step(action)
+                obs, *_ = env.step(action)
                 steps += 1
                 bar.update()
             episode += 1
-            if not (terminated or truncated):
-                # the last, shortened episode: Minari stores an episode when the next one starts
-                env.reset(seed=seed + episode)
         bar.close()
         dataset = env.create_dataset(
             dataset_id=dataset_id,

@@ -242,9 +242,15 @@ class FourRoomsTask(MazeTask):
     def sample_goal_xy(self, context, generator=None):
         cell_rooms = self.room(self.maze.cell_to_xy(self.maze.free_cells))
         xy = torch.empty(len(context), 2)
-        for r in range(self.num_rooms):
-            mine = context == r
-            xy[mine] = self.maze.sample_free_xy(int(mine.sum()), generator, self.maze.free_cells[cell_rooms == r])
+        todo = torch.ones(len(context), dtype=torch.bool)
+        while todo.any():  # cells on a centre line straddle two rooms: keep points in the right one
+            for r in range(self.num_rooms):
+                mine = (todo & (context == r)).nonzero().flatten()
+                if len(mine):
+                    candidate = self.maze.sample_free_xy(len(mine), generator, self.maze.free_cells[cell_rooms == r])
+                    ok = self.room(candidate) == r
+                    xy[mine[ok]] = candidate[ok]
+                    todo[mine[ok]] = False
         return xy
 
     def goal_examples(self, states, *, max_per_room=20_000, noise=0.05, generator=None):
