@@ -31,11 +31,7 @@ def draw_maze(ax, task: MazeTask) -> None:
 def draw_task(task: MazeTask, states: torch.Tensor, goal_data: ContextGoalDataset, path: str | Path,
               num_test_contexts: int = 200, seed: int = 0) -> Path:
     """Draws ``task`` as a PNG at ``path``: coverage of ``states``, goals, test contexts."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, (ax_data, ax_goals) = plt.subplots(1, 2, figsize=(12, 6))
     extent = task.maze.half_extent.tolist()
     xy = states[:, :2]
@@ -69,12 +65,7 @@ def draw_task(task: MazeTask, states: torch.Tensor, goal_data: ContextGoalDatase
                              label=f"test rooms ({name}): oracle targets")
     ax_goals.legend(loc="upper right", fontsize=7, markerscale=2)
     ax_goals.set_title(f"{task.name}: {len(goal_data)} goal examples")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def draw_value_maps(task: MazeTask, value_fn, contexts: torch.Tensor, path: str | Path,
@@ -85,11 +76,7 @@ def draw_value_maps(task: MazeTask, value_fn, contexts: torch.Tensor, path: str 
     (the caller fills in the other state dimensions, e.g. zero velocity) for one context.
     Walls are masked, so the picture shows how value spreads out from the goal examples.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     half = task.maze.half_extent
     xs = torch.linspace(-half[0], half[0], resolution)
     ys = torch.linspace(-half[1], half[1], resolution)
@@ -105,9 +92,22 @@ def draw_value_maps(task: MazeTask, value_fn, contexts: torch.Tensor, path: str 
         draw_maze(ax, task)
         ax.set_title(titles[k] if titles else f"context {context.tolist()}", fontsize=9)
         fig.colorbar(image, ax=ax, fraction=0.046)
+    return _save(fig, path)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | Path) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _pyplot().close(fig)
     return path
