@@ -321,7 +321,8 @@ class RandomCellsTask(_BallTask):
         contexts = self.sample_train_contexts(num_contexts, generator)
         xy = states[:, :2]
         picked_contexts, picked = [], []
-        for context in contexts.split(256):
+        # [chunk, N] distance tables: about 4M entries each, whatever the dataset size
+        for context in contexts.split(max(1, 2**22 // len(xy))):
             inside = torch.cdist(context, xy, compute_mode=_EXACT) <= self.radius  # [chunk, N]
             # a uniform random subset of each context's in-ball states, via random scores
             scores = torch.where(inside, torch.rand(inside.shape, generator=generator), -1.0)
