@@ -147,8 +147,7 @@ class MazeGeometry:
         valid = (here >= 0) & (there >= 0)
         hop = self.next_hop[here.clamp_min(0), there.clamp_min(0)]
         hop_xy = self.cell_to_xy(self.free_cells[hop])
-        arrived = (hop == there) & (here == there)
-        use_target = (arrived | ~valid).unsqueeze(-1)
+        use_target = ((here == there) | ~valid).unsqueeze(-1)
         return torch.where(use_target, target_xy, hop_xy)
 
     def sample_free_xy(self, n: int, generator: torch.Generator | None = None, cells=None) -> torch.Tensor:
