@@ -2,4 +2,4 @@
 # The main job: SDS + IQL on a locally generated PointMaze CGO task (four_rooms), on the CPU,
 # ending with success rates and a plot. Options: --help.
 source "$(dirname "$0")/env.sh" examples
-python examples/sds_iql_maze.py "$@"
+python examples/sds_maze.py "$@"

@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 import torch
 
-EXAMPLE = Path(__file__).parents[1] / "examples" / "sds_iql_maze.py"
+EXAMPLE = Path(__file__).parents[1] / "examples" / "sds_maze.py"
 
 
 @pytest.fixture(scope="module")
 def example():
-    spec = importlib.util.spec_from_file_location("sds_iql_maze", EXAMPLE)
+    spec = importlib.util.spec_from_file_location("sds_maze", EXAMPLE)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
@@ -60,7 +60,7 @@ def test_summary_and_plots(example, data_root, tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert set(summary["success"]) == {"same", "shifted"}
     assert 0.0 <= summary["success"]["same"] <= 1.0 and summary["dataset_transitions"] == 2000
-    for picture in ("sds_iql_maze.png", "value_maps.png"):
+    for picture in ("sds_maze.png", "value_maps.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
 
 
@@ -68,3 +68,25 @@ def test_resume_refuses_another_configuration(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
     with pytest.raises(RuntimeError, match="another configuration"):
         example.main(tiny_config(example, data_root, tmp_path, steps=20, fictitious_ratio=0.3))
+
+
+@pytest.mark.parametrize(
+    "labels, loss",
+    [("sds", "cql"), ("oracle", "iql"), ("context_agnostic", "iql"), ("rp", "iql"), ("uds_rp", "iql"),
+     ("pds", "iql"), ("goal_prediction", "iql")],
+)
+def test_every_labelling_and_loss_trains_and_logs(example, data_root, tmp_path, labels, loss):
+    summary = example.main(tiny_config(example, data_root, tmp_path, steps=10, labels=labels, loss=loss,
+                                       reward_model_steps=5, log_every=5))
+    assert summary["config"]["labels"] == labels and 0.0 <= summary["success"]["other_rooms"] <= 1.0
+    scalars = tmp_path / "logs" / "scalars"
+    for term in example.LOSS_TERMS[loss]:
+        steps, values = zip(*(map(float, line.split(",")) for line in (scalars / f"{term}.csv").read_text().split()))
+        assert steps == (5.0, 10.0) and all(torch.isfinite(torch.tensor(values)))
+    assert (scalars / "success" / "other_rooms.csv").read_text().startswith("10,")
+    assert (tmp_path / "value_maps.png").exists() == (loss == "iql")
+
+
+def test_unknown_labels_are_refused(example, data_root, tmp_path):
+    with pytest.raises(ValueError, match="unknown --labels 'sdss'"):
+        example.main(tiny_config(example, data_root, tmp_path, labels="sdss"))

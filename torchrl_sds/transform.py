@@ -11,7 +11,7 @@ from torchrl.envs.transforms import Transform
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.goals import ContextGoalDataset
 
-__all__ = ["SDSTransform", "REWARD_SCHEMES"]
+__all__ = ["SDSTransform", "REWARD_SCHEMES", "ReplayBufferTransform", "draw_training_contexts"]
 
 #: ``reward_scheme`` -> (reward of a fictitious row, reward of a relabelled row). Both give the
 #: same optimal policy; ``"minus_one_zero"`` is the shifted scheme the paper uses in practice.
@@ -23,7 +23,47 @@ def _under_next(key: NestedKey) -> tuple:
     return ("next", *key) if isinstance(key, tuple) else ("next", key)
 
 
-class SDSTransform(Transform):
+def draw_training_contexts(contexts: torch.Tensor, num: int, device, context_sampler=None) -> torch.Tensor:
+    """``num`` training contexts: uniform over the rows of ``contexts``, or from ``context_sampler``."""
+    if context_sampler is None:
+        return contexts.index_select(0, torch.randint(len(contexts), (num,), device=device))
+    sampled = torch.as_tensor(context_sampler(num), device=device)
+    expected = torch.Size([num, *contexts.shape[1:]])
+    if sampled.shape != expected or sampled.dtype != contexts.dtype:
+        raise ValueError(
+            f"context_sampler({num}) returned shape {tuple(sampled.shape)} and dtype "
+            f"{sampled.dtype}; expected shape {tuple(expected)} and dtype "
+            f"{contexts.dtype}, like goal_data.contexts."
+        )
+    return sampled
+
+
+class ReplayBufferTransform(Transform):
+    """Base of the transforms that label replay-buffer samples: appending one to an env raises."""
+
+    def _env_error(self) -> RuntimeError:
+        return RuntimeError(
+            f"{type(self).__name__} is a replay-buffer transform and cannot be used in an environment. "
+            "Use ContextTransform and AugmentedActionTransform to run a policy in an env."
+        )
+
+    def set_container(self, container) -> None:
+        super().set_container(container)
+        if self.parent is not None:
+            raise self._env_error()
+
+    # Reached when the transform sits in a Compose appended to an env afterwards.
+    def transform_output_spec(self, output_spec):
+        raise self._env_error()
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        raise self._env_error()
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        raise self._env_error()
+
+
+class SDSTransform(ReplayBufferTransform):
     """Turns sampled dynamics transitions into a batch of the action-augmented MDP of SDS.
 
     SDS (Simple Data Sharing, a.k.a. CODA) solves a contextual goal-oriented (CGO) problem
@@ -120,11 +160,6 @@ class SDSTransform(Transform):
         >>> batch["next", "terminated"].squeeze(-1)
         tensor([ True,  True,  True,  True, False, False, False, False])
     """
-
-    ENV_ERR = (
-        "SDSTransform is a replay-buffer transform and cannot be used in an environment. "
-        "Use ContextTransform and AugmentedActionTransform to run a policy in an env."
-    )
 
     def __init__(
         self,
@@ -227,19 +262,6 @@ class SDSTransform(Transform):
             cached = self._goal_tensors[device] = (goal_data.contexts, goals)
         return cached
 
-    def _training_contexts(self, contexts: torch.Tensor, num: int, device) -> torch.Tensor:
-        if self.context_sampler is None:
-            return contexts.index_select(0, torch.randint(len(contexts), (num,), device=device))
-        sampled = torch.as_tensor(self.context_sampler(num), device=device)
-        expected = torch.Size([num, *contexts.shape[1:]])
-        if sampled.shape != expected or sampled.dtype != contexts.dtype:
-            raise ValueError(
-                f"context_sampler({num}) returned shape {tuple(sampled.shape)} and dtype "
-                f"{sampled.dtype}; expected shape {tuple(expected)} and dtype "
-                f"{contexts.dtype}, like goal_data.contexts."
-            )
-        return sampled
-
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         batch_shape = tensordict.batch_size
         flat = tensordict.reshape(-1) if tensordict.batch_dims != 1 else tensordict
@@ -280,9 +302,8 @@ class SDSTransform(Transform):
         self.action_space.check(action, self.action_key)
         a_plus = self.action_space.fictitious((num_fictitious,), device)
         labelled[self.action_key] = torch.cat([a_plus, self.action_space.embed(action)])
-        context = torch.cat(
-            [contexts.index_select(0, goal_index), self._training_contexts(contexts, num_relabelled, device)]
-        )
+        training_contexts = draw_training_contexts(contexts, num_relabelled, device, self.context_sampler)
+        context = torch.cat([contexts.index_select(0, goal_index), training_contexts])
         labelled[self.context_key] = labelled[_under_next(self.context_key)] = context
 
         is_fictitious = torch.arange(num, device=device) < num_fictitious
@@ -321,23 +342,6 @@ class SDSTransform(Transform):
                 f"{sorted(tensordict.keys(True, True), key=str)}."
             )
         return value
-
-    def set_container(self, container) -> None:
-        super().set_container(container)
-        if self.parent is not None:
-            raise RuntimeError(self.ENV_ERR)
-
-    # Reached when the transform sits in a Compose appended to an env afterwards.
-    def transform_output_spec(self, output_spec):
-        raise RuntimeError(self.ENV_ERR)
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        raise RuntimeError(self.ENV_ERR)
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        raise RuntimeError(self.ENV_ERR)
 
     def __repr__(self) -> str:
         return (

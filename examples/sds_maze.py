@@ -1,14 +1,22 @@
-"""SDS + IQL on a PointMaze CGO task, from locally generated play data.
+"""SDS + IQL (or CQL) on a PointMaze CGO task, from locally generated play data.
 
 The learner sees unlabeled play transitions (recorded as a Minari dataset and loaded back)
 and positive context-goal examples; no reward, no oracle. SDSTransform turns replay-buffer
-samples into batches of the action-augmented MDP, TorchRL's stock IQLLoss trains on them,
-and the policy is evaluated in batched gymnasium-robotics mazes with the context in the
-observation. Ends with success rates (with 95% intervals), a plot and a summary JSON.
+samples into batches of the action-augmented MDP, TorchRL's stock IQLLoss or CQLLoss trains
+on them, and the policy is evaluated in batched gymnasium-robotics mazes with the context in
+the observation. Ends with success rates (with 95% intervals), a plot and a summary JSON;
+losses and success go to a TorchRL logger (CSV files under the output dir by default).
 
-    python examples/sds_iql_maze.py                      # four_rooms on PointMaze_Medium
-    python examples/sds_iql_maze.py --task random_cells  # any task of torchrl_sds.tasks
-    python examples/sds_iql_maze.py --help               # every setting
+The paper's baselines replace only the labelling (``--labels``), on the same networks and
+loss: ``oracle`` (true goal-set reward), ``context_agnostic`` (SDS, networks blind to the
+context), ``rp``, ``uds_rp`` and ``pds`` (learned reward models), and ``goal_prediction``
+(a goal generator plus goal-conditioned IQL with hindsight relabelling); torchrl_sds.baselines.
+
+    python examples/sds_maze.py                      # SDS + IQL, four_rooms on PointMaze_Medium
+    python examples/sds_maze.py --task random_cells  # any task of torchrl_sds.tasks
+    python examples/sds_maze.py --loss cql           # SDS + CQL
+    python examples/sds_maze.py --labels pds         # a baseline on the same footing
+    python examples/sds_maze.py --help               # every setting
 """
 from __future__ import annotations
 
@@ -24,13 +32,18 @@ import matplotlib
 import torch
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
-from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import Bounded, HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import IQLLoss, SoftUpdate
+from torchrl.objectives import CQLLoss, IQLLoss, SoftUpdate
+from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds import SDSTransform
+from torchrl_sds.baselines import (
+    ContextEncoder, GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
+    fit_goal_generator, fit_reward_model, hindsight_transitions,
+)
 from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate
 from torchrl_sds.tasks.maze_tasks import make_task
@@ -43,6 +56,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 @dataclass
 class Config:
     task: str = "four_rooms"  # original | four_rooms | random_cells
+    labels: str = "sds"  # sds | oracle | context_agnostic | rp | uds_rp | pds | goal_prediction
+    loss: str = "iql"  # iql | cql
     maze: str = "Medium"
     data_kind: str = "diverse"  # play data: diverse | play
     data_size: str = "quick"  # quick (100k transitions) | full (1M) | tiny (2k, for tests)
@@ -60,30 +75,76 @@ class Config:
     expectile: float = 0.9
     temperature: float = 10.0  # IQL's beta
     tau: float = 0.005  # target-network EMA
+    reward_model_steps: int = 2000  # rp, uds_rp, pds, goal_prediction: fitting their model(s)
     eval_every: int = 2500
     eval_episodes: int = 100
     checkpoint_every: int = 1000  # also at the last step; a rerun resumes from the last one
+    log_every: int = 100
+    logger: str = "csv"  # csv | tensorboard | wandb | "" (none); files under output_dir/logs
     output_dir: str = "outputs/maze"
 
 
 # Settings a resumed run may change: how long it goes on, how it reports.
-_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every"}
+_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger"}
+REAL_ACTION_SPEC = Bounded(-1.0, 1.0, shape=(2,))  # the point mass's force
+# The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
+LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
+              "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha")}
+# Goal tests of the reward-model baselines: (ensemble size, pessimism k, percentile); METHOD.md
+REWARD_MODELS = {"rp": (1, 0.0, 5.0), "uds_rp": (1, 0.0, 5.0), "pds": (10, 15.0, 15.0)}
 
 
-def context_features(task):
-    """Room ids become one-hot vectors; 2D targets are used as they are."""
-    spec = task.context_spec
-    if spec.dtype.is_floating_point:
-        return TensorDictModule(lambda c: c, in_keys=["context"], out_keys=["context_features"]), spec.shape[-1]
-    n = spec.space.n
-    encode = lambda c: torch.nn.functional.one_hot(c.long(), n).float()  # noqa: E731
-    return TensorDictModule(encode, in_keys=["context"], out_keys=["context_features"]), n
+def make_buffer(cfg, task, play, goal_data):
+    """The replay buffer, labelled by SDS or by a baseline, and what the networks condition on.
+
+    Returns the buffer; SDS's augmented action space (``None`` where actions stay real); a
+    module writing the networks' ``"context_features"``; and, for goal prediction, the module
+    that writes its predicted goal from the context (``None`` otherwise).
+    """
+    storage = LazyTensorStorage(play.numel())
+    context = TensorDictModule(ContextEncoder(task.context_spec, blind=cfg.labels == "context_agnostic"),
+                               in_keys=["context"], out_keys=["context_features"])
+    if cfg.labels in ("sds", "context_agnostic"):
+        sds = SDSTransform(goal_data, action_spec=REAL_ACTION_SPEC, fictitious_ratio=cfg.fictitious_ratio,
+                           reward_scheme=cfg.reward_scheme)
+        buffer = TensorDictReplayBuffer(storage=storage, transform=sds, batch_size=cfg.batch_size)
+        buffer.extend(play.exclude("episode", "step"))
+        return buffer, sds.action_space, context, None
+    if cfg.labels == "goal_prediction":  # goals are positions; "reached" is within half a cell
+        position = lambda observation: observation[..., :2]  # noqa: E731
+        generator = GoalGenerator(ContextEncoder(task.context_spec), goal_dim=2, hidden=cfg.hidden)
+        fit_goal_generator(generator, goal_data.contexts, position(goal_data.goals["observation"]),
+                           steps=cfg.reward_model_steps, seed=cfg.seed)
+        reward = GoalReachedReward(0.5 * task.maze.scaling, reward_scheme=cfg.reward_scheme)
+        buffer = HERReplayBuffer(reward, her_ratio=1.0, strategy="future", storage=storage, batch_size=cfg.batch_size)
+        buffer.extend(hindsight_transitions(play, position).exclude("episode", "step"))
+        goal = TensorDictModule(generator, in_keys=["context"], out_keys=["desired_goal"])
+        goal_features = ContextEncoder(Unbounded(shape=(2,)))  # the goal as it is
+        return buffer, None, TensorDictModule(goal_features, in_keys=["desired_goal"], out_keys=["context_features"]), goal
+    if cfg.labels == "oracle":
+        def is_goal(observation, context):
+            return task.success(observation[:, :2], context)
+    elif cfg.labels in REWARD_MODELS:
+        members, pessimism, percentile = REWARD_MODELS[cfg.labels]
+        model = RewardModel(play["observation"].shape[-1], ContextEncoder(task.context_spec),
+                            ensemble_size=members, hidden=cfg.hidden)
+        negatives = None if cfg.labels == "rp" else play["next", "observation"]
+        fit_reward_model(model, goal_data, negatives=negatives, steps=cfg.reward_model_steps, seed=cfg.seed)
+        is_goal = PredictedGoalSet(model, goal_data, percentile=percentile, pessimism=pessimism)
+        share = is_goal(play["next", "observation"], goal_data.contexts[torch.randint(len(goal_data), (play.numel(),))])
+        print(f"{is_goal}: labels {share.float().mean():.1%} of relabelled play transitions as goals")
+    else:
+        raise ValueError(f"unknown --labels {cfg.labels!r}")
+    labels = RewardLabelTransform(goal_data, is_goal, reward_scheme=cfg.reward_scheme)
+    buffer = TensorDictReplayBuffer(storage=storage, transform=labels, batch_size=cfg.batch_size)
+    buffer.extend(play.exclude("episode", "step"))
+    return buffer, None, context, None
 
 
-def make_networks(task, observation_dim, action_spec, hidden):
-    encoder, context_dim = context_features(task)
+def make_networks(conditioning, observation_dim, action_spec, hidden):
+    """Actor, Q and V, each reading the observation and ``conditioning``'s features."""
     state_keys = ["observation", "context_features"]
-    state_dim = observation_dim + context_dim
+    state_dim = observation_dim + conditioning.module.out_features
     action_dim = action_spec.shape[-1]
 
     def mlp(in_features, out_features):
@@ -91,7 +152,7 @@ def make_networks(task, observation_dim, action_spec, hidden):
 
     actor = ProbabilisticActor(
         TensorDictSequential(
-            encoder,
+            conditioning,
             TensorDictModule(mlp(state_dim, 2 * action_dim), in_keys=state_keys, out_keys=["params"]),
             TensorDictModule(NormalParamExtractor(), in_keys=["params"], out_keys=["loc", "scale"]),
         ),
@@ -101,9 +162,9 @@ def make_networks(task, observation_dim, action_spec, hidden):
         distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
     )
     qvalue = TensorDictSequential(
-        encoder, ValueOperator(mlp(state_dim + action_dim, 1), in_keys=[*state_keys, "action"])
+        conditioning, ValueOperator(mlp(state_dim + action_dim, 1), in_keys=[*state_keys, "action"])
     )
-    value = TensorDictSequential(encoder, ValueOperator(mlp(state_dim, 1), in_keys=state_keys))
+    value = TensorDictSequential(conditioning, ValueOperator(mlp(state_dim, 1), in_keys=state_keys))
     return actor, qvalue, value
 
 
@@ -118,25 +179,22 @@ def main(cfg: Config) -> dict:
     goal_data = build_goal_examples(task, play["observation"], source=cfg.goal_source, seed=cfg.seed)
     print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
 
-    # 2. SDSTransform labels every sample of the replay buffer.
-    sds = SDSTransform(
-        goal_data,
-        action_spec=Bounded(-1.0, 1.0, shape=(2,)),  # the point mass's force
-        fictitious_ratio=cfg.fictitious_ratio,
-        reward_scheme=cfg.reward_scheme,
-    )
-    buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(play.numel()), transform=sds, batch_size=cfg.batch_size
-    )
-    buffer.extend(play.exclude("episode", "step"))
+    # 2. SDSTransform (or a baseline's labelling) labels every sample of the replay buffer.
+    buffer, action_space, conditioning, goal_module = make_buffer(cfg, task, play, goal_data)
+    augmented = action_space is not None
+    action_spec = action_space.spec if augmented else REAL_ACTION_SPEC
 
-    # 3. Stock IQL on the augmented action space.
-    actor, qvalue, value = make_networks(task, play["observation"].shape[-1], sds.augmented_action_spec, cfg.hidden)
-    loss_module = IQLLoss(
-        actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature,
-        reduction="none",  # per-row losses, so the actor can skip the fictitious rows
-        scalar_output_mode="exclude",
-    )
+    # 3. A stock TorchRL loss on the augmented action space; per-row losses ("none"), so the
+    # actor can skip the fictitious rows.
+    actor, qvalue, value = make_networks(conditioning, play["observation"].shape[-1], action_spec, cfg.hidden)
+    policy = actor if goal_module is None else TensorDictSequential(goal_module, actor)
+    if cfg.loss == "iql":
+        loss_module = IQLLoss(actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature,
+                              reduction="none", scalar_output_mode="exclude")
+    elif cfg.loss == "cql":  # no state-value network; torchrl's defaults otherwise
+        loss_module = CQLLoss(actor, qvalue, reduction="none", scalar_output_mode="exclude")
+    else:
+        raise ValueError(f"unknown --loss {cfg.loss!r}")
     loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
@@ -144,10 +202,12 @@ def main(cfg: Config) -> dict:
     def evaluate_all(policy):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return {name: evaluate(task, cfg.maze, policy, test_set=name, num_episodes=cfg.eval_episodes,
-                                   num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1)
+                                   num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1,
+                                   augmented_actions=augmented)
                     for name in task.test_sets}
 
-    blind = evaluate_all(WanderingPolicy(task, sds.action_space, seed=cfg.seed))
+    blind = evaluate_all(WanderingPolicy(task, action_space, seed=cfg.seed))
+    logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs")
     checkpoint = out / "checkpoint.pt"
     first_step, history = 1, []
     if checkpoint.exists():  # resume exactly: weights, optimizer, RNG, curve so far
@@ -164,30 +224,33 @@ def main(cfg: Config) -> dict:
         first_step, history = state["step"] + 1, state["history"]
         print(f"resumed from {checkpoint} at step {state['step']}")
     start = time.perf_counter()
-    for step in tqdm(range(first_step, cfg.steps + 1), desc="SDS + IQL", mininterval=5):
+    for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
         batch = buffer.sample()
-        losses = loss_module(batch)
-        actor_rows = ~batch["is_fictitious"] if cfg.actor_on_relabelled_only else slice(None)
-        loss = (
-            losses["loss_actor"][actor_rows].mean()
-            + losses["loss_qvalue"].mean()
-            + losses["loss_value"].mean()
-        )
+        losses = loss_module(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
+        if augmented and cfg.actor_on_relabelled_only:
+            losses["loss_actor"] = losses["loss_actor"][~batch["is_fictitious"]]
+        losses = {key: value.mean() for key, value in losses.items()}
         optimizer.zero_grad()
-        loss.backward()
+        sum(losses.values()).backward()
         optimizer.step()
         target_updater.step()
+        if logger is not None and step % cfg.log_every == 0:
+            for key, value in losses.items():
+                logger.log_scalar(key, value.item(), step=step)
         if step % cfg.eval_every == 0 or step == cfg.steps:
-            results = evaluate_all(actor)
+            results = evaluate_all(policy)
             history.append((step, {name: r["success"] for name, r in results.items()}))
             tqdm.write(f"step {step}: " + ", ".join(f"{n} {r['success']:.2f}" for n, r in results.items()))
+            for name, r in results.items():
+                if logger is not None:
+                    logger.log_scalar(f"success/{name}", r["success"], step=step)
         if step % cfg.checkpoint_every == 0 or step == cfg.steps:  # evaluation leaves the RNG alone
             save_atomically(checkpoint, {
                 "step": step, "loss_module": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
                 "rng": torch.get_rng_state(), "history": history, "config": dataclasses.asdict(cfg),
             })
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
-        results = evaluate_all(actor)
+        results = evaluate_all(policy)
     train_seconds = time.perf_counter() - start
 
     summary = {
@@ -203,15 +266,16 @@ def main(cfg: Config) -> dict:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
-    plot_value_maps(out / "value_maps.png", task, loss_module, play["observation"].shape[-1])
-    plot_results(out / "sds_iql_maze.png", task, results, history, blind, cfg)
+    if cfg.loss == "iql":  # CQL has no state-value network
+        plot_value_maps(out / "value_maps.png", task, loss_module, play["observation"].shape[-1], goal_module)
+    plot_results(out / "sds_maze.png", task, results, history, blind, cfg)
     for name, r in results.items():
         low, high = r["ci95"]
         print(f"{cfg.task}/{name}: success {r['success']:.2f} [{low:.2f}, {high:.2f}] over "
               f"{r['num_episodes']} episodes (context-blind {blind[name]['success']:.2f})")
         for context, value in (r.get("success_per_context") or {}).items():
             print(f"    context {context}: {value:.2f}")
-    print(f"plots: {out / 'sds_iql_maze.png'}, {out / 'value_maps.png'}")
+    print(f"plots: {out / 'sds_maze.png'}" + (f", {out / 'value_maps.png'}" if cfg.loss == "iql" else ""))
     return summary
 
 
@@ -236,7 +300,8 @@ def plot_results(path, task, results, history, blind, cfg):
     steps = [s for s, _ in history]
     for k, name in enumerate(blind):
         color = plt.cm.tab10(k)
-        ax_curve.plot(steps, [h[name] for _, h in history], marker="o", color=color, label=f"SDS + IQL ({name})")
+        ax_curve.plot(steps, [h[name] for _, h in history], marker="o", color=color,
+                      label=f"{cfg.labels} + {cfg.loss} ({name})")
         ax_curve.axhline(blind[name]["success"], color=color, ls="--", label=f"context-blind ({name})")
     ax_curve.set(xlabel="gradient steps", ylabel="success rate", ylim=(0, 1.02),
                  title=f"PointMaze_{cfg.maze}, {cfg.data_kind} data")
@@ -246,8 +311,8 @@ def plot_results(path, task, results, history, blind, cfg):
     plt.close(fig)
 
 
-def plot_value_maps(path, task, loss_module, observation_dim):
-    """V(s, c) over the maze at zero velocity, for a few test contexts."""
+def plot_value_maps(path, task, loss_module, observation_dim, goal_module=None):
+    """V(s, c) over the maze at zero velocity, for a few test contexts (GP: V(s, its goal for c))."""
     contexts = next(iter(task.test_sets.values()))(512, torch.Generator().manual_seed(0))
     contexts = contexts[:4] if contexts.is_floating_point() else contexts.unique()[:4]
 
@@ -255,6 +320,8 @@ def plot_value_maps(path, task, loss_module, observation_dim):
         observation = torch.cat([xy, xy.new_zeros(len(xy), observation_dim - 2)], -1)
         td = TensorDict(observation=observation, context=context.expand(len(xy), *context.shape),
                         batch_size=[len(xy)])
+        if goal_module is not None:
+            td = goal_module(td)
         with loss_module.value_network_params.to_module(loss_module.value_network):
             return loss_module.value_network(td)["state_value"].squeeze(-1)
 

@@ -1,0 +1,242 @@
+"""SDS against the paper's baselines on the maze CGO tasks: writes docs/results.md and its plots.
+
+Every run is ``examples/sds_maze.py`` with one ``--labels`` setting, on the same data,
+networks, IQL loss and evaluation; only the labelling of the replay buffer differs. Runs
+are kept under ``--runs-dir`` (each one checkpoints and resumes), so an interrupted benchmark
+continues where it stopped when run again.
+
+    python benchmarks/results.py              # quick: ~1.5 h on 2 CPU cores
+    python benchmarks/results.py --mode full  # 10 seeds, 3 tasks, 1M transitions: a bigger machine
+    python benchmarks/results.py --mode ablations  # fictitious ratio, reward scheme, actor rows, CQL
+
+The table reports, per method and test set, the mean success over seeds with a 95%
+t-interval over seeds (the seeds vary goal-example subsampling, initialisation and
+batches, not the play data), and the success pooled over all evaluation episodes.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+from scipy import stats
+
+from torchrl_sds.tasks.evaluation import wilson_interval
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+METHODS = ["sds", "oracle", "context_agnostic", "rp", "uds_rp", "pds", "goal_prediction"]
+MODES = {
+    # steps: 5k is where the main job's success settles (README)
+    "quick": dict(tasks=["four_rooms", "random_cells"], methods=METHODS, seeds=3,
+                  config=dict(steps=5000, eval_every=2500, eval_episodes=100, data_size="quick")),
+    "full": dict(tasks=["original", "four_rooms", "random_cells"], methods=METHODS, seeds=10,
+                 config=dict(steps=100_000, eval_every=10_000, eval_episodes=100, data_size="full",
+                             batch_size=1024, lr=1e-4)),
+}
+# (name, settings): each is SDS + IQL on four_rooms with one change from the defaults
+ABLATIONS = [
+    ("default", {}),
+    *((f"fictitious_ratio={r}", {"fictitious_ratio": r}) for r in (0.1, 0.3, 0.7, 0.9)),
+    ("reward_scheme=zero_one", {"reward_scheme": "zero_one"}),
+    ("actor on all rows", {"actor_on_relabelled_only": False}),
+    ("loss=cql", {"loss": "cql"}),
+]
+
+
+def load_example():
+    spec = importlib.util.spec_from_file_location("sds_maze", ROOT / "examples" / "sds_maze.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def run(example, output_dir: Path, settings: dict) -> dict:
+    """One training run; an existing summary of the same configuration is reused."""
+    summary_path = output_dir / "summary.json"
+    cfg = example.Config(output_dir=str(output_dir), logger="", **settings)
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        if summary["config"] == dataclasses.asdict(cfg):
+            return summary
+    return example.main(cfg)
+
+
+def seed_interval(values: list[float]) -> tuple[float, float, float]:
+    """Mean and 95% Student-t interval over seeds."""
+    n = len(values)
+    mean = sum(values) / n
+    if n < 2:
+        return mean, float("nan"), float("nan")
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    half = stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)
+    return mean, max(0.0, mean - half), min(1.0, mean + half)
+
+
+def aggregate(summaries: dict) -> dict:
+    """``{(task, test_set): {method: row}}`` from ``{(task, method, seed): summary}``."""
+    table = {}
+    for (task, method, _), summary in summaries.items():
+        for test_set in summary["success"]:
+            table.setdefault((task, test_set), {}).setdefault(method, []).append(summary)
+    rows = {}
+    for key, methods in table.items():
+        _, test_set = key
+        rows[key] = {}
+        for method, runs in methods.items():
+            values = [s["success"][test_set] for s in runs]
+            episodes = sum(s["config"]["eval_episodes"] for s in runs)
+            mean, low, high = seed_interval(values)
+            successes = round(sum(s["success"][test_set] * s["config"]["eval_episodes"] for s in runs))
+            rows[key][method] = dict(mean=mean, low=low, high=high, seeds=len(runs), values=values,
+                                     pooled_episodes=episodes, pooled_ci95=wilson_interval(successes, episodes),
+                                     blind=sum(s["context_blind_success"][test_set] for s in runs) / len(runs),
+                                     history=[s["history"] for s in runs])
+    return rows
+
+
+def plot_bars(rows: dict, methods: list[str], path: Path) -> None:
+    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.8), squeeze=False)
+    for ax, ((task, test_set), by_method) in zip(axes[0], rows.items()):
+        names = [m for m in methods if m in by_method]
+        means = [by_method[m]["mean"] for m in names]
+        errors = [[by_method[m]["mean"] - by_method[m]["low"] for m in names],
+                  [by_method[m]["high"] - by_method[m]["mean"] for m in names]]
+        ax.bar(range(len(names)), means, yerr=errors, capsize=3,
+               color=[plt.cm.tab10(methods.index(m)) for m in names])
+        blind = next(iter(by_method.values()))["blind"]
+        ax.axhline(blind, color="grey", ls="--", lw=1, label="context-blind play behaviour")
+        ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
+        ax.set(ylim=(0, 1.02), title=f"{task} / {test_set}", ylabel="success rate")
+        ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_curves(rows: dict, methods: list[str], path: Path) -> None:
+    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.5), squeeze=False)
+    for ax, ((task, test_set), by_method) in zip(axes[0], rows.items()):
+        for method in methods:
+            if method not in by_method:
+                continue
+            histories = by_method[method]["history"]
+            steps = [step for step, _ in histories[0]]
+            mean = [sum(h[i][1][test_set] for h in histories) / len(histories) for i in range(len(steps))]
+            ax.plot(steps, mean, marker="o", color=plt.cm.tab10(methods.index(method)), label=method)
+        ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success", title=f"{task} / {test_set}")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def markdown_table(rows: dict, methods: list[str]) -> str:
+    lines = ["| task / test set | " + " | ".join(methods) + " | context-blind |",
+             "|---|" + "---|" * (len(methods) + 1)]
+    for (task, test_set), by_method in rows.items():
+        best = max(by_method[m]["mean"] for m in methods if m in by_method)
+        cells = []
+        for m in methods:
+            r = by_method.get(m)
+            if r is None:
+                cells.append("-")
+                continue
+            text = f"{r['mean']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
+            cells.append(f"**{text}**" if r["mean"] == best else text)
+        blind = next(iter(by_method.values()))["blind"]
+        lines.append(f"| {task} / {test_set} | " + " | ".join(cells) + f" | {blind:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--mode", choices=[*MODES, "ablations"], default="quick")
+    parser.add_argument("--seeds", type=int, help="number of seeds (default: the mode's)")
+    parser.add_argument("--methods", nargs="+", choices=METHODS, help="a subset of the mode's methods")
+    parser.add_argument("--tasks", nargs="+", help="a subset of the mode's tasks")
+    parser.add_argument("--runs-dir", default=str(ROOT / "outputs" / "results"))
+    parser.add_argument("--docs-dir", default=str(ROOT / "docs"))
+    args = parser.parse_args(argv)
+    example = load_example()
+    docs = Path(args.docs_dir)
+    command = "python benchmarks/results.py" + ("" if args.mode == "quick" else f" --mode {args.mode}")
+    if args.seeds:
+        command += f" --seeds {args.seeds}"
+    start = time.perf_counter()
+
+    if args.mode == "ablations":
+        base = MODES["quick"]["config"]
+        seeds = args.seeds or 2
+        summaries = {}
+        for name, change in ABLATIONS:
+            for seed in range(seeds):
+                directory = Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}"
+                summaries[("four_rooms", name, seed)] = run(example, directory, {
+                    **base, "task": "four_rooms", "seed": seed, **change})
+        rows = aggregate(summaries)
+        names = [name for name, _ in ABLATIONS]
+        text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}` ({seeds} seed(s), "
+                f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each; "
+                f"{(time.perf_counter() - start) / 60:.0f} min). Success pooled over all seeds' "
+                f"episodes [95% Wilson interval], and per seed; each row changes one setting of "
+                f"the default.\n\n")
+        text += "| setting | success | per seed |\n|---|---|---|\n"
+        (by_name,) = rows.values()
+        for name in names:
+            r = by_name[name]
+            low, high = r["pooled_ci95"]
+            per_seed = ", ".join(f"{v:.2f}" for v in r["values"])
+            text += f"| {name} | {r['mean']:.2f} [{low:.2f}, {high:.2f}] | {per_seed} |\n"
+        (docs / "ablations.md").write_text(text)
+        print(text)
+        return
+
+    mode = MODES[args.mode]
+    seeds = args.seeds or mode["seeds"]
+    tasks, methods = args.tasks or mode["tasks"], args.methods or mode["methods"]
+    summaries = {}
+    for seed in range(seeds):  # seed-major: a cut-short benchmark still covers every method
+        for task in tasks:
+            for method in methods:
+                directory = Path(args.runs_dir) / args.mode / task / method / f"seed{seed}"
+                print(f"== {task} / {method} / seed {seed}", flush=True)
+                summaries[(task, method, seed)] = run(example, directory, {
+                    **mode["config"], "task": task, "labels": method, "seed": seed})
+    rows = aggregate(summaries)
+    bars, curves = docs / f"results_{args.mode}.png", docs / f"results_{args.mode}_curves.png"
+    plot_bars(rows, methods, bars)
+    plot_curves(rows, methods, curves)
+    (docs / f"results_{args.mode}.json").write_text(json.dumps(
+        {f"{task}/{test_set}": {m: {k: v for k, v in r.items() if k != "history"} for m, r in by_method.items()}
+         for (task, test_set), by_method in rows.items()}, indent=1))
+    first = next(iter(summaries.values()))
+    cfg = first["config"]
+    text = (
+        f"# Results: SDS against the paper's baselines ({args.mode} mode)\n\n"
+        f"Produced by `{command}` in {(time.perf_counter() - start) / 60:.0f} min (runs reused "
+        f"from `{Path(args.runs_dir).name}/` count as zero). PointMaze_{cfg['maze']}, "
+        f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
+        f"(2x{cfg['hidden']} networks, batch {cfg['batch_size']}, {cfg['steps']:,} steps), "
+        f"{seeds} seeds, {cfg['eval_episodes']} evaluation episodes per seed and test set. "
+        f"Each cell: mean success over seeds [95% t-interval over seeds]; the best mean in bold. "
+        f"The same networks, loss and evaluation for every method; only the replay buffer's "
+        f"labelling differs (`examples/sds_maze.py --labels`).\n\n"
+        + markdown_table(rows, methods)
+        + f"\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
+    )
+    (docs / f"results_{args.mode}.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

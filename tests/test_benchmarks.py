@@ -1,0 +1,50 @@
+"""benchmarks/results.py: the table, intervals and plots it writes, and reuse of finished runs."""
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+SCRIPT = Path(__file__).parents[1] / "benchmarks" / "results.py"
+
+
+@pytest.fixture(scope="module")
+def results():
+    spec = importlib.util.spec_from_file_location("results_benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_seed_interval(results):
+    mean, low, high = results.seed_interval([0.5, 0.7, 0.6])
+    assert mean == pytest.approx(0.6)
+    # t(0.975, 2) = 4.303, sd = 0.1
+    assert (high - low) / 2 == pytest.approx(4.303 * 0.1 / 3**0.5, rel=1e-3)
+    assert results.seed_interval([1.0, 1.0]) == (1.0, 1.0, 1.0)
+
+
+def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, monkeypatch):
+    tiny = dict(maze="UMaze", data_size="tiny", goal_source="oracle", data_root=str(tmp_path / "minari"),
+                steps=10, batch_size=32, hidden=32, eval_every=5, eval_episodes=2, checkpoint_every=10,
+                reward_model_steps=5)
+    monkeypatch.setitem(results.MODES, "quick", dict(tasks=["four_rooms"], methods=["sds", "oracle"], seeds=2,
+                                                     config=tiny))
+    argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
+    results.main(argv)
+    text = (tmp_path / "results_quick.md").read_text()
+    assert "`python benchmarks/results.py`" in text and "2 seeds" in text
+    (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
+    assert row.count("[") == 2  # one interval per method
+    for picture in ("results_quick.png", "results_quick_curves.png"):
+        assert (tmp_path / picture).stat().st_size > 10_000
+    # a second call reuses every finished run
+    config = results.load_example().Config
+    stub = SimpleNamespace(Config=config, main=lambda cfg: pytest.fail(f"retrained {cfg.output_dir}"))
+    monkeypatch.setattr(results, "load_example", lambda: stub)
+    results.main(argv)
+    assert row in (tmp_path / "results_quick.md").read_text().splitlines()
