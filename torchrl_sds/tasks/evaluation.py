@@ -89,15 +89,20 @@ def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymWrap
     return GymWrapper(make_maze_gym_env(maze_name, task.robot, max_episode_steps, maze_map=layout))
 
 
-def make_eval_env(task: MazeTask, maze_name: str, *, num_envs: int = 25, context_sampler=None,
-                  augmented_actions: bool = True) -> TransformedEnv:
+def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, context_sampler=None,
+                  augmented_actions: bool = True, base_env=None) -> TransformedEnv:
     """A batch of ``num_envs`` mazes for ``task``, contexts drawn per episode by ``context_sampler``.
 
     ``context_sampler(n) -> Tensor[n, *context_shape]`` defaults to the task's training
     distribution. With ``augmented_actions`` the env takes SDS's augmented actions.
+    ``base_env(num_envs)`` builds another batch of base envs starting at the task's start
+    (e.g. a :class:`~torchrl_sds.tasks.gridworld.GridWorldEnv`); ``maze_name`` is then unused.
     """
     sampler = context_sampler or task.sample_train_contexts
-    base = SerialEnv(num_envs, lambda: _gym_maze(maze_name, task, 10**6))
+    if base_env is None:
+        base = SerialEnv(num_envs, lambda: _gym_maze(maze_name, task, 10**6))
+    else:
+        base = base_env(num_envs)
     transforms = [DoubleToFloat()]  # MuJoCo observes in float64; the learner's data are float32
     if task.robot == "ant":  # D4RL's 29-dim layout: (x, y) first, then the ant's own state
         transforms.append(
@@ -180,21 +185,21 @@ class WanderingPolicy(TensorDictModuleBase):
 
 
 @torch.no_grad()
-def evaluate(task: MazeTask, maze_name: str, policy, *, test_set: str | None = None,
+def evaluate(task: MazeTask, maze_name: str | None, policy, *, test_set: str | None = None,
              num_episodes: int = 100, num_envs: int = 25, seed: int = 0,
-             augmented_actions: bool = True) -> dict:
+             augmented_actions: bool = True, base_env=None) -> dict:
     """Success rate of ``policy`` over ``num_episodes`` episodes of ``task``.
 
     Each env's first episode counts; contexts come from ``task.test_sets[test_set]`` (the
     first test set by default). Returns the overall success rate with a 95% Wilson interval,
     the success per context for discrete contexts, and per-episode tensors (success, context,
-    length, and the ``(x, y)`` path).
+    length, and the ``(x, y)`` path). ``base_env`` is as in :func:`make_eval_env`.
     """
     test_set = test_set or next(iter(task.test_sets))
     sampler = task.test_sets[test_set]
     generator = torch.Generator().manual_seed(seed)
     env = make_eval_env(task, maze_name, num_envs=num_envs, augmented_actions=augmented_actions,
-                        context_sampler=lambda n: sampler(n, generator))
+                        context_sampler=lambda n: sampler(n, generator), base_env=base_env)
     env.set_seed(seed)
     horizon = task.max_time_limit()
     contexts, successes, lengths, paths = [], [], [], []

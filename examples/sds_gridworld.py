@@ -1,0 +1,179 @@
+"""SDS + DiscreteIQLLoss (or DiscreteCQLLoss) on a four-rooms gridworld: the discrete-action CGO task.
+
+The play data are random walks with no reward; the goal examples are play states in each
+room, labelled with the room id. SDSTransform adds the fictitious action as a fifth one-hot
+entry, TorchRL's stock discrete losses train on its batches, and the greedy policy is
+evaluated from the top-left room toward each of the other three, with the context in the
+observation. About a minute on 2 CPU cores.
+
+    python examples/sds_gridworld.py             # SDS + DiscreteIQLLoss
+    python examples/sds_gridworld.py --loss cql  # SDS + DiscreteCQLLoss
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.data import LazyTensorStorage, OneHot, TensorDictReplayBuffer
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor, QValueActor, ValueOperator
+from torchrl.objectives import DiscreteCQLLoss, DiscreteIQLLoss, SoftUpdate
+from tqdm import tqdm
+
+from torchrl_sds import SDSTransform
+from torchrl_sds.baselines import ContextEncoder
+from torchrl_sds.tasks.evaluation import evaluate
+from torchrl_sds.tasks.gridworld import GridFourRoomsTask, random_walks
+from torchrl_sds.tasks.pictures import _pyplot, _save
+
+
+@dataclass
+class Config:
+    loss: str = "iql"  # iql (DiscreteIQLLoss) | cql (DiscreteCQLLoss)
+    play_transitions: int = 20_000
+    seed: int = 0
+    fictitious_ratio: float = 0.5
+    reward_scheme: str = "minus_one_zero"
+    actor_on_relabelled_only: bool = True  # IQL: the paper never trains the actor on a+
+    steps: int = 5000
+    batch_size: int = 256
+    lr: float = 1e-3
+    hidden: int = 128
+    gamma: float = 0.95
+    expectile: float = 0.9
+    temperature: float = 10.0
+    tau: float = 0.005
+    eval_episodes: int = 100
+    output_dir: str = "outputs/gridworld"
+
+
+LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"), "cql": ("loss_qvalue", "loss_cql")}
+
+
+def make_loss(cfg, task, action_spec):
+    """The stock discrete loss, and the greedy policy it trains."""
+    encoder = TensorDictModule(ContextEncoder(task.context_spec), in_keys=["context"], out_keys=["context_features"])
+    state_keys = ["observation", "context_features"]
+    state_dim = task.env.observation_spec["observation"].shape[-1] + encoder.module.out_features
+    num_actions = action_spec.space.n
+
+    def mlp(out_features):
+        return MLP(in_features=state_dim, out_features=out_features, num_cells=[cfg.hidden, cfg.hidden])
+
+    if cfg.loss == "iql":
+        actor = ProbabilisticActor(
+            TensorDictSequential(encoder, TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["logits"])),
+            in_keys=["logits"], spec=action_spec, distribution_class=OneHotCategorical,
+        )
+        qvalue = TensorDictSequential(
+            encoder, TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["state_action_value"])
+        )
+        value = TensorDictSequential(encoder, ValueOperator(mlp(1), in_keys=state_keys))
+        loss_module = DiscreteIQLLoss(actor, qvalue, value, action_space=action_spec, expectile=cfg.expectile,
+                                      temperature=cfg.temperature, reduction="none", scalar_output_mode="exclude")
+        return loss_module, actor
+    if cfg.loss == "cql":
+        q_net = TensorDictSequential(encoder, QValueActor(mlp(num_actions), in_keys=state_keys, spec=action_spec))
+        return DiscreteCQLLoss(q_net, action_space=action_spec, reduction="none"), q_net
+    raise ValueError(f"unknown --loss {cfg.loss!r}")
+
+
+def main(cfg: Config) -> dict:
+    torch.manual_seed(cfg.seed)
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    task = GridFourRoomsTask()
+
+    # 1. Data: random-walk play transitions, and the play states in each room as goal examples.
+    play = random_walks(cfg.play_transitions, seed=cfg.seed)
+    goal_data = task.goal_examples(play["observation"], generator=torch.Generator().manual_seed(cfg.seed))
+    print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
+
+    # 2. SDSTransform: the fictitious action is a fifth one-hot entry.
+    sds = SDSTransform(goal_data, action_spec=OneHot(4, dtype=torch.long), fictitious_ratio=cfg.fictitious_ratio,
+                       reward_scheme=cfg.reward_scheme)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(play.numel()), transform=sds, batch_size=cfg.batch_size)
+    buffer.extend(play.exclude("episode"))
+
+    # 3. A stock discrete loss; per-row losses so IQL's actor can skip the fictitious rows.
+    loss_module, policy = make_loss(cfg, task, sds.augmented_action_spec)
+    loss_module.make_value_estimator(gamma=cfg.gamma)
+    target_updater = SoftUpdate(loss_module, tau=cfg.tau)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    for _ in tqdm(range(cfg.steps), desc=f"SDS + discrete {cfg.loss}", mininterval=5):
+        batch = buffer.sample()
+        losses = loss_module(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
+        if "loss_actor" in losses and cfg.actor_on_relabelled_only:
+            losses["loss_actor"] = losses["loss_actor"][~batch["is_fictitious"]]
+        optimizer.zero_grad()
+        sum(value.mean() for value in losses.values()).backward()
+        optimizer.step()
+        target_updater.step()
+
+    # 4. Greedy policy from the top-left room toward each other room.
+    def success(policy_module, augmented=True):
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return evaluate(task, None, policy_module, base_env=task.base_env, num_episodes=cfg.eval_episodes,
+                            num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1, augmented_actions=augmented)
+
+    result = success(policy)
+    random_moves = TensorDictModule(lambda o: OneHot(4, dtype=torch.long).rand(o.shape[:-1]),
+                                    in_keys=["observation"], out_keys=["action"])
+    walk = success(random_moves, augmented=False)
+    summary = {
+        "success": result["success"], "ci95": result["ci95"],
+        "success_per_context": result["success_per_context"], "random_walk_success": walk["success"],
+        "dataset_transitions": play.numel(), "goal_examples": len(goal_data), "config": dataclasses.asdict(cfg),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    plot_values(out / "values.png", task, loss_module, cfg)
+    low, high = result["ci95"]
+    print(f"SDS + discrete {cfg.loss}: success {result['success']:.2f} [{low:.2f}, {high:.2f}] over "
+          f"{result['num_episodes']} episodes (random walk {walk['success']:.2f}); per room "
+          + ", ".join(f"{c}: {v:.2f}" for c, v in result["success_per_context"].items()))
+    print(f"plot: {out / 'values.png'}")
+    return summary
+
+
+@torch.no_grad()
+def plot_values(path, task, loss_module, cfg):
+    """max over real actions of Q(s, c, a) on every free cell, one panel per room context."""
+    cells = task.env.free_cells
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 4, figsize=(13, 3.4))
+    for context, ax in enumerate(axes):
+        td = TensorDict(observation=task.env.observe(cells), context=torch.full((len(cells),), context),
+                        batch_size=[len(cells)])
+        if cfg.loss == "iql":  # the first of IQL's twin Q-networks
+            network, params, key = loss_module.qvalue_network, loss_module.qvalue_network_params[0], "state_action_value"
+        else:
+            network, params, key = loss_module.value_network, loss_module.value_network_params, "action_value"
+        with params.to_module(network):
+            q = network(td)[key]
+        grid = torch.full(task.env.free.shape, float("nan"))
+        grid[cells[:, 0], cells[:, 1]] = q[:, :4].max(-1).values
+        image = ax.imshow(grid, cmap="viridis")
+        ax.set_title(f"context: room {context}", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        fig.colorbar(image, ax=ax, shrink=0.8)
+    fig.suptitle(f"SDS + discrete {cfg.loss}: max over real actions of Q(s, c, a)", fontsize=10)
+    _save(fig, path)
+
+
+def parse_args() -> Config:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(Config):
+        kind = (lambda s: s.lower() in ("1", "true", "yes")) if f.type in ("bool", bool) else type(f.default)
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
+    return Config(**vars(parser.parse_args()))
+
+
+if __name__ == "__main__":
+    main(parse_args())

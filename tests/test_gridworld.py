@@ -1,0 +1,107 @@
+"""The discrete-action CGO task: the gridworld env, its four-rooms task, and the example on it."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_sds.tasks.evaluation import evaluate
+from torchrl_sds.tasks.gridworld import FOUR_ROOMS_GRID, GridFourRoomsTask, GridWorldEnv, random_walks
+
+UP, DOWN, LEFT, RIGHT = torch.eye(4, dtype=torch.long)
+
+
+@pytest.mark.parametrize("batch_size", [(), (3,), (2, 2)], ids=str)
+def test_env_specs(batch_size):
+    check_env_specs(GridWorldEnv(batch_size=batch_size))
+
+
+def test_walls_block_and_doorways_pass():
+    env = GridWorldEnv(start_cell=(3, 4))
+    td = env.reset()
+    path = []
+    for action in (RIGHT, RIGHT, UP, UP, UP, UP):  # through the doorway at (3, 5), then into the top wall
+        td = env.step(td.set("action", action))["next"]
+        path.append(env.cell(td["observation"]).tolist())
+    assert path == [[3, 5], [3, 6], [2, 6], [1, 6], [1, 6], [1, 6]]
+
+
+def test_partial_reset_moves_only_the_resetting_envs():
+    env = GridWorldEnv(start_cell=(1, 1), batch_size=[2])
+    td = env.step(env.reset().set("action", torch.stack([DOWN, DOWN])))["next"]
+    td = env.reset(td.set("_reset", torch.tensor([[True], [False]])))
+    assert env.cell(td["observation"]).tolist() == [[1, 1], [2, 1]]
+    td = env.step(td.set("action", torch.stack([RIGHT, RIGHT])))["next"]  # the env's own state agrees
+    assert env.cell(td["observation"]).tolist() == [[1, 2], [2, 2]]
+
+
+def test_observation_holds_position_and_cell_one_hot():
+    env = GridWorldEnv()
+    cells = env.free_cells
+    observation = env.observe(cells)
+    assert torch.equal(env.cell(observation), cells)
+    assert torch.equal(observation[:, 2:].argmax(-1), cells[:, 0] * len(FOUR_ROOMS_GRID) + cells[:, 1])
+
+
+def test_rooms_and_goal_examples():
+    task = GridFourRoomsTask()
+    observe = task.env.observe
+    corners = observe(torch.tensor([[1, 1], [1, 9], [9, 1], [9, 9], [3, 5], [5, 2]]))
+    assert task.room(corners).tolist() == [0, 1, 2, 3, -1, -1]
+    play = random_walks(5000, seed=1)
+    goal_data = task.goal_examples(play["observation"], max_per_room=300, generator=torch.Generator().manual_seed(0))
+    assert len(goal_data) == 1200
+    assert task.success(goal_data.goals["observation"], goal_data.contexts).all()
+
+
+def test_random_walks_are_transitions_of_the_env():
+    play = random_walks(500, episode_length=25, seed=3)
+    env = GridWorldEnv()
+    moved = env.cell(play["next", "observation"]) - env.cell(play["observation"])
+    assert moved.abs().sum(-1).le(1).all() and moved.abs().sum().gt(0)
+    assert torch.equal(play["episode"], torch.arange(20).repeat_interleave(25))
+    assert torch.equal(random_walks(500, episode_length=25, seed=3)["action"], play["action"])
+
+
+def test_oracle_path_succeeds_and_standing_still_fails():
+    """The evaluation scores a policy that walks to room 1 as a success, one that waits as a failure."""
+    class ToRoom1(GridFourRoomsTask):
+        test_sets = {"room_1": lambda n, generator=None: torch.ones(n, dtype=torch.long)}
+
+    task = ToRoom1()
+    route = {(1, 1): RIGHT, (1, 2): DOWN, (2, 2): DOWN, (3, 2): RIGHT, (3, 3): RIGHT, (3, 4): RIGHT, (3, 5): RIGHT}
+
+    def walk_to_room_1(td):
+        cells = task.env.cell(td["observation"]).reshape(-1, 2).tolist()
+        return td.set("action", torch.stack([route.get(tuple(c), UP) for c in cells]).reshape(*td.batch_size, 4))
+
+    def wait(td):
+        return td.set("action", UP.expand(*td.batch_size, 4))
+
+    for policy, expected in ((walk_to_room_1, 1.0), (wait, 0.0)):
+        result = evaluate(task, None, policy, test_set="room_1", base_env=task.base_env, num_episodes=4, num_envs=4,
+                          augmented_actions=False)
+        assert result["success"] == expected
+
+
+@pytest.fixture(scope="module")
+def example():
+    spec = importlib.util.spec_from_file_location("sds_gridworld", Path(__file__).parents[1] / "examples" / "sds_gridworld.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("loss", ["iql", "cql"])
+def test_example_trains_evaluates_and_plots(example, tmp_path, loss):
+    cfg = example.Config(loss=loss, play_transitions=2000, steps=20, hidden=16, eval_episodes=6, output_dir=str(tmp_path))
+    summary = example.main(cfg)
+    assert json.loads((tmp_path / "summary.json").read_text())["config"]["loss"] == loss
+    assert 0.0 <= summary["success"] <= 1.0 and set(summary["success_per_context"]) <= {1, 2, 3}
+    assert (tmp_path / "values.png").stat().st_size > 10_000
