@@ -198,7 +198,7 @@ class RewardLabelTransform(ReplayBufferTransform):
 
 
 class RewardModel(nn.Module):
-    """An ensemble of MLP classifiers of goal-set membership: ``p(s in G_c)`` per member.
+    """An ensemble of MLP classifiers of goal-set membership: the logit of ``p(s in G_c)`` per member.
 
     Args:
         observation_dim (int): size of the flat observation.
@@ -228,12 +228,17 @@ class RewardModel(nn.Module):
     @torch.no_grad()
     def score(self, observation: torch.Tensor, context: torch.Tensor, pessimism: float = 0.0,
               chunk: int = 65536) -> torch.Tensor:
-        """Mean predicted probability minus ``pessimism`` times its std over the members."""
+        """Mean logit minus ``pessimism`` times its std over the members.
+
+        In logits rather than probabilities: states that every member confidently calls
+        negative (probability ~0, spread ~0) then score far below the positives, whereas in
+        probabilities they would score ~0 and pass any pessimistic threshold below zero.
+        """
         scores = []
         for start in range(0, len(observation), chunk):
-            p = self.logits(observation[start:start + chunk], context[start:start + chunk]).sigmoid()
-            spread = p.std(0, unbiased=False) if len(self.members) > 1 else torch.zeros_like(p[0])
-            scores.append(p.mean(0) - pessimism * spread)
+            logits = self.logits(observation[start:start + chunk], context[start:start + chunk])
+            spread = logits.std(0, unbiased=False) if len(self.members) > 1 else torch.zeros_like(logits[0])
+            scores.append(logits.mean(0) - pessimism * spread)
         return torch.cat(scores)
 
 
@@ -266,7 +271,7 @@ def fit_reward_model(
         >>> model = fit_reward_model(RewardModel(2, encoder, hidden=32), goal_data,
         ...                          negatives=torch.rand(200, 2) * 3, steps=300, batch_size=64)
         >>> scores = model.score(torch.tensor([[2.5, 0.5], [0.5, 0.5]]), torch.zeros(2, dtype=torch.int64))
-        >>> bool(scores[0] > 0.5 > scores[1])
+        >>> bool(scores[0] > 0 > scores[1])  # logits
         True
     """
     generator = torch.Generator().manual_seed(seed)
