@@ -3,7 +3,9 @@
 Every run is ``examples/sds_maze.py`` with one ``--labels`` setting, on the same data,
 networks, IQL loss and evaluation; only the labelling of the replay buffer differs. Runs
 are kept under ``--runs-dir`` (each one checkpoints and resumes), so an interrupted benchmark
-continues where it stopped when run again.
+continues where it stopped when run again. Several copies of the same command can share the
+work (each claims runs with a lock file); start one per free core, with
+``OMP_NUM_THREADS=1``.
 
     python benchmarks/results.py              # quick: ~1.5 h on 2 CPU cores
     python benchmarks/results.py --mode full  # 10 seeds, 3 tasks, 1M transitions: a bigger machine
@@ -20,6 +22,7 @@ import dataclasses
 import importlib.util
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -60,15 +63,61 @@ def load_example():
     return module
 
 
-def run(example, output_dir: Path, settings: dict) -> dict:
-    """One training run; an existing summary of the same configuration is reused."""
-    summary_path = output_dir / "summary.json"
+def finished(example, output_dir: Path, settings: dict) -> dict | None:
+    """The summary of a finished run of this configuration, if there is one."""
     cfg = example.Config(output_dir=str(output_dir), logger="", **settings)
+    summary_path = output_dir / "summary.json"
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
         if summary["config"] == dataclasses.asdict(cfg):
             return summary
-    return example.main(cfg)
+    return None
+
+
+def claim(output_dir: Path) -> bool:
+    """Take a run for this process: a lock file holding our PID; a dead process's lock is stale."""
+    output_dir.mkdir(parents=True, exist_ok=True)
+    lock = output_dir / ".running"
+    try:
+        descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        try:
+            os.kill(int(lock.read_text() or 0), 0)
+            return False  # another benchmark process is on it
+        except (ProcessLookupError, ValueError):
+            lock.unlink(missing_ok=True)
+            return claim(output_dir)
+    os.write(descriptor, str(os.getpid()).encode())
+    os.close(descriptor)
+    return True
+
+
+def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
+    """``{key: summary}`` for ``runs = {key: (output_dir, settings)}``.
+
+    Several processes may share the same runs directory: each trains the runs nobody has
+    claimed, then waits for the others' to finish.
+    """
+    summaries = {}
+    while len(summaries) < len(runs):
+        waiting = False
+        for key, (directory, settings) in runs.items():
+            if key in summaries:
+                continue
+            summary = finished(example, directory, settings)
+            if summary is None and claim(directory):
+                print(f"== {' / '.join(map(str, key))}", flush=True)
+                try:
+                    summary = example.main(example.Config(output_dir=str(directory), logger="", **settings))
+                finally:
+                    (directory / ".running").unlink(missing_ok=True)
+            if summary is None:
+                waiting = True
+            else:
+                summaries[key] = summary
+        if waiting and len(summaries) < len(runs):
+            time.sleep(poll_seconds)
+    return summaries
 
 
 def seed_interval(values: list[float]) -> tuple[float, float, float]:
@@ -177,13 +226,10 @@ def main(argv=None) -> None:
     if args.mode == "ablations":
         base = MODES["quick"]["config"]
         seeds = args.seeds or 2
-        summaries = {}
-        for name, change in ABLATIONS:
-            for seed in range(seeds):
-                directory = Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}"
-                summaries[("four_rooms", name, seed)] = run(example, directory, {
-                    **base, "task": "four_rooms", "seed": seed, **change})
-        rows = aggregate(summaries)
+        runs = {("four_rooms", name, seed): (Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}",
+                                             {**base, "task": "four_rooms", "seed": seed, **change})
+                for name, change in ABLATIONS for seed in range(seeds)}
+        rows = aggregate(run_all(example, runs))
         names = [name for name, _ in ABLATIONS]
         text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}` ({seeds} seed(s), "
                 f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each; "
@@ -204,14 +250,11 @@ def main(argv=None) -> None:
     mode = MODES[args.mode]
     seeds = args.seeds or mode["seeds"]
     tasks, methods = args.tasks or mode["tasks"], args.methods or mode["methods"]
-    summaries = {}
-    for seed in range(seeds):  # seed-major: a cut-short benchmark still covers every method
-        for task in tasks:
-            for method in methods:
-                directory = Path(args.runs_dir) / args.mode / task / method / f"seed{seed}"
-                print(f"== {task} / {method} / seed {seed}", flush=True)
-                summaries[(task, method, seed)] = run(example, directory, {
-                    **mode["config"], "task": task, "labels": method, "seed": seed})
+    # seed-major: a cut-short benchmark still covers every method
+    runs = {(task, method, seed): (Path(args.runs_dir) / args.mode / task / method / f"seed{seed}",
+                                   {**mode["config"], "task": task, "labels": method, "seed": seed})
+            for seed in range(seeds) for task in tasks for method in methods}
+    summaries = run_all(example, runs)
     rows = aggregate(summaries)
     bars, curves = docs / f"results_{args.mode}.png", docs / f"results_{args.mode}_curves.png"
     plot_bars(rows, methods, bars)
