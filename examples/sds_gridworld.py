@@ -57,7 +57,7 @@ LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"), "cql": ("loss_
 
 
 def make_loss(cfg, task, action_spec):
-    """The stock discrete loss, and the greedy policy it trains."""
+    """The stock discrete loss, and the policy to deploy."""
     encoder = TensorDictModule(ContextEncoder(task.context_spec), in_keys=["context"], out_keys=["context_features"])
     state_keys = ["observation", "context_features"]
     state_dim = task.env.observation_spec["observation"].shape[-1] + encoder.module.out_features
@@ -79,8 +79,17 @@ def make_loss(cfg, task, action_spec):
                                       temperature=cfg.temperature, reduction="none", scalar_output_mode="exclude")
         return loss_module, actor
     if cfg.loss == "cql":
-        q_net = TensorDictSequential(encoder, QValueActor(mlp(num_actions), in_keys=state_keys, spec=action_spec))
-        return DiscreteCQLLoss(q_net, action_space=action_spec, reduction="none"), q_net
+        q_values = mlp(num_actions)
+        q_net = TensorDictSequential(encoder, QValueActor(q_values, in_keys=state_keys, spec=action_spec))
+        # Deployed greedily over the real actions only: a+ occurs in the data only in goal
+        # states, so its Q-value elsewhere is an extrapolation (often as high as at the
+        # goals), and an argmax that includes it can stop the agent anywhere.
+        real_actions = torch.arange(num_actions) < num_actions - 1
+        mask = TensorDictModule(lambda o: real_actions.expand(*o.shape[:-1], num_actions),
+                                in_keys=["observation"], out_keys=["action_mask"])
+        greedy = TensorDictSequential(encoder, mask, QValueActor(q_values, in_keys=state_keys, spec=action_spec,
+                                                                 action_mask_key="action_mask"))
+        return DiscreteCQLLoss(q_net, action_space=action_spec, reduction="none"), greedy
     raise ValueError(f"unknown --loss {cfg.loss!r}")
 
 
