@@ -65,11 +65,14 @@ def load_example():
 
 def finished(example, output_dir: Path, settings: dict) -> dict | None:
     """The summary of a finished run of this configuration, if there is one."""
-    cfg = example.Config(output_dir=str(output_dir), logger="", **settings)
+    config = dataclasses.asdict(example.Config(output_dir=str(output_dir), logger="", **settings))
     summary_path = output_dir / "summary.json"
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
-        if summary["config"] == dataclasses.asdict(cfg):
+        # a setting added to Config after the run was recorded must be at its default
+        defaults = dataclasses.asdict(example.Config())
+        recorded = {**{k: defaults[k] for k in config if k not in summary["config"]}, **summary["config"]}
+        if recorded == config:
             return summary
     return None
 

@@ -16,6 +16,7 @@ context), ``rp``, ``uds_rp`` and ``pds`` (learned reward models), and ``goal_pre
     python examples/sds_maze.py --task random_cells  # any task of torchrl_sds.tasks
     python examples/sds_maze.py --loss cql           # SDS + CQL
     python examples/sds_maze.py --labels pds         # a baseline on the same footing
+    python examples/sds_maze.py --preset paper       # the paper's settings: a GPU machine's job
     python examples/sds_maze.py --help               # every setting
 """
 from __future__ import annotations
@@ -70,7 +71,8 @@ class Config:
     steps: int = 5_000  # quick: ~3 min here; success was the same at 5k, 10k, 15k, 20k (README)
     batch_size: int = 256
     lr: float = 3e-4
-    hidden: int = 256  # 2 hidden layers for every network
+    hidden: int = 256  # width of every network's hidden layers
+    depth: int = 2  # hidden layers per network (the paper: 3)
     gamma: float = 0.99
     expectile: float = 0.9
     temperature: float = 10.0  # IQL's beta
@@ -84,6 +86,12 @@ class Config:
     output_dir: str = "outputs/maze"
 
 
+# The paper's IQL settings (METHOD.md) on the 1M-transition data; Config's defaults are "quick".
+PRESETS = {
+    "quick": {},
+    "paper": dict(steps=2_000_000, batch_size=1024, lr=1e-4, depth=3, data_size="full", eval_every=100_000,
+                  checkpoint_every=10_000),
+}
 # Settings a resumed run may change: how long it goes on, how it reports.
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger"}
 REAL_ACTION_SPEC = Bounded(-1.0, 1.0, shape=(2,))  # the point mass's force
@@ -141,14 +149,14 @@ def make_buffer(cfg, task, play, goal_data):
     return buffer, None, context, None
 
 
-def make_networks(conditioning, observation_dim, action_spec, hidden):
+def make_networks(conditioning, observation_dim, action_spec, hidden, depth):
     """Actor, Q and V, each reading the observation and ``conditioning``'s features."""
     state_keys = ["observation", "context_features"]
     state_dim = observation_dim + conditioning.module.out_features
     action_dim = action_spec.shape[-1]
 
     def mlp(in_features, out_features):
-        return MLP(in_features=in_features, out_features=out_features, num_cells=[hidden, hidden])
+        return MLP(in_features=in_features, out_features=out_features, num_cells=[hidden] * depth)
 
     actor = ProbabilisticActor(
         TensorDictSequential(
@@ -186,7 +194,8 @@ def main(cfg: Config) -> dict:
 
     # 3. A stock TorchRL loss on the augmented action space; per-row losses ("none"), so the
     # actor can skip the fictitious rows.
-    actor, qvalue, value = make_networks(conditioning, play["observation"].shape[-1], action_spec, cfg.hidden)
+    actor, qvalue, value = make_networks(conditioning, play["observation"].shape[-1], action_spec, cfg.hidden,
+                                         cfg.depth)
     policy = actor if goal_module is None else TensorDictSequential(goal_module, actor)
     if cfg.loss == "iql":
         loss_module = IQLLoss(actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature,
@@ -328,12 +337,21 @@ def plot_value_maps(path, task, loss_module, observation_dim, goal_module=None):
     draw_value_maps(task, value_fn, contexts, path)
 
 
-def parse_args() -> Config:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def parse_args(argv=None) -> Config:
+    """``--preset`` sets the defaults (``quick``: Config's own); any other flag overrides one."""
+    presets = argparse.ArgumentParser(add_help=False)
+    presets.add_argument("--preset", choices=sorted(PRESETS), default="quick",
+                         help="quick: minutes on 2 CPU cores; paper: the paper's IQL settings (METHOD.md)")
+    known, rest = presets.parse_known_args(argv)
+    defaults = {**dataclasses.asdict(Config()), **PRESETS[known.preset]}
+    parser = argparse.ArgumentParser(description=__doc__, parents=[presets],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(Config):
         kind = (lambda s: s.lower() in ("1", "true", "yes")) if f.type in ("bool", bool) else type(f.default)
-        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
-    return Config(**vars(parser.parse_args()))
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=defaults[f.name])
+    settings = vars(parser.parse_args(rest))
+    settings.pop("preset")
+    return Config(**settings)
 
 
 if __name__ == "__main__":

@@ -48,3 +48,17 @@ def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, mo
     monkeypatch.setattr(results, "load_example", lambda: stub)
     results.main(argv)
     assert row in (tmp_path / "results_quick.md").read_text().splitlines()
+
+
+def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(results, tmp_path):
+    import dataclasses
+    import json
+
+    example = results.load_example()
+    settings = {"task": "four_rooms", "steps": 10}
+    config = dataclasses.asdict(example.Config(output_dir=str(tmp_path), logger="", **settings))
+    older = {k: v for k, v in config.items() if k != "depth"}  # as written before "depth" existed
+    (tmp_path / "summary.json").write_text(json.dumps({"config": older}))
+    assert results.finished(example, tmp_path, settings) == {"config": older}
+    assert results.finished(example, tmp_path, {**settings, "depth": 3}) is None
+    assert results.finished(example, tmp_path, {**settings, "steps": 11}) is None

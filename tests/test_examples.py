@@ -90,3 +90,16 @@ def test_every_labelling_and_loss_trains_and_logs(example, data_root, tmp_path, 
 def test_unknown_labels_are_refused(example, data_root, tmp_path):
     with pytest.raises(ValueError, match="unknown --labels 'sdss'"):
         example.main(tiny_config(example, data_root, tmp_path, labels="sdss"))
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [([], {"steps": 5000, "batch_size": 256, "depth": 2}),
+     (["--preset", "paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
+     (["--preset", "paper", "--steps", "10", "--actor-on-relabelled-only", "false"],
+      {"steps": 10, "batch_size": 1024, "actor_on_relabelled_only": False})],
+    ids=["quick", "paper", "paper+override"],
+)
+def test_presets_and_overrides(example, argv, expected):
+    cfg = example.parse_args(argv)
+    assert {key: getattr(cfg, key) for key in expected} == expected
