@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_sds.tasks.evaluation import evaluate
@@ -105,3 +106,21 @@ def test_example_trains_evaluates_and_plots(example, tmp_path, loss):
     assert json.loads((tmp_path / "summary.json").read_text())["config"]["loss"] == loss
     assert 0.0 <= summary["success"] <= 1.0 and set(summary["success_per_context"]) <= {1, 2, 3}
     assert (tmp_path / "values.png").stat().st_size > 10_000
+
+
+def test_cql_deploys_greedy_over_real_actions_only(example):
+    from torchrl_sds import SDSTransform
+    from torchrl_sds.goals import ContextGoalDataset
+    from torchrl.data import OneHot
+
+    task = GridFourRoomsTask()
+    observation = task.env.observe(task.env.free_cells)
+    sds = SDSTransform(ContextGoalDataset(torch.tensor([0]), observation[:1]), action_spec=OneHot(4, dtype=torch.long))
+    loss_module, greedy = example.make_loss(example.Config(loss="cql", hidden=8), task, sds.augmented_action_spec)
+    output_layer = [m for m in loss_module.value_network.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        output_layer.bias[-1] = 100.0  # a+ looks best everywhere
+    td = TensorDict(observation=observation, context=torch.zeros(len(observation), dtype=torch.long),
+                    batch_size=[len(observation)])
+    assert (loss_module.value_network(td.clone())["action"].argmax(-1) == 4).all()
+    assert (greedy(td.clone())["action"].argmax(-1) < 4).all()
