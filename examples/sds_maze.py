@@ -289,9 +289,13 @@ def main(cfg: Config) -> dict:
 
 
 def save_atomically(path: Path, state: dict) -> None:
-    """A write killed half-way never replaces the last good checkpoint."""
+    """Write a side file, then rename it over ``path``: a write killed half-way never
+    replaces the last good checkpoint (the rename is atomic; fsync makes it durable)."""
     partial = path.with_name(path.name + ".partial")
-    torch.save(state, partial)
+    with open(partial, "wb") as file:
+        torch.save(state, file)
+        file.flush()
+        os.fsync(file.fileno())
     os.replace(partial, path)
 
 

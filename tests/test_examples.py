@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import signal
+import subprocess
 import sys
 from pathlib import Path
 
@@ -53,6 +55,47 @@ def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
     fresh = tiny_config(example, data_root, tmp_path / "short", steps=10)
     example.main(fresh)
     assert any(not torch.equal(final_weights(tmp_path / "short")[k], straight[k]) for k in straight)
+
+
+# Loads the example, makes torch.save write half of its bytes and then SIGKILL its own
+# process, and saves a checkpoint: a writer killed in the middle of a write.
+_KILLED_WRITER = """
+import importlib.util, io, os, signal, sys
+from pathlib import Path
+import torch
+spec = importlib.util.spec_from_file_location("sds_maze", sys.argv[1])
+example = importlib.util.module_from_spec(spec)
+sys.modules["sds_maze"] = example
+spec.loader.exec_module(example)
+
+def save_half_then_die(state, file):
+    data = io.BytesIO()
+    torch.serialization.save(state, data)
+    file.write(data.getvalue()[: len(data.getvalue()) // 2])
+    file.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+torch.save = save_half_then_die
+example.save_atomically(Path(sys.argv[2]), {"step": 2, "weights": torch.zeros(10_000)})
+"""
+
+
+def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(example, tmp_path):
+    checkpoint = tmp_path / "checkpoint.pt"
+    good = {"step": 1, "weights": torch.arange(10_000.0)}
+    example.save_atomically(checkpoint, good)
+    writer = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(EXAMPLE), str(checkpoint)],
+                            capture_output=True, text=True)
+    assert writer.returncode == -signal.SIGKILL, writer.stderr
+    partial = checkpoint.with_name(checkpoint.name + ".partial")
+    assert 0 < partial.stat().st_size  # the killed write did start
+    with pytest.raises(Exception):  # and what it left is not a checkpoint
+        torch.load(partial)
+    kept = torch.load(checkpoint)
+    assert kept["step"] == 1 and torch.equal(kept["weights"], good["weights"])
+    # the next save replaces both the good checkpoint and the leftover
+    example.save_atomically(checkpoint, {"step": 3, "weights": torch.ones(3)})
+    assert torch.load(checkpoint)["step"] == 3 and not partial.exists()
 
 
 def test_summary_and_plots(example, data_root, tmp_path):

@@ -111,7 +111,7 @@ def assert_sds_semantics(batch, transform, kind, expected_shape):
     row_id = flat["observation"][rel, 0]
     assert (row_id >= 0).all()
     torch.testing.assert_close(flat["next", "observation"][rel, 0], row_id + 0.5)
-    expected_action = space.embed(actions_for(row_id, kind))
+    expected_action = space.embed(actions_for(row_id.float(), kind))  # ids were float32 in make_dynamics
     assert (flat["action"][rel] == expected_action).all()
     assert torch.isin(flat["context"][rel], goal_data.contexts).all()
     assert (flat["next", "reward"][rel] == step_reward).all()

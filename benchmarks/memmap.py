@@ -1,0 +1,111 @@
+"""A dataset larger than RAM: AntMaze-sized transitions in a LazyMemmapStorage, sampled through SDS.
+
+Writes ``--size`` transitions (29-float observation and next observation, 8-float action:
+264 bytes each, so 100M of them are 26.4 GB) into a memory-mapped storage under
+``--scratch-dir`` in chunks, then times uniform sampling with and without ``SDSTransform`` at
+several batch sizes, and reports the process's own (anonymous) resident memory, which stays far below the data size.
+Reading rows that the page cache does not hold goes to disk, so the first samples are the
+slowest; the table gives the median over ``--repeats``.
+
+    python benchmarks/memmap.py --size 100000000 --scratch-dir /path/with/30GB/free
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, LazyMemmapStorage, TensorDictReplayBuffer
+from tqdm import tqdm
+
+from torchrl_sds import ContextGoalDataset, SDSTransform
+
+OBS_DIM, ACTION_DIM, NUM_GOALS = 29, 8, 20_000
+BYTES_PER_TRANSITION = 4 * (2 * OBS_DIM + ACTION_DIM)
+
+
+def status_mb(field: str) -> float:
+    """A memory field of /proc/self/status in MB: VmHWM (peak resident) or RssAnon (resident,
+    not file-backed: what the process itself holds, as opposed to cached pages of the memmap)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def ram_gb() -> float:
+    for line in Path("/proc/meminfo").read_text().splitlines():
+        if line.startswith("MemTotal:"):
+            return int(line.split()[1]) / 1024**2
+    return float("nan")
+
+
+def fill(storage: LazyMemmapStorage, size: int, chunk: int) -> None:
+    """Write ``size`` transitions, one chunk at a time: memory stays O(chunk)."""
+    buffer = TensorDictReplayBuffer(storage=storage)
+    generator = torch.Generator().manual_seed(0)
+    template = TensorDict(
+        observation=torch.randn(chunk, OBS_DIM, generator=generator),
+        action=torch.rand(chunk, ACTION_DIM, generator=generator) * 2 - 1,
+        next=TensorDict(observation=torch.randn(chunk, OBS_DIM, generator=generator), batch_size=[chunk]),
+        batch_size=[chunk],
+    )
+    for start in tqdm(range(0, size, chunk), desc="writing", unit="chunk"):
+        rows = template[: min(chunk, size - start)].clone()
+        rows["observation"][:, 0] = torch.arange(start, start + rows.shape[0])  # every row distinct
+        buffer.extend(rows)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--size", type=int, default=100_000_000)
+    parser.add_argument("--scratch-dir", default="outputs/memmap")
+    parser.add_argument("--chunk", type=int, default=1_000_000)
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024, 4096])
+    parser.add_argument("--iterations", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--keep", action="store_true", help="keep the memory-mapped files")
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    scratch = Path(args.scratch_dir)
+    shutil.rmtree(scratch, ignore_errors=True)
+    print(f"{args.size:,} transitions = {args.size * BYTES_PER_TRANSITION / 1e9:.1f} GB on disk; "
+          f"RAM {ram_gb():.1f} GiB")
+    storage = LazyMemmapStorage(args.size, scratch_dir=scratch)
+    start = time.perf_counter()
+    fill(storage, args.size, args.chunk)
+    print(f"written in {time.perf_counter() - start:.0f} s; anonymous RSS {status_mb('RssAnon'):.0f} MB")
+
+    goal_data = ContextGoalDataset(torch.randint(4, (NUM_GOALS,)), torch.randn(NUM_GOALS, OBS_DIM))
+    buffers = {
+        "plain": TensorDictReplayBuffer(storage=storage),
+        "sds": TensorDictReplayBuffer(
+            storage=storage, transform=SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(ACTION_DIM,)))
+        ),
+    }
+    print("| batch | plain (us) | SDSTransform (us) | SDS / plain | SDS transitions/s |")
+    print("|---|---|---|---|---|")
+    for batch_size in args.batch_sizes:
+        runs = {name: [] for name in buffers}
+        for _ in range(args.repeats):
+            for name, buffer in buffers.items():
+                begin = time.perf_counter()
+                for _ in range(args.iterations):
+                    buffer.sample(batch_size)
+                runs[name].append((time.perf_counter() - begin) / args.iterations)
+        plain, sds = (statistics.median(runs[n]) for n in buffers)
+        ratio = statistics.median(s / p for s, p in zip(runs["sds"], runs["plain"]))
+        print(f"| {batch_size} | {plain * 1e6:.0f} | {sds * 1e6:.0f} | {ratio:.2f}x | {batch_size / sds:,.0f} |",
+              flush=True)
+    print(f"{args.size * BYTES_PER_TRANSITION / 1e6:,.0f} MB of data; peak RSS {status_mb('VmHWM'):,.0f} MB "
+          f"(page cache of the memmap included), anonymous RSS {status_mb('RssAnon'):,.0f} MB")
+    if not args.keep:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,76 @@
+"""Property-based tests (hypothesis): over random specs, batch shapes, ratios, dtypes and
+context shapes, SDSTransform either returns a batch with every documented property or raises
+one of our errors naming what is at fault; never an opaque torch error, never silent garbage."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_transform import ACTION_SPECS, GOAL_CONTEXTS, NUM_GOALS, assert_sds_semantics, make_dynamics
+
+from torchrl_sds import REWARD_SCHEMES, ContextGoalDataset, SDSTransform
+
+PROPERTY_SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
+                             suppress_health_check=[HealthCheck.too_slow])
+batch_shapes = st.lists(st.integers(1, 4), min_size=1, max_size=3)
+dtypes = st.sampled_from([torch.float32, torch.float64])
+
+
+def goal_data(dtype, vector_contexts: bool) -> ContextGoalDataset:
+    """The goals of test_transform.make_goal_data, in ``dtype``, with scalar or 2-vector contexts."""
+    goals = torch.randn(NUM_GOALS, 3, dtype=dtype)
+    goals[:, 0] = -1.0 - torch.arange(NUM_GOALS, dtype=dtype)
+    contexts = torch.stack([GOAL_CONTEXTS.float(), -GOAL_CONTEXTS.float()], -1) if vector_contexts else GOAL_CONTEXTS
+    return ContextGoalDataset(contexts, goals)
+
+
+def dynamics(batch_shape, kind, dtype):
+    data = make_dynamics(math.prod(batch_shape), kind).reshape(batch_shape)
+    for key in ("observation", ("next", "observation")):
+        data[key] = data[key].to(dtype)
+    return data
+
+
+@PROPERTY_SETTINGS
+@given(kind=st.sampled_from(sorted(ACTION_SPECS)), batch_shape=batch_shapes, ratio=st.floats(0.0, 1.0),
+       reward_scheme=st.sampled_from(sorted(REWARD_SCHEMES)), dtype=dtypes, vector_contexts=st.booleans(),
+       seed=st.integers(0, 2**16))
+def test_valid_input_gives_documented_batches(kind, batch_shape, ratio, reward_scheme, dtype, vector_contexts, seed):
+    torch.manual_seed(seed)
+    transform = SDSTransform(goal_data(dtype, vector_contexts), action_spec=ACTION_SPECS[kind](),
+                             fictitious_ratio=ratio, reward_scheme=reward_scheme)
+    batch = transform(dynamics(batch_shape, kind, dtype))
+    assert_sds_semantics(batch, transform, kind, batch_shape)
+    assert batch["observation"].dtype == dtype
+    assert batch["context"].shape == (*batch_shape, *transform.goal_data.context_shape)
+
+
+# (what is corrupted, how, and what our error message must name)
+CORRUPTIONS = {
+    "observation dtype": (lambda d: d.set("observation", d["observation"].to(torch.float16)), r"dtype"),
+    "observation shape": (lambda d: d.set("observation", d["observation"][..., :2]), r"'observation' has shape"),
+    "next observation missing": (lambda d: d.exclude(("next", "observation")), r"\('next', 'observation'\)"),
+    "action missing": (lambda d: d.exclude("action"), r"'action'"),
+    "action shape": (lambda d: d.set("action", torch.cat([d["action"], d["action"]], -1)), r"'action' has shape"),
+}
+
+
+@PROPERTY_SETTINGS
+@given(kind=st.sampled_from(["bounded", "unbounded"]), batch_shape=batch_shapes, ratio=st.floats(0.0, 1.0),
+       corruption=st.sampled_from(sorted(CORRUPTIONS)))
+def test_bad_batch_raises_our_error(kind, batch_shape, ratio, corruption):
+    corrupt, names = CORRUPTIONS[corruption]
+    transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS[kind](), fictitious_ratio=ratio)
+    with pytest.raises((KeyError, ValueError), match=names) as error:
+        transform(corrupt(dynamics(batch_shape, kind, torch.float32)))
+    assert "torchrl_sds" in str(error.traceback[-1].path)  # raised by our checks, not inside torch
+
+
+@PROPERTY_SETTINGS
+@given(ratio=st.one_of(st.floats(max_value=-1e-9), st.floats(min_value=1 + 1e-9), st.just(float("nan"))))
+def test_ratio_outside_unit_interval_is_refused(ratio):
+    with pytest.raises(ValueError, match=r"fictitious_ratio must be in \[0, 1\]"):
+        SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS["bounded"](), fictitious_ratio=ratio)
