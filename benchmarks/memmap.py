@@ -1,8 +1,9 @@
-"""A dataset larger than RAM: AntMaze-sized transitions in a LazyMemmapStorage, sampled through SDS.
+"""A dataset larger than RAM: AntMaze-sized transitions in memory-mapped storage, sampled through SDS.
 
 Writes ``--size`` transitions (29-float observation and next observation, 8-float action:
-264 bytes each, so 100M of them are 26.4 GB) into a memory-mapped storage under
-``--scratch-dir`` in chunks, then times uniform sampling with and without ``SDSTransform`` at
+264 bytes each, so 100M of them are 26.4 GB) into a memory-mapped TensorDict under
+``--scratch-dir`` in chunks (the files ``LazyMemmapStorage`` keeps; built directly so that a
+rerun with ``--keep`` reuses them), then times uniform sampling with and without ``SDSTransform`` at
 several batch sizes, and reports the process's own (anonymous) resident memory, which stays far below the data size.
 Reading rows that the page cache does not hold goes to disk, so the first samples are the
 slowest; the table gives the median over ``--repeats``.
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded, LazyMemmapStorage, TensorDictReplayBuffer
+from torchrl.data import Bounded, TensorDictReplayBuffer, TensorStorage
 from tqdm import tqdm
 
 from torchrl_sds import ContextGoalDataset, SDSTransform
@@ -44,9 +45,19 @@ def ram_gb() -> float:
     return float("nan")
 
 
-def fill(storage: LazyMemmapStorage, size: int, chunk: int) -> None:
-    """Write ``size`` transitions, one chunk at a time: memory stays O(chunk)."""
-    buffer = TensorDictReplayBuffer(storage=storage)
+def memory_mapped_transitions(path: Path, size: int, chunk: int) -> TensorDict:
+    """``size`` transitions in memory-mapped files under ``path``, written one chunk at a time
+    (memory stays O(chunk)); a complete earlier write of the same size is reused."""
+    marker = path / "complete"
+    if marker.exists() and int(marker.read_text()) == size:
+        return TensorDict.load_memmap(path)
+    shutil.rmtree(path, ignore_errors=True)
+    # expanded rows: shapes and dtypes for memmap_like, without allocating the data
+    shapes = TensorDict(observation=torch.zeros(1, OBS_DIM).expand(size, OBS_DIM),
+                        action=torch.zeros(1, ACTION_DIM).expand(size, ACTION_DIM),
+                        next=TensorDict(observation=torch.zeros(1, OBS_DIM).expand(size, OBS_DIM), batch_size=[size]),
+                        batch_size=[size])
+    data = shapes.memmap_like(path)
     generator = torch.Generator().manual_seed(0)
     template = TensorDict(
         observation=torch.randn(chunk, OBS_DIM, generator=generator),
@@ -54,10 +65,14 @@ def fill(storage: LazyMemmapStorage, size: int, chunk: int) -> None:
         next=TensorDict(observation=torch.randn(chunk, OBS_DIM, generator=generator), batch_size=[chunk]),
         batch_size=[chunk],
     )
-    for start in tqdm(range(0, size, chunk), desc="writing", unit="chunk"):
-        rows = template[: min(chunk, size - start)].clone()
-        rows["observation"][:, 0] = torch.arange(start, start + rows.shape[0])  # every row distinct
-        buffer.extend(rows)
+    start = time.perf_counter()
+    for begin in tqdm(range(0, size, chunk), desc="writing", unit="chunk"):
+        rows = template[: min(chunk, size - begin)].clone()
+        rows["observation"][:, 0] = torch.arange(begin, begin + rows.shape[0])  # every row distinct
+        data[begin: begin + rows.shape[0]] = rows
+    print(f"written in {time.perf_counter() - start:.0f} s")
+    marker.write_text(str(size))
+    return data
 
 
 def main():
@@ -68,17 +83,19 @@ def main():
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024, 4096])
     parser.add_argument("--iterations", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--keep", action="store_true", help="keep the memory-mapped files")
+    parser.add_argument("--keep", action="store_true", help="keep the files: a rerun of the same size reuses them")
+    parser.add_argument("--write-only", action="store_true", help="write (or find) the files, then stop")
     args = parser.parse_args()
     torch.manual_seed(0)
     scratch = Path(args.scratch_dir)
-    shutil.rmtree(scratch, ignore_errors=True)
     print(f"{args.size:,} transitions = {args.size * BYTES_PER_TRANSITION / 1e9:.1f} GB on disk; "
           f"RAM {ram_gb():.1f} GiB")
-    storage = LazyMemmapStorage(args.size, scratch_dir=scratch)
-    start = time.perf_counter()
-    fill(storage, args.size, args.chunk)
-    print(f"written in {time.perf_counter() - start:.0f} s; anonymous RSS {status_mb('RssAnon'):.0f} MB")
+    data = memory_mapped_transitions(scratch, args.size, args.chunk)
+    print(f"anonymous RSS {status_mb('RssAnon'):.0f} MB")
+    if args.write_only:
+        return
+    # the storage LazyMemmapStorage would create, given the files already on disk
+    storage = TensorStorage(data)
 
     goal_data = ContextGoalDataset(torch.randint(4, (NUM_GOALS,)), torch.randn(NUM_GOALS, OBS_DIM))
     buffers = {

@@ -259,10 +259,11 @@ def main(argv=None) -> None:
             for seed in range(seeds) for task in tasks for method in methods}
     summaries = run_all(example, runs)
     rows = aggregate(summaries)
-    bars, curves = docs / f"results_{args.mode}.png", docs / f"results_{args.mode}_curves.png"
+    name = "results" if args.mode == "quick" else f"results_{args.mode}"
+    bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
     plot_bars(rows, methods, bars)
     plot_curves(rows, methods, curves)
-    (docs / f"results_{args.mode}.json").write_text(json.dumps(
+    (docs / f"{name}.json").write_text(json.dumps(
         {f"{task}/{test_set}": {m: {k: v for k, v in r.items() if k != "history"} for m, r in by_method.items()}
          for (task, test_set), by_method in rows.items()}, indent=1))
     first = next(iter(summaries.values()))
@@ -280,7 +281,7 @@ def main(argv=None) -> None:
         + markdown_table(rows, methods)
         + f"\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
     )
-    (docs / f"results_{args.mode}.md").write_text(text)
+    (docs / f"{name}.md").write_text(text)
     print(text)
 
 

@@ -36,18 +36,18 @@ def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, mo
                                                      config=tiny))
     argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
     results.main(argv)
-    text = (tmp_path / "results_quick.md").read_text()
+    text = (tmp_path / "results.md").read_text()
     assert "`python benchmarks/results.py`" in text and "2 seeds" in text
     (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
     assert row.count("[") == 2  # one interval per method
-    for picture in ("results_quick.png", "results_quick_curves.png"):
+    for picture in ("results.png", "results_curves.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
     # a second call reuses every finished run
     config = results.load_example().Config
     stub = SimpleNamespace(Config=config, main=lambda cfg: pytest.fail(f"retrained {cfg.output_dir}"))
     monkeypatch.setattr(results, "load_example", lambda: stub)
     results.main(argv)
-    assert row in (tmp_path / "results_quick.md").read_text().splitlines()
+    assert row in (tmp_path / "results.md").read_text().splitlines()
 
 
 def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(results, tmp_path):
