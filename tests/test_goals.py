@@ -48,6 +48,16 @@ def test_save_load(tmp_path):
         ContextGoalDataset.load(tmp_path / "missing")
 
 
+def test_save_never_overwrites_by_accident(tmp_path):
+    first, second = make(), make()[:2]
+    first.save(tmp_path / "goals")
+    with pytest.raises(FileExistsError, match="exists and is not empty"):
+        second.save(tmp_path / "goals")
+    assert len(ContextGoalDataset.load(tmp_path / "goals")) == len(first)  # untouched
+    second.save(tmp_path / "goals", overwrite=True)
+    assert len(ContextGoalDataset.load(tmp_path / "goals")) == 2
+
+
 def test_to_device(device):
     moved = make().to(device)
     assert moved.contexts.device == device

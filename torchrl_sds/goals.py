@@ -1,6 +1,7 @@
 """Positive context-goal examples: the ``D_goal`` half of a CGO dataset."""
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import torch
@@ -137,9 +138,21 @@ class ContextGoalDataset:
         moved = self._data.to(device)
         return ContextGoalDataset(moved["context"], moved["goal"])
 
-    def save(self, path: str | Path) -> None:
-        """Writes the examples to the folder ``path`` (a TensorDict memory map)."""
-        self._data.memmap(Path(path), copy_existing=True)
+    def save(self, path: str | Path, *, overwrite: bool = False) -> None:
+        """Writes the examples to the folder ``path`` (a TensorDict memory map).
+
+        A folder that exists and is not empty is refused unless ``overwrite=True``, so no
+        earlier data is lost by accident.
+        """
+        path = Path(path)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            if not overwrite:
+                raise FileExistsError(f"{str(path)!r} exists and is not empty; pass overwrite=True to replace it.")
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+        self._data.memmap(path, copy_existing=True)
 
     @classmethod
     def load(cls, path: str | Path) -> ContextGoalDataset:
