@@ -23,6 +23,7 @@ import importlib.util
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -266,6 +267,16 @@ def main(argv=None) -> None:
     (docs / f"{name}.json").write_text(json.dumps(
         {f"{task}/{test_set}": {m: {k: v for k, v in r.items() if k != "history"} for m, r in by_method.items()}
          for (task, test_set), by_method in rows.items()}, indent=1))
+    value_maps = ""
+    for task in tasks:  # seed 0's SDS values: the picture of value spreading from the goals
+        run = runs.get((task, "sds", 0))
+        if run is not None and (run[0] / "value_maps.png").exists():
+            shutil.copy(run[0] / "value_maps.png", docs / f"{name}_values_{task}.png")
+            value_maps += f"\n![SDS value maps, {task}]({name}_values_{task}.png)\n"
+    if value_maps:
+        value_maps = ("\nV(s, c) learned by SDS + IQL (seed 0) over the maze at zero velocity, one "
+                      "panel per context; the star is the start. Value spreads out from each "
+                      "context's goal examples.\n" + value_maps)
     first = next(iter(summaries.values()))
     cfg = first["config"]
     text = (
@@ -280,6 +291,7 @@ def main(argv=None) -> None:
         f"labelling differs (`examples/sds_maze.py --labels`).\n\n"
         + markdown_table(rows, methods)
         + f"\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
+        + value_maps
     )
     (docs / f"{name}.md").write_text(text)
     print(text)

@@ -40,8 +40,9 @@ def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, mo
     assert "`python benchmarks/results.py`" in text and "2 seeds" in text
     (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
     assert row.count("[") == 2  # one interval per method
-    for picture in ("results.png", "results_curves.png"):
+    for picture in ("results.png", "results_curves.png", "results_values_four_rooms.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
+    assert "(results_values_four_rooms.png)" in text
     # a second call reuses every finished run
     config = results.load_example().Config
     stub = SimpleNamespace(Config=config, main=lambda cfg: pytest.fail(f"retrained {cfg.output_dir}"))
