@@ -124,6 +124,11 @@ def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
     return summaries
 
 
+def core_minutes(summaries: dict) -> float:
+    """Minutes the runs' training loops (evaluations included) took, summed over runs."""
+    return sum(s["train_seconds"] for s in summaries.values()) / 60
+
+
 def seed_interval(values: list[float]) -> tuple[float, float, float]:
     """Mean and 95% Student-t interval over seeds."""
     n = len(values)
@@ -225,7 +230,6 @@ def main(argv=None) -> None:
     command = "python benchmarks/results.py" + ("" if args.mode == "quick" else f" --mode {args.mode}")
     if args.seeds:
         command += f" --seeds {args.seeds}"
-    start = time.perf_counter()
 
     if args.mode == "ablations":
         base = MODES["quick"]["config"]
@@ -233,11 +237,12 @@ def main(argv=None) -> None:
         runs = {("four_rooms", name, seed): (Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}",
                                              {**base, "task": "four_rooms", "seed": seed, **change})
                 for name, change in ABLATIONS for seed in range(seeds)}
-        rows = aggregate(run_all(example, runs))
+        summaries = run_all(example, runs)
+        rows = aggregate(summaries)
         names = [name for name, _ in ABLATIONS]
         text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}` ({seeds} seed(s), "
                 f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each; "
-                f"{(time.perf_counter() - start) / 60:.0f} min). Success pooled over all seeds' "
+                f"{core_minutes(summaries):.0f} CPU-core minutes). Success pooled over all seeds' "
                 f"episodes [95% Wilson interval], and per seed; each row changes one setting of "
                 f"the default.\n\n")
         text += "| setting | success | per seed |\n|---|---|---|\n"
@@ -281,8 +286,10 @@ def main(argv=None) -> None:
     cfg = first["config"]
     text = (
         f"# Results: SDS against the paper's baselines ({args.mode} mode)\n\n"
-        f"Produced by `{command}` in {(time.perf_counter() - start) / 60:.0f} min (runs reused "
-        f"from `{Path(args.runs_dir).name}/` count as zero). PointMaze_{cfg['maze']}, "
+        f"Produced by `{command}`: {len(summaries)} runs, whose training and evaluation loops took "
+        f"{core_minutes(summaries):.0f} CPU-core minutes in all "
+        f"(one process per core, `OMP_NUM_THREADS=1`; data loading and reward-model fitting not "
+        f"counted). PointMaze_{cfg['maze']}, "
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
         f"(2x{cfg['hidden']} networks, batch {cfg['batch_size']}, {cfg['steps']:,} steps), "
         f"{seeds} seeds, {cfg['eval_episodes']} evaluation episodes per seed and test set. "
