@@ -77,6 +77,7 @@ class Config:
     expectile: float = 0.9
     temperature: float = 10.0  # IQL's beta
     tau: float = 0.005  # target-network EMA
+    compile: bool = False  # torch.compile the loss: 0.63x the step time here (docs/performance.md)
     reward_model_steps: int = 2000  # rp, uds_rp, pds, goal_prediction: fitting their model(s)
     eval_every: int = 2500
     eval_episodes: int = 100
@@ -207,6 +208,7 @@ def main(cfg: Config) -> dict:
     loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    losses_of = torch.compile(loss_module) if cfg.compile else loss_module
 
     def evaluate_all(policy):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -235,7 +237,7 @@ def main(cfg: Config) -> dict:
     start = time.perf_counter()
     for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
         batch = buffer.sample()
-        losses = loss_module(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
+        losses = losses_of(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
         if augmented and cfg.actor_on_relabelled_only:
             losses["loss_actor"] = losses["loss_actor"][~batch["is_fictitious"]]
         losses = {key: value.mean() for key, value in losses.items()}
