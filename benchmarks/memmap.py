@@ -19,13 +19,13 @@ import time
 from pathlib import Path
 
 import torch
+from antmaze_sized import ACTION_DIM, ACTION_SPEC, OBS_DIM, random_goal_data, random_transitions
 from tensordict import TensorDict
-from torchrl.data import Bounded, TensorDictReplayBuffer, TensorStorage
+from torchrl.data import TensorDictReplayBuffer, TensorStorage
 from tqdm import tqdm
 
-from torchrl_sds import ContextGoalDataset, SDSTransform
+from torchrl_sds import SDSTransform
 
-OBS_DIM, ACTION_DIM, NUM_GOALS = 29, 8, 20_000
 BYTES_PER_TRANSITION = 4 * (2 * OBS_DIM + ACTION_DIM)
 
 
@@ -45,26 +45,16 @@ def ram_gb() -> float:
     return float("nan")
 
 
-def memory_mapped_transitions(path: Path, size: int, chunk: int) -> TensorDict:
+def memory_mapped_transitions(path: Path, size: int, chunk: int):
     """``size`` transitions in memory-mapped files under ``path``, written one chunk at a time
     (memory stays O(chunk)); a complete earlier write of the same size is reused."""
     marker = path / "complete"
     if marker.exists() and int(marker.read_text()) == size:
         return TensorDict.load_memmap(path)
     shutil.rmtree(path, ignore_errors=True)
-    # expanded rows: shapes and dtypes for memmap_like, without allocating the data
-    shapes = TensorDict(observation=torch.zeros(1, OBS_DIM).expand(size, OBS_DIM),
-                        action=torch.zeros(1, ACTION_DIM).expand(size, ACTION_DIM),
-                        next=TensorDict(observation=torch.zeros(1, OBS_DIM).expand(size, OBS_DIM), batch_size=[size]),
-                        batch_size=[size])
-    data = shapes.memmap_like(path)
-    generator = torch.Generator().manual_seed(0)
-    template = TensorDict(
-        observation=torch.randn(chunk, OBS_DIM, generator=generator),
-        action=torch.rand(chunk, ACTION_DIM, generator=generator) * 2 - 1,
-        next=TensorDict(observation=torch.randn(chunk, OBS_DIM, generator=generator), batch_size=[chunk]),
-        batch_size=[chunk],
-    )
+    # one row expanded: shapes and dtypes for memmap_like, without allocating the data
+    data = random_transitions(1).expand(size).memmap_like(path)
+    template = random_transitions(chunk, torch.Generator().manual_seed(0))
     start = time.perf_counter()
     for begin in tqdm(range(0, size, chunk), desc="writing", unit="chunk"):
         rows = template[: min(chunk, size - begin)].clone()
@@ -97,11 +87,11 @@ def main():
     # the storage LazyMemmapStorage would create, given the files already on disk
     storage = TensorStorage(data)
 
-    goal_data = ContextGoalDataset(torch.randint(4, (NUM_GOALS,)), torch.randn(NUM_GOALS, OBS_DIM))
+    goal_data = random_goal_data()
     buffers = {
         "plain": TensorDictReplayBuffer(storage=storage),
         "sds": TensorDictReplayBuffer(
-            storage=storage, transform=SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(ACTION_DIM,)))
+            storage=storage, transform=SDSTransform(goal_data, action_spec=ACTION_SPEC)
         ),
     }
     print("| batch | plain (us) | SDSTransform (us) | SDS / plain | SDS transitions/s |")

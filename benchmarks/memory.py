@@ -15,12 +15,12 @@ import re
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
-from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from antmaze_sized import ACTION_SPEC, random_goal_data, random_transitions
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from torchrl_sds import ContextGoalDataset, SDSTransform
+from torchrl_sds import SDSTransform
 
-OBS_DIM, ACTION_DIM, CONTEXT_DIM = 29, 8, 2
+CONTEXT_DIM = 2
 
 
 def peak_rss_mb() -> float:
@@ -41,14 +41,13 @@ def main():
     buffer = TensorDictReplayBuffer(storage=storage, batch_size=args.batch_size)
     for start in range(0, n, 100_000):  # filled in chunks, so no second full-size copy exists
         m = min(100_000, n - start)
-        buffer.extend(TensorDict(observation=torch.randn(m, OBS_DIM), action=torch.rand(m, ACTION_DIM) * 2 - 1,
-                                 next=TensorDict(observation=torch.randn(m, OBS_DIM), batch_size=[m]), batch_size=[m]))
+        buffer.extend(random_transitions(m))
     dataset_mb = sum(v.numel() * v.element_size() for v in storage[:].values(True, True)) / 2**20
-    goal_data = ContextGoalDataset(torch.rand(args.goal_examples, CONTEXT_DIM), torch.randn(args.goal_examples, OBS_DIM))
+    goal_data = random_goal_data(torch.rand(args.goal_examples, CONTEXT_DIM))
     goal_mb = (goal_data.contexts.numel() + goal_data.goals["observation"].numel()) * 4 / 2**20
     before = peak_rss_mb()
 
-    buffer.append_transform(SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(ACTION_DIM,))))
+    buffer.append_transform(SDSTransform(goal_data, action_spec=ACTION_SPEC))
     for _ in range(args.batches):
         buffer.sample()
     with_sds = peak_rss_mb()

@@ -20,29 +20,15 @@ from functools import partial
 
 import ray
 import torch
-from tensordict import TensorDict
-from torchrl.data import Bounded, LazyTensorStorage, RayReplayBuffer, TensorDictReplayBuffer
+from antmaze_sized import ACTION_SPEC, random_goal_data, random_transitions
+from torchrl.data import LazyTensorStorage, RayReplayBuffer, TensorDictReplayBuffer
 
-from torchrl_sds import ContextGoalDataset, SDSTransform
-
-OBS_DIM, ACTION_DIM, NUM_GOALS = 29, 8, 20_000
+from torchrl_sds import SDSTransform
 
 
 def make_sds(seed: int = 0) -> SDSTransform:
     """The transform, built where the buffer lives (a factory is what Ray ships)."""
-    generator = torch.Generator().manual_seed(seed)
-    goal_data = ContextGoalDataset(torch.randint(4, (NUM_GOALS,), generator=generator),
-                                   torch.randn(NUM_GOALS, OBS_DIM, generator=generator))
-    return SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(ACTION_DIM,)))
-
-
-def transitions(size: int) -> TensorDict:
-    return TensorDict(
-        observation=torch.randn(size, OBS_DIM),
-        action=torch.rand(size, ACTION_DIM) * 2 - 1,
-        next=TensorDict(observation=torch.randn(size, OBS_DIM), batch_size=[size]),
-        batch_size=[size],
-    )
+    return SDSTransform(random_goal_data(generator=torch.Generator().manual_seed(seed)), action_spec=ACTION_SPEC)
 
 
 def check(batch, batch_size: int) -> None:
@@ -74,7 +60,7 @@ def main():
     parser.add_argument("--address", default=None, help="an existing Ray cluster ('auto'); default: a local one")
     args = parser.parse_args()
     torch.manual_seed(0)
-    data = transitions(args.size)
+    data = random_transitions(args.size)
 
     local = TensorDictReplayBuffer(storage=LazyTensorStorage(args.size), transform=make_sds())
     local.extend(data)

@@ -13,24 +13,16 @@ import statistics
 import time
 
 import torch
-from tensordict import TensorDict
-from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from antmaze_sized import ACTION_SPEC, random_goal_data, random_transitions
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose
 
-from torchrl_sds import ContextGoalDataset, SDSReplayBuffer, SDSTransform
-
-OBS_DIM, ACTION_DIM, NUM_GOALS = 29, 8, 20_000
+from torchrl_sds import SDSReplayBuffer, SDSTransform
 
 
 def make_storage(size: int, device) -> LazyTensorStorage:
-    data = TensorDict(
-        observation=torch.randn(size, OBS_DIM),
-        action=torch.rand(size, ACTION_DIM) * 2 - 1,
-        next=TensorDict(observation=torch.randn(size, OBS_DIM), batch_size=[size]),
-        batch_size=[size],
-    )
     storage = LazyTensorStorage(size, device=device)
-    TensorDictReplayBuffer(storage=storage).extend(data)
+    TensorDictReplayBuffer(storage=storage).extend(random_transitions(size))
     return storage
 
 
@@ -55,8 +47,8 @@ def main():
     args = parser.parse_args()
     device = torch.device(args.device)
     torch.manual_seed(0)
-    goal_data = ContextGoalDataset(torch.randint(4, (NUM_GOALS,)), torch.randn(NUM_GOALS, OBS_DIM)).to(device)
-    action_spec = Bounded(-1.0, 1.0, shape=(ACTION_DIM,), device=device)
+    goal_data = random_goal_data().to(device)
+    action_spec = ACTION_SPEC.to(device)
 
     print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}")
     print("| transitions | batch | plain (us) | identity transform (us) | SDSTransform (us) | SDSReplayBuffer (us) "

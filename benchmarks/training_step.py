@@ -25,6 +25,7 @@ import statistics
 import time
 
 import torch
+from antmaze_sized import ACTION_DIM, ACTION_SPEC, NUM_GOALS, OBS_DIM, random_goal_data
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
@@ -32,9 +33,9 @@ from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import IQLLoss, SoftUpdate
 
-from torchrl_sds import ContextGoalDataset, SDSTransform
+from torchrl_sds import SDSTransform
 
-OBS_DIM, ACTION_DIM, CONTEXT_DIM, NUM_GOALS = 29, 8, 2, 20_000
+CONTEXT_DIM = 2
 GAMMA, TAU, EXPECTILE, TEMPERATURE, LR = 0.99, 0.005, 0.7, 10.0, 3e-4
 STATE_KEYS = ["observation", "context"]
 
@@ -142,7 +143,7 @@ def make_buffers(size, batch_size, goal_data):
     plain.extend(labeled)
     sds = TensorDictReplayBuffer(
         storage=LazyTensorStorage(size), batch_size=batch_size,
-        transform=SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(ACTION_DIM,))),
+        transform=SDSTransform(goal_data, action_spec=ACTION_SPEC),
     )
     sds.extend(unlabeled)
     return plain, sds
@@ -166,7 +167,7 @@ def main():
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(IQLLoss)")
     args = parser.parse_args()
     torch.manual_seed(0)
-    goal_data = ContextGoalDataset(torch.randn(NUM_GOALS, CONTEXT_DIM), torch.randn(NUM_GOALS, OBS_DIM))
+    goal_data = random_goal_data(torch.randn(NUM_GOALS, CONTEXT_DIM))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.size:,} transitions, "
           f"networks {args.depth}x{args.hidden}")
     names = ["plain", "sds", "plain_no_vmap", "handwritten"] + (["plain_compiled"] if args.compile else [])
