@@ -9,7 +9,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_transform import ACTION_SPECS, GOAL_CONTEXTS, NUM_GOALS, assert_sds_semantics, make_dynamics
+from test_transform import ACTION_SPECS, GOAL_CONTEXTS, assert_sds_semantics, make_dynamics, make_goal_data
 
 from torchrl_sds import REWARD_SCHEMES, ContextGoalDataset, SDSTransform
 
@@ -20,11 +20,9 @@ dtypes = st.sampled_from([torch.float32, torch.float64])
 
 
 def goal_data(dtype, vector_contexts: bool) -> ContextGoalDataset:
-    """The goals of test_transform.make_goal_data, in ``dtype``, with scalar or 2-vector contexts."""
-    goals = torch.randn(NUM_GOALS, 3, dtype=dtype)
-    goals[:, 0] = -1.0 - torch.arange(NUM_GOALS, dtype=dtype)
+    """test_transform's goal examples in ``dtype``, with scalar or 2-vector contexts."""
     contexts = torch.stack([GOAL_CONTEXTS.float(), -GOAL_CONTEXTS.float()], -1) if vector_contexts else GOAL_CONTEXTS
-    return ContextGoalDataset(contexts, goals)
+    return make_goal_data(contexts, dtype)
 
 
 def dynamics(batch_shape, kind, dtype):

@@ -62,10 +62,10 @@ def make_dynamics(n: int, kind: str) -> TensorDict:
     )
 
 
-def make_goal_data(contexts=GOAL_CONTEXTS) -> ContextGoalDataset:
+def make_goal_data(contexts=GOAL_CONTEXTS, dtype=torch.float32) -> ContextGoalDataset:
     """Goal rows whose first observation entry is ``-1 - goal index``."""
-    goals = torch.randn(len(contexts), 3)
-    goals[:, 0] = -1.0 - torch.arange(len(contexts))
+    goals = torch.randn(len(contexts), 3, dtype=dtype)
+    goals[:, 0] = -1.0 - torch.arange(len(contexts), dtype=dtype)
     return ContextGoalDataset(contexts, goals)
 
 
