@@ -348,37 +348,84 @@ class TestBadInput:
 
 
 class TestSDSReplayBuffer:
-    """The buffer that reads only the relabelled rows from storage gives the same batches."""
+    """The buffer that draws only the relabelled rows from storage gives SDS batches."""
+
+    @staticmethod
+    def make(kind="bounded", storage=LazyTensorStorage, ndim=1, n=64, **kwargs):
+        transform = make_transform(kind, fictitious_ratio=kwargs.pop("fictitious_ratio", 0.5))
+        buffer = SDSReplayBuffer(transform, storage=storage(n, ndim=ndim), **kwargs)
+        data = make_dynamics(n, kind)
+        buffer.extend(data if ndim == 1 else data.reshape(8, n // 8))
+        return buffer, transform
 
     @pytest.mark.parametrize("kind", list(ACTION_SPECS))
     @pytest.mark.parametrize("ratio", [0.0, 0.3, 0.5, 1.0])
     @pytest.mark.parametrize("storage", [LazyTensorStorage, LazyMemmapStorage])
-    def test_semantics(self, kind, ratio, storage):
-        transform = make_transform(kind, fictitious_ratio=ratio)
-        buffer = SDSReplayBuffer(transform, storage=storage(64), batch_size=20)
-        buffer.extend(make_dynamics(64, kind))
+    @pytest.mark.parametrize("ndim", [1, 2])
+    def test_semantics(self, kind, ratio, storage, ndim):
+        buffer, transform = self.make(kind, storage, ndim, fictitious_ratio=ratio, batch_size=20)
+        before = buffer.storage[:].clone()
+        assert (buffer._gatherable_storage_rows() is not None) == (ndim == 1)  # the fast path
         batch = buffer.sample()
         assert_sds_semantics(batch, transform, kind, (20,))
         fict = batch["is_fictitious"]
         assert (batch["index"][fict] == 0).all()  # entries SDS does not write: zero
-        assert (batch["index"][~fict] == batch["observation"][~fict, 0].long()).all()
+        # the index of each relabelled row points at its storage row ((i, j) in a 2-D storage)
+        stored = buffer.storage._storage["observation"][tuple(batch["index"][~fict].reshape(-1, ndim).T)]
+        assert (stored == batch["observation"][~fict]).all()
+        assert (buffer.storage[:] == before).all(), "sampling modified the stored dynamics data"
 
-    def test_reads_only_relabelled_rows(self):
-        transform = make_transform(fictitious_ratio=0.75)
-        buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(64))
-        buffer.extend(make_dynamics(64, "bounded"))
-        reads = []
-        get = buffer._storage.get
-        buffer._storage.get = lambda index: reads.append(len(index)) or get(index)
+    @pytest.mark.parametrize("kind", ["bounded", "one_hot"])
+    @pytest.mark.parametrize("storage", [LazyTensorStorage, LazyMemmapStorage])
+    def test_fast_path_gives_the_batches_of_the_storage_get_path(self, kind, storage):
+        buffer, _ = self.make(kind, storage)
+        batches = []
+        for gather in (buffer._gatherable_storage_rows, lambda: None):
+            buffer._gatherable_storage_rows = gather
+            torch.manual_seed(3)
+            batches.append(buffer.sample(33))
+        assert set(batches[0].keys(True, True)) == set(batches[1].keys(True, True))
+        assert (batches[0] == batches[1]).all()
+
+    @pytest.mark.parametrize("fast_path", [True, False])
+    def test_draws_only_the_relabelled_rows(self, fast_path):
+        buffer, _ = self.make(fictitious_ratio=0.75)
+        if not fast_path:
+            buffer._gatherable_storage_rows = lambda: None
+        drawn = []
+        sample = buffer._sampler.sample
+        buffer._sampler.sample = lambda storage, n: drawn.append(n) or sample(storage, n)
         assert buffer.sample(40).shape == (40,)
-        assert reads == [10]
+        assert drawn == [10]
+
+    def test_other_transforms_run_on_the_drawn_rows(self):
+        buffer, transform = self.make()
+        buffer.append_transform(RenameTransform([("next", "reward")], ["stored_reward"], create_copy=True))
+        assert buffer._gatherable_storage_rows() is None
+        batch = buffer.sample(16)
+        assert_sds_semantics(batch, transform, "bounded", (16,))
+        # the copy was made from the drawn rows (stored reward 5), zero in the goal rows
+        assert (batch["stored_reward"][~batch["is_fictitious"]] == 5.0).all()
+        assert (batch["stored_reward"][batch["is_fictitious"]] == 0.0).all()
+
+    def test_return_info(self):
+        buffer, _ = self.make()
+        batch, info = buffer.sample(16, return_info=True)
+        assert (info["index"] == batch["index"]).all() and (info["index"][:8] == 0).all()
+
+    def test_slice_sampler_ends_are_not_sds_flags(self):
+        from torchrl.data import SliceSampler
+
+        buffer, transform = self.make(sampler=SliceSampler(slice_len=4, traj_key="episode"), n=64)
+        buffer.storage._storage["episode"] = torch.arange(64) // 16
+        assert_sds_semantics(buffer.sample(16), transform, "bounded", (16,))
 
     def test_bad_input(self):
         with pytest.raises(TypeError, match="sds must be an SDSTransform"):
             SDSReplayBuffer(Compose(), storage=LazyTensorStorage(8))
         buffer = SDSReplayBuffer(make_transform(), storage=LazyTensorStorage(8))
         buffer.extend(make_dynamics(8, "bounded"))
-        with pytest.raises(RuntimeError, match="Pass a batch_size"):
+        with pytest.raises(RuntimeError, match="batch_size not specified"):
             buffer.sample()
 
 

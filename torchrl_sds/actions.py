@@ -157,12 +157,16 @@ class AugmentedActionSpace:
                 "floating point."
             )
 
-    def embed(self, action: torch.Tensor) -> torch.Tensor:
-        """Maps real actions into the augmented space (never onto ``a+``)."""
+    def embed(self, action: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+        """Maps real actions into the augmented space (never onto ``a+``), into ``out`` if given."""
+        if out is None:
+            shape = action.shape if self.kind == "categorical" else (*action.shape[:-1], self.n + 1)
+            out = torch.empty(shape, dtype=self.spec.dtype, device=action.device)
         if self.kind == "categorical":
-            return action.to(self.spec.dtype)
-        action = action.to(self.spec.dtype)
-        return torch.cat([action, action.new_zeros((*action.shape[:-1], 1))], -1)
+            return out.copy_(action)
+        out[..., : self.n] = action
+        out[..., self.n] = 0
+        return out
 
     def fictitious(
         self, batch_shape: torch.Size | tuple = (), device: torch.device | None = None

@@ -1,8 +1,10 @@
 """SDSReplayBuffer: SDS batches that draw only the relabelled rows from storage."""
 from __future__ import annotations
 
+import torch
 from tensordict import TensorDictBase
 from torchrl.data import PrioritizedSampler, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.storages import TensorStorage
 
 from torchrl_sds.transform import SDSTransform
 
@@ -14,15 +16,23 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
 
     Batches with the semantics and exact split of a buffer with ``transform=sds`` (not the
     same random draws), but only the ``B - round(fictitious_ratio * B)`` relabelled rows are
-    read from storage: the fictitious rows come from the goal examples, so sampling them from
-    the dynamics data first, as a transform must, would be wasted work. Entries SDS does not
-    write are zero in fictitious rows (the ``"index"`` too): mask anything fed back to the
-    buffer with ``~batch["is_fictitious"]``. Prioritized samplers are refused, since their
-    weights would be zero on the goal rows.
+    drawn from storage: the fictitious rows come from the goal examples, so sampling them from
+    the dynamics data first, as a transform must, would be wasted work. On a one-dimensional
+    :class:`~torchrl.data.LazyTensorStorage` or :class:`~torchrl.data.LazyMemmapStorage` with
+    no other transform, the drawn rows are gathered straight into the batch; this is the fast
+    path, faster than sampling the same buffer without SDS. Other storages, and other
+    transforms (applied to the drawn dynamics rows before labelling), go through the storage's
+    ``get``.
+
+    Entries SDS does not write are zero in fictitious rows, ``"index"`` (the storage index of
+    each row, also in the info of ``sample(return_info=True)``) too: mask anything fed back to
+    the buffer with ``~batch["is_fictitious"]``. Prioritized samplers are refused, since their
+    weights would be zero on the goal rows. Per-row information that a sampler returns
+    besides the index (e.g. :class:`~torchrl.data.SliceSampler`'s trajectory ends) is dropped:
+    SDS sets the done flags.
 
     Args:
-        sds (SDSTransform): the labelling. Any ``transform`` given too is applied to the
-            sampled dynamics rows before labelling.
+        sds (SDSTransform): the labelling.
 
     Keyword Args:
         all other arguments of :class:`~torchrl.data.TensorDictReplayBuffer`.
@@ -54,17 +64,37 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
             )
         super().__init__(**kwargs)
         self.sds = sds
-        # Sampling fewer rows than batch_size is the point here, not a conflict to warn about.
-        self._warned_batch_size_conflict = True
 
-    def sample(self, batch_size: int | None = None, **kwargs) -> TensorDictBase:
-        if kwargs.get("return_info"):
-            raise NotImplementedError("SDSReplayBuffer.sample does not return sampling info.")
-        batch_size = self._batch_size if batch_size is None else batch_size
-        if batch_size is None:
-            raise RuntimeError("Pass a batch_size to sample() or to the constructor.")
+    def _sample(self, batch_size: int) -> tuple[TensorDictBase, dict]:
         num_fictitious = self.sds.num_fictitious(batch_size)
         num_relabelled = batch_size - num_fictitious
         # With no relabelled row, one row is still drawn for the batch's structure.
-        rows = super().sample(max(num_relabelled, 1), **kwargs)
-        return self.sds.assemble(rows.reshape(-1)[:num_relabelled], num_fictitious)
+        num_drawn = max(num_relabelled, 1)
+        storage_rows = self._gatherable_storage_rows()
+        if storage_rows is None:
+            rows, info = super()._sample(num_drawn)
+            batch = self.sds.assemble(rows.reshape(-1)[:num_relabelled], num_fictitious)
+            index = info["index"]
+        else:
+            with self._replay_lock, self._write_lock:
+                index, _ = self._sampler.sample(self._storage, num_drawn)
+                if isinstance(index, tuple):  # e.g. SliceSampler's, even on a 1-D storage
+                    (index,) = index
+                batch = self.sds.assemble(storage_rows, num_fictitious, index=index[:num_relabelled])
+
+        def with_fictitious_rows(drawn: torch.Tensor) -> torch.Tensor:
+            drawn = drawn.reshape(-1)[:num_relabelled]
+            return torch.cat([drawn.new_zeros(num_fictitious), drawn])
+
+        index = tuple(map(with_fictitious_rows, index)) if isinstance(index, tuple) else with_fictitious_rows(index)
+        return batch, {"index": index}
+
+    def _gatherable_storage_rows(self) -> TensorDictBase | None:
+        """The storage's data when drawn rows can be gathered from it directly, else None."""
+        storage = self._storage
+        if len(self._transform) or self._sample_unit is not None:
+            return None
+        if not isinstance(storage, TensorStorage) or not storage.initialized or storage.ndim != 1:
+            return None
+        rows = storage._storage  # LazyTensorStorage's and LazyMemmapStorage's data
+        return rows if isinstance(rows, TensorDictBase) else None

@@ -269,26 +269,49 @@ class SDSTransform(ReplayBufferTransform):
         batch = self.assemble(flat[num_fictitious:], num_fictitious)
         return batch if tensordict.batch_dims == 1 else batch.reshape(batch_shape)
 
-    def assemble(self, relabelled: TensorDictBase, num_fictitious: int) -> TensorDictBase:
-        """``num_fictitious`` goal-example rows followed by the rows of ``relabelled``, labelled.
+    def assemble(
+        self, relabelled: TensorDictBase, num_fictitious: int, index: torch.Tensor | None = None
+    ) -> TensorDictBase:
+        """``num_fictitious`` goal-example rows followed by the relabelled rows, labelled.
 
-        ``relabelled`` is a flat batch of sampled dynamics transitions; the result has
-        ``num_fictitious + len(relabelled)`` rows with the semantics of the class docstring.
-        Entries that SDS does not write are zero in the fictitious rows. :meth:`forward` calls
-        it on the sampled rows it keeps; :class:`~torchrl_sds.SDSReplayBuffer` calls it on rows
-        it drew for this purpose only.
+        The result has ``num_fictitious`` + (number of relabelled rows) rows with the semantics
+        of the class docstring. Entries that SDS does not write are zero in the fictitious rows.
+        :meth:`forward` calls it on the sampled rows it keeps;
+        :class:`~torchrl_sds.SDSReplayBuffer` calls it on a storage and the indices it drew.
+
+        Args:
+            relabelled (TensorDictBase): a flat batch of sampled dynamics transitions, all of
+                them relabelled; or, with ``index``, a flat storage of dynamics transitions.
+            num_fictitious (int): how many goal-example rows come first.
+            index (torch.Tensor, optional): 1-D indices of the rows of ``relabelled`` to
+                relabel, gathered straight into the batch (no intermediate copy of the rows).
         """
-        num_relabelled = relabelled.batch_size[0]
-        num = num_fictitious + num_relabelled
         action = self._get(relabelled, self.action_key)
         device = action.device
+        if index is None:
+            num_relabelled = relabelled.batch_size[0]
+
+            def take(value, out):
+                return out.copy_(value)
+        else:
+            index = index.to(device)
+            num_relabelled = index.numel()
+
+            def take(value, out):
+                return torch.index_select(value, 0, index, out=out)
+
+        num = num_fictitious + num_relabelled
         contexts, goals = self._goal_tensors_on(device)
         goal_index = torch.randint(len(contexts), (num_fictitious,), device=device)
         next_relabelled = self._get(relabelled, "next")
         labelled = {}  # full-batch entries, by nested key
 
+        def full_batch_of(value: torch.Tensor) -> torch.Tensor:
+            """Uninitialized rows for the whole batch, shaped and typed like ``value``'s rows."""
+            return torch.empty((num, *value.shape[1:]), dtype=value.dtype, device=device)
+
         for key in self.observation_keys:
-            goal = goals[key].index_select(0, goal_index)  # about twice as fast as goals[key][idx]
+            goal = goals[key]
             for source, where in ((relabelled, key), (next_relabelled, _under_next(key))):
                 observation = self._get(source, key, where)
                 if observation.shape[1:] != goal.shape[1:] or observation.dtype != goal.dtype:
@@ -297,11 +320,18 @@ class SDSTransform(ReplayBufferTransform):
                         f"{goal.dtype}, but the sampled {where!r} has shape "
                         f"{tuple(observation.shape[1:])} and dtype {observation.dtype}."
                     )
-                labelled[where] = torch.cat([goal, observation])
+                batch_observation = labelled[where] = full_batch_of(observation)
+                # index_select is several times faster than advanced indexing on the CPU
+                torch.index_select(goal, 0, goal_index, out=batch_observation[:num_fictitious])
+                take(observation, batch_observation[num_fictitious:])
 
         self.action_space.check(action, self.action_key)
-        a_plus = self.action_space.fictitious((num_fictitious,), device)
-        labelled[self.action_key] = torch.cat([a_plus, self.action_space.embed(action)])
+        batch_action = labelled[self.action_key] = torch.empty(
+            (num, *self.action_space.spec.shape), dtype=self.action_space.spec.dtype, device=device
+        )
+        batch_action[:num_fictitious] = self.action_space.fictitious((), device)
+        real_action = action if index is None else action.index_select(0, index)
+        self.action_space.embed(real_action, out=batch_action[num_fictitious:])
         training_contexts = draw_training_contexts(contexts, num_relabelled, device, self.context_sampler)
         context = torch.cat([contexts.index_select(0, goal_index), training_contexts])
         labelled[self.context_key] = labelled[_under_next(self.context_key)] = context
@@ -322,8 +352,9 @@ class SDSTransform(ReplayBufferTransform):
 
         for key, value in relabelled.items(True, True):
             if key not in labelled:
-                labelled[key] = torch.cat([value.new_zeros((num_fictitious, *value.shape[1:])), value])
-        # one constructor call over a nested dict is cheaper than a set() per entry
+                batch_value = labelled[key] = full_batch_of(value)
+                batch_value[:num_fictitious] = 0
+                take(value, batch_value[num_fictitious:])
         tree = {}
         for key, value in labelled.items():
             *parents, leaf = key if isinstance(key, tuple) else (key,)
@@ -331,7 +362,9 @@ class SDSTransform(ReplayBufferTransform):
             for parent in parents:
                 node = node.setdefault(parent, {})
             node[leaf] = value
-        return TensorDict(tree, batch_size=[num], device=relabelled.device)
+        # Every entry was built above with ``num`` rows on ``device``: TensorDict's per-entry
+        # validation would only repeat that, at about a third of this method's time.
+        return TensorDict._new_unsafe(tree, batch_size=torch.Size([num]), device=relabelled.device)
 
     @staticmethod
     def _get(tensordict: TensorDictBase, key: NestedKey, shown: NestedKey | None = None):
