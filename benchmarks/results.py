@@ -10,6 +10,7 @@ work (each claims runs with a lock file); start one per free core, with
     python benchmarks/results.py              # quick: ~1.5 h on 2 CPU cores
     python benchmarks/results.py --mode full  # 10 seeds, 3 tasks, 1M transitions: a bigger machine
     python benchmarks/results.py --mode ablations  # fictitious ratio, reward scheme, actor rows, CQL
+    python benchmarks/results.py --mode language   # instructions as contexts (the language extra)
 
 The table reports, per method and test set, the mean success over seeds with a 95%
 t-interval over seeds (the seeds vary goal-example subsampling, initialisation and
@@ -46,6 +47,10 @@ MODES = {
                  config=dict(steps=100_000, eval_every=10_000, eval_episodes=100, data_size="full",
                              batch_size=1024, lr=1e-4)),
 }
+# SDS with instructions for contexts (torchrl_sds.tasks.language_tasks) next to the same tasks
+# with room ids / 2D points, in quick mode's settings and runs
+MODES["language"] = dict(tasks=["four_rooms_language", "four_rooms", "random_cells_language", "random_cells"],
+                         methods=["sds"], seeds=3, config=MODES["quick"]["config"], runs="quick")
 # (name, settings): each is SDS + IQL on four_rooms with one change from the defaults
 ABLATIONS = [
     ("default", {}),
@@ -260,7 +265,7 @@ def main(argv=None) -> None:
     seeds = args.seeds or mode["seeds"]
     tasks, methods = args.tasks or mode["tasks"], args.methods or mode["methods"]
     # seed-major: a cut-short benchmark still covers every method
-    runs = {(task, method, seed): (Path(args.runs_dir) / args.mode / task / method / f"seed{seed}",
+    runs = {(task, method, seed): (Path(args.runs_dir) / mode.get("runs", args.mode) / task / method / f"seed{seed}",
                                    {**mode["config"], "task": task, "labels": method, "seed": seed})
             for seed in range(seeds) for task in tasks for method in methods}
     summaries = run_all(example, runs)

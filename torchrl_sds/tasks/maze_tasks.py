@@ -77,6 +77,10 @@ class MazeTask:
         """Uniform free points of each context's goal set (the oracle's own samples)."""
         raise NotImplementedError
 
+    def context_label(self, context: torch.Tensor) -> torch.Tensor | None:
+        """An integer label per context for per-context success (``None``: no such label)."""
+        return None if context.is_floating_point() else context
+
     # -- shared ------------------------------------------------------------------------
     def time_limit(self, context: torch.Tensor) -> torch.Tensor:
         """Steps allowed per episode: ``1.5 x`` the oracle's time along the shortest path."""
@@ -347,10 +351,23 @@ TASKS = {task.name: task for task in (OriginalTask, FourRoomsTask, RandomCellsTa
 START_CELLS = {"UMaze": (1, 3), "Medium": (3, 3), "Large": (3, 6)}
 
 
+#: Language versions (:mod:`torchrl_sds.tasks.language_tasks`; the ``language`` extra).
+LANGUAGE_TASK_NAMES = ("four_rooms_language", "random_cells_language")
+
+
 def make_task(name: str, maze: str = "Medium", robot: str = "point") -> MazeTask:
-    """``make_task("four_rooms", "Medium", "point")``: a task with the maze's start cell."""
+    """``make_task("four_rooms", "Medium", "point")``: a task with the maze's start cell.
+
+    ``"four_rooms_language"`` and ``"random_cells_language"`` give the language versions,
+    with all-MiniLM-L6-v2 encoding the instructions.
+    """
+    if name in LANGUAGE_TASK_NAMES:
+        from torchrl_sds.language import SentenceEncoder
+        from torchrl_sds.tasks.language_tasks import make_language_task
+
+        return make_language_task(name.removesuffix("_language"), maze, robot, encoder=SentenceEncoder())
     if name not in TASKS:
-        raise ValueError(f"Unknown task {name!r}; expected one of {sorted(TASKS)}.")
+        raise ValueError(f"Unknown task {name!r}; expected one of {sorted(TASKS) + list(LANGUAGE_TASK_NAMES)}.")
     return TASKS[name](MazeGeometry.named(maze, robot), robot, torch.tensor(START_CELLS[maze]))
 
 
