@@ -25,7 +25,8 @@ class SentenceEncoder:
     Every sentence is encoded the first time it is seen and kept (in memory and, with
     ``cache_path``, in a file that later runs load), so training loops that draw the same
     instructions again never re-encode them; the model itself is loaded only when a sentence
-    is missing from the cache. Embeddings are float32 and L2-normalized.
+    is missing from the cache. Embeddings are float32 and L2-normalized, unless the encoder is
+    a :meth:`standardized` one.
 
     Args:
         model (str or object, optional): a sentence-transformers model name or folder, or any
@@ -52,6 +53,7 @@ class SentenceEncoder:
         self.device = device
         self.cache_path = None if cache_path is None else Path(cache_path)
         self._cache: dict[str, torch.Tensor] = {}
+        self._mean, self._scale = None, None
         if self.cache_path is not None and self.cache_path.exists():
             saved = torch.load(self.cache_path, weights_only=True)
             self._cache = dict(zip(saved["sentences"], saved["embeddings"]))
@@ -105,7 +107,35 @@ class SentenceEncoder:
                 self.save_cache()
         if not sentences:
             return torch.empty(0, self.dim)
-        return torch.stack([self._cache[s] for s in sentences])
+        embeddings = torch.stack([self._cache[s] for s in sentences])
+        if self._mean is not None:
+            embeddings = (embeddings - self._mean) / self._scale
+        return embeddings
+
+    def standardized(self, reference: Sequence[str]) -> SentenceEncoder:
+        """An encoder whose outputs are centred on the ``reference`` sentences' mean embedding
+        and scaled to unit variance over them (one scale for all dimensions).
+
+        Sentences that differ in one word have embeddings that are nearly parallel (cosine
+        0.88 for "go to the north-east room" and "go to the south-west room"), so raw
+        embeddings hand a network nearly equal inputs for different goals; centring on the
+        training instructions leaves what tells them apart. Fit it on training sentences only.
+        It shares this encoder's model and cache.
+
+        Examples:
+            >>> encoder = SentenceEncoder().standardized(["go north", "go south", "go east"])
+            >>> vectors = encoder(["go north", "go south", "go east"])
+            >>> bool(vectors.mean(0).abs().max() < 1e-5), round(vectors.std().item(), 3)
+            (True, 1.0)
+        """
+        reference = list(reference)
+        self(reference)  # encodes what is missing
+        raw = torch.stack([self._cache[s] for s in reference])
+        view = SentenceEncoder.__new__(SentenceEncoder)
+        view.__dict__.update(self.__dict__)
+        view._mean = raw.mean(0)
+        view._scale = (raw - view._mean).std()
+        return view
 
     def save_cache(self) -> None:
         """Writes the cached embeddings to ``cache_path`` (a side file renamed over it)."""

@@ -82,7 +82,9 @@ class LanguageTask(MazeTask):
         places (torch.Tensor): ``[K, *base context shape]``, the base context of each place.
         sentences (list of dict): ``sentences[k][split]``, the instructions for place ``k``
             in each split of :data:`TEST_SPLITS` (``"seen"`` is also the training split).
-        encoder (SentenceEncoder): encodes every sentence once, here.
+        encoder (SentenceEncoder): encodes every sentence once, here; the contexts are its
+            embeddings standardized on the training sentences (:attr:`encoder`, which
+            an :class:`~torchrl_sds.language.InstructionTransform` should use at deployment).
 
     Examples:
         >>> from torchrl_sds.language import SentenceEncoder
@@ -103,7 +105,7 @@ class LanguageTask(MazeTask):
                 f"Expected instructions for each of {len(places)} places in every split of "
                 f"{TEST_SPLITS}; got {len(sentences)} places, missing {missing[:3]}."
             )
-        self.base, self.places, self.encoder = base, places, encoder
+        self.base, self.places = base, places
         self.name = f"{base.name}_language"
         # one table of every sentence; per split and place, its rows in the table
         self.sentences, place_of_row = [], []
@@ -115,7 +117,9 @@ class LanguageTask(MazeTask):
                 self._rows[split].append(torch.arange(first, len(self.sentences)))
                 place_of_row += [k] * len(place[split])
         self._place_of_row = torch.tensor(place_of_row)
-        self.embeddings = encoder(self.sentences)
+        # contexts are standardized on the training sentences (SentenceEncoder.standardized)
+        self.encoder = encoder.standardized([self.sentences[row] for row in torch.cat(self._rows["seen"]).tolist()])
+        self.embeddings = self.encoder(self.sentences)
 
     @property
     def context_spec(self):
@@ -141,11 +145,12 @@ class LanguageTask(MazeTask):
         return match.float().argmax(-1)
 
     def _rows_of(self, contexts: torch.Tensor) -> torch.Tensor:
-        similarity = contexts.reshape(-1, contexts.shape[-1]) @ self.embeddings.T.to(contexts.device)
-        best, rows = similarity.max(-1)
-        if (best < 1 - 1e-4).any():  # embeddings are unit vectors: a sentence matches itself
+        distance = torch.cdist(contexts.reshape(-1, contexts.shape[-1]).cpu(), self.embeddings,
+                               compute_mode="donot_use_mm_for_euclid_dist")  # the mm shortcut errs by ~1e-2
+        nearest, rows = distance.min(-1)
+        if (nearest > 1e-3).any():  # a sentence's embedding matches its row up to rounding
             raise ValueError("A context is not the embedding of one of this task's instructions.")
-        return rows.cpu().reshape(contexts.shape[:-1])
+        return rows.reshape(contexts.shape[:-1])
 
     def place_of(self, contexts: torch.Tensor) -> torch.Tensor:
         """The place each instruction embedding names."""
