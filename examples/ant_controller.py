@@ -1,0 +1,274 @@
+"""A goal-reaching controller for the AntMaze ant, trained online with TorchRL's SAC.
+
+D4RL made its antmaze data with a goal-reaching ant policy that followed a maze planner's
+waypoints; this trains that low-level skill here. The robot is gymnasium-robotics' AntMaze
+ant (its 27-dim observation, contact forces left out), in an open 7 x 7-cell arena (28 m
+across). Each episode starts near the arena's centre with a goal drawn 2-4 m from the ant;
+reaching it (within 0.5 m) draws the next one. The policy observes the ant's state and the
+goal relative to the ant (world frame, clipped to 5 m so that far waypoints look like near
+ones); the reward is the speed toward the goal (m/s) plus an alive bonus, minus a control
+cost; an episode ends when the ant falls over or after 500 steps (25 s).
+
+Training checkpoints everything it needs to go on (networks, optimizers, the replay buffer on
+disk, the frame count and RNG), so a rerun of the same command resumes; it can run in the
+background over as many hours as it takes on 2 CPU cores (minutes on a GPU).
+
+    python examples/ant_controller.py                  # trains (resumes), then 100 trials
+    python examples/ant_controller.py --frames 0       # only the 100 evaluation trials
+    python examples/ant_controller.py --help
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.data import LazyMemmapStorage, ReplayBuffer, Unbounded
+from torchrl.envs import Compose, DoubleToFloat, GymWrapper, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs.libs.gym import default_info_dict_reader
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.record.loggers import get_logger
+from tqdm import tqdm
+
+from torchrl_sds.data.play import make_maze_gym_env
+
+ARENA_CELLS = 7  # free cells per side, walls around them
+GOAL_DISTANCE = (2.0, 4.0)  # metres from the ant
+REACHED = 0.5  # metres: D4RL's antmaze success radius
+MAX_GOAL_OFFSET = 5.0  # the relative goal the policy sees is clipped to this length
+HEALTHY_Z = (0.2, 1.0)  # torso height range of gymnasium's Ant: outside it the ant has fallen
+
+
+@dataclass
+class Config:
+    frames: int = 3_000_000  # total environment steps of training (a resumed run goes on to it)
+    init_random_frames: int = 10_000
+    frames_per_batch: int = 1000
+    updates_per_frame: float = 1.0
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    lr: float = 3e-4
+    hidden: int = 256
+    gamma: float = 0.99
+    tau: float = 0.005
+    episode_steps: int = 500
+    alive_bonus: float = 0.5
+    ctrl_cost: float = 0.05
+    eval_every: int = 50_000
+    eval_trials: int = 20  # during training; the final evaluation runs --final-trials
+    final_trials: int = 100
+    trial_steps: int = 400  # 20 s to reach a goal 2-4 m away
+    checkpoint_every: int = 20_000
+    seed: int = 0
+    logger: str = "csv"
+    output_dir: str = "outputs/ant_controller"
+
+
+class GoalReaching(gym.Wrapper):
+    """The AntMaze ant in an open arena, reaching goals drawn 2-4 m away.
+
+    Observation: the ant's 27 entries, then the goal minus the ant's (x, y), clipped to
+    ``MAX_GOAL_OFFSET``. With ``new_goal_on_success`` a reached goal is replaced by a new
+    one (training); otherwise reaching it ends the episode (``terminated``; evaluation).
+    ``info["success"]`` is True on the step a goal is reached.
+    """
+
+    def __init__(self, *, alive_bonus=0.5, ctrl_cost=0.05, new_goal_on_success=True, max_episode_steps=10**6):
+        layout = [[1] * (ARENA_CELLS + 2)] + [[1] + [0] * ARENA_CELLS + [1] for _ in range(ARENA_CELLS)]
+        layout.append([1] * (ARENA_CELLS + 2))
+        centre = (ARENA_CELLS + 2) // 2
+        layout[centre][centre] = "r"
+        super().__init__(make_maze_gym_env("UMaze", "ant", max_episode_steps, maze_map=layout))
+        self.half_width = ARENA_CELLS * self.env.unwrapped.maze.maze_size_scaling / 2 - 1.0  # 1 m from walls
+        self.alive_bonus, self.ctrl_cost, self.new_goal_on_success = alive_bonus, ctrl_cost, new_goal_on_success
+        self.dt = self.env.unwrapped.ant_env.dt
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
+
+    def _draw_goal(self, xy):
+        while True:  # a goal 2-4 m away, inside the arena
+            angle, distance = self.np_random.uniform(0, 2 * np.pi), self.np_random.uniform(*GOAL_DISTANCE)
+            goal = xy + distance * np.array([np.cos(angle), np.sin(angle)])
+            if np.abs(goal).max() <= self.half_width:
+                return goal
+
+    def _observe(self, obs):
+        offset = self.goal - obs["achieved_goal"]
+        offset *= min(1.0, MAX_GOAL_OFFSET / max(np.linalg.norm(offset), 1e-8))
+        return np.concatenate([obs["observation"], offset])
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.goal = self._draw_goal(obs["achieved_goal"])
+        self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        return self._observe(obs), {"success": np.array(False)}
+
+    def step(self, action):
+        obs, _, _, truncated, _ = self.env.step(action)
+        distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
+        self.distance = distance
+        fallen = not HEALTHY_Z[0] <= obs["observation"][0] <= HEALTHY_Z[1]
+        success = distance <= REACHED
+        terminated = fallen or (success and not self.new_goal_on_success)
+        if success and self.new_goal_on_success:
+            self.goal = self._draw_goal(obs["achieved_goal"])
+            self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        return self._observe(obs), reward, terminated, truncated, {"success": np.array(success)}
+
+
+def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> TransformedEnv:
+    def one():
+        env = GymWrapper(GoalReaching(alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost,
+                                      new_goal_on_success=training))
+        return env.set_info_dict_reader(default_info_dict_reader(["success"], spec=[Unbounded(shape=(), dtype=torch.bool)]))
+
+    base = one() if num_envs == 1 else SerialEnv(num_envs, one)
+    steps = cfg.episode_steps if training else cfg.trial_steps
+    return TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(max_steps=steps)))
+
+
+def make_networks(cfg: Config, env):
+    action_spec = env.action_spec_unbatched
+    observation_dim, action_dim = env.observation_spec["observation"].shape[-1], action_spec.shape[-1]
+    actor = ProbabilisticActor(
+        TensorDictModule(
+            torch.nn.Sequential(MLP(in_features=observation_dim, out_features=2 * action_dim,
+                                    num_cells=[cfg.hidden] * 2), NormalParamExtractor()),
+            in_keys=["observation"], out_keys=["loc", "scale"],
+        ),
+        in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+    )
+    qvalue = ValueOperator(MLP(in_features=observation_dim + action_dim, out_features=1, num_cells=[cfg.hidden] * 2),
+                           in_keys=["observation", "action"])
+    return actor, qvalue
+
+
+@torch.no_grad()
+def evaluate(cfg: Config, actor, trials: int, seed: int) -> dict:
+    """Success rate over ``trials`` episodes, each one goal 2-4 m away and ``trial_steps`` steps."""
+    num_envs = min(10, trials)
+    env = make_env(cfg, training=False, num_envs=num_envs)
+    env.set_seed(seed)
+    successes, steps = [], []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(math.ceil(trials / num_envs)):
+            rollout = env.rollout(cfg.trial_steps, actor, break_when_any_done=False)
+            done = rollout["next", "done"].squeeze(-1)
+            first = done.float().argmax(-1)  # the first episode of each env
+            rows = torch.arange(num_envs)
+            successes.append(rollout["next", "success"].squeeze(-1)[rows, first])
+            steps.append(first + 1)
+    env.close()
+    success, steps = torch.cat(successes)[:trials], torch.cat(steps)[:trials]
+    return {"success": success.float().mean().item(), "trials": len(success),
+            "mean_steps_when_reached": steps[success].float().mean().item() if success.any() else None}
+
+
+def save_atomically(path: Path, state: dict) -> None:
+    partial = path.with_name(path.name + ".partial")
+    with open(partial, "wb") as file:
+        torch.save(state, file)
+        file.flush()
+        os.fsync(file.fileno())
+    os.replace(partial, path)
+
+
+def main(cfg: Config) -> dict:
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    env = make_env(cfg)
+    env.set_seed(cfg.seed)
+    actor, qvalue = make_networks(cfg, env)
+    loss_module = SACLoss(actor, qvalue, num_qvalue_nets=2, action_spec=env.action_spec_unbatched)
+    loss_module.make_value_estimator(gamma=cfg.gamma)
+    target_updater = SoftUpdate(loss_module, tau=cfg.tau)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    # the live buffer is memory-mapped in a temporary folder; checkpoints copy it to out/buffer
+    buffer = ReplayBuffer(storage=LazyMemmapStorage(cfg.buffer_size), batch_size=cfg.batch_size)
+    checkpoint, frames, history = out / "checkpoint.pt", 0, []
+    logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs") if cfg.logger else None
+
+    if checkpoint.exists():
+        state = torch.load(checkpoint, weights_only=False)
+        loss_module.load_state_dict(state["loss_module"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["rng"])
+        frames, history = state["frames"], state["history"]
+        buffer.loads(out / "buffer")
+        print(f"resumed at {frames:,} frames, {len(buffer):,} transitions in the buffer")
+
+    if frames < cfg.frames:
+        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=cfg.frames - frames,
+                              init_random_frames=max(0, cfg.init_random_frames - frames))
+        progress = tqdm(total=cfg.frames, initial=frames, desc="SAC ant", unit="frame", mininterval=10)
+        start = time.perf_counter()
+        for batch in collector:
+            buffer.extend(batch.reshape(-1))
+            frames += batch.numel()
+            progress.update(batch.numel())
+            goals_reached = int(batch["next", "success"].sum())
+            if frames >= cfg.init_random_frames:
+                for _ in range(int(cfg.updates_per_frame * batch.numel())):
+                    losses = loss_module(buffer.sample())
+                    loss = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+                    optimizer.zero_grad()
+                    loss.backward()
+                    optimizer.step()
+                    target_updater.step()
+                if logger is not None:
+                    for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
+                        logger.log_scalar(key, losses[key].item(), step=frames)
+            if logger is not None:
+                logger.log_scalar("goals_reached_per_1000_frames", 1000 * goals_reached / batch.numel(), step=frames)
+            if frames % cfg.eval_every < cfg.frames_per_batch:
+                result = evaluate(cfg, actor, cfg.eval_trials, seed=cfg.seed + frames)
+                history.append((frames, result["success"]))
+                tqdm.write(f"{frames:,} frames: success {result['success']:.2f} over {result['trials']} trials "
+                           f"({(time.perf_counter() - start) / 3600:.2f} h this run)")
+                if logger is not None:
+                    logger.log_scalar("eval_success", result["success"], step=frames)
+            if frames % cfg.checkpoint_every < cfg.frames_per_batch or frames >= cfg.frames:
+                # the buffer first: a checkpoint never points at an older buffer than its own
+                shutil.rmtree(out / "buffer.partial", ignore_errors=True)
+                buffer.dumps(out / "buffer.partial")
+                shutil.rmtree(out / "buffer", ignore_errors=True)
+                os.replace(out / "buffer.partial", out / "buffer")
+                save_atomically(checkpoint, {"frames": frames, "loss_module": loss_module.state_dict(),
+                                             "optimizer": optimizer.state_dict(), "rng": torch.get_rng_state(),
+                                             "history": history, "config": dataclasses.asdict(cfg)})
+        collector.shutdown()
+        progress.close()
+
+    torch.save(actor.state_dict(), out / "ant_controller.pt")
+    final = evaluate(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
+    summary = {"frames": frames, "final": final, "history": history, "config": dataclasses.asdict(cfg)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials "
+          f"after {frames:,} frames; weights: {out / 'ant_controller.pt'}")
+    return summary
+
+
+def parse_args(argv=None) -> Config:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(Config):
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
+    return Config(**vars(parser.parse_args(argv)))
+
+
+if __name__ == "__main__":
+    main(parse_args())
