@@ -50,7 +50,15 @@ MODES = {
 # SDS with instructions for contexts (torchrl_sds.tasks.language_tasks) next to the same tasks
 # with room ids / 2D points, in quick mode's settings and runs
 MODES["language"] = dict(tasks=["four_rooms_language", "four_rooms", "random_cells_language", "random_cells"],
-                         methods=["sds"], seeds=3, config=MODES["quick"]["config"], runs="quick")
+                         methods=["sds"], seeds=3, config=MODES["quick"]["config"], runs="quick",
+                         title="Results: SDS with instructions for contexts (language mode)",
+                         intro="Each `*_language` task is the task below it with its contexts replaced by "
+                               "encoded instructions (all-MiniLM-L6-v2 embeddings standardized on the training "
+                               "sentences; docs/language.md). `seen`: the training instructions; "
+                               "`unseen_paraphrases`: held-out sentence frames around the training wordings of "
+                               "each place; `unseen_wordings`: the training frames around held-out wordings. "
+                               "The rows without `_language` are the same runs as the quick results (room ids, "
+                               "2D points).\n\n")
 # (name, settings): each is SDS + IQL on four_rooms with one change from the defaults
 ABLATIONS = [
     ("default", {}),
@@ -167,9 +175,19 @@ def aggregate(summaries: dict) -> dict:
     return rows
 
 
+def panels(count: int, height: float):
+    """A figure with ``count`` panels, at most four per row, and its axes in reading order."""
+    columns = min(count, 4)
+    fig, axes = plt.subplots(math.ceil(count / columns), columns, figsize=(4.2 * columns, height * math.ceil(count / columns)),
+                             squeeze=False)
+    for ax in axes.flat[count:]:
+        ax.set_visible(False)
+    return fig, axes.flat
+
+
 def plot_bars(rows: dict, methods: list[str], path: Path) -> None:
-    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.8), squeeze=False)
-    for ax, ((task, test_set), by_method) in zip(axes[0], rows.items()):
+    fig, axes = panels(len(rows), 3.8)
+    for ax, ((task, test_set), by_method) in zip(axes, rows.items()):
         names = [m for m in methods if m in by_method]
         means = [by_method[m]["mean"] for m in names]
         errors = [[by_method[m]["mean"] - by_method[m]["low"] for m in names],
@@ -187,8 +205,8 @@ def plot_bars(rows: dict, methods: list[str], path: Path) -> None:
 
 
 def plot_curves(rows: dict, methods: list[str], path: Path) -> None:
-    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.5), squeeze=False)
-    for ax, ((task, test_set), by_method) in zip(axes[0], rows.items()):
+    fig, axes = panels(len(rows), 3.5)
+    for ax, ((task, test_set), by_method) in zip(axes, rows.items()):
         for method in methods:
             if method not in by_method:
                 continue
@@ -289,8 +307,9 @@ def main(argv=None) -> None:
                       "context's goal examples.\n" + value_maps)
     first = next(iter(summaries.values()))
     cfg = first["config"]
+    title = mode.get("title", f"Results: SDS against the paper's baselines ({args.mode} mode)")
     text = (
-        f"# Results: SDS against the paper's baselines ({args.mode} mode)\n\n"
+        f"# {title}\n\n" + mode.get("intro", "") +
         f"Produced by `{command}`: {len(summaries)} runs, whose training and evaluation loops took "
         f"{core_minutes(summaries):.0f} CPU-core minutes in all "
         f"(one process per core, `OMP_NUM_THREADS=1`; data loading and reward-model fitting not "
@@ -304,6 +323,8 @@ def main(argv=None) -> None:
         + markdown_table(rows, methods)
         + f"\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
         + value_maps
+        + ("\nInstructions as contexts: [results_language.md](results_language.md) "
+           "(`python benchmarks/results.py --mode language`).\n" if args.mode == "quick" else "")
     )
     (docs / f"{name}.md").write_text(text)
     print(text)
