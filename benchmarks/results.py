@@ -197,7 +197,8 @@ def plot_bars(rows: dict, methods: list[str], path: Path) -> None:
         blind = next(iter(by_method.values()))["blind"]
         ax.axhline(blind, color="grey", ls="--", lw=1, label="context-blind play behaviour")
         ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
-        ax.set(ylim=(0, 1.02), title=f"{task} / {test_set}", ylabel="success rate")
+        ax.set(ylim=(0, 1.02), ylabel="success rate")
+        ax.set_title(f"{task} / {test_set}", fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -214,7 +215,8 @@ def plot_curves(rows: dict, methods: list[str], path: Path) -> None:
             steps = [step for step, _ in histories[0]]
             mean = [sum(h[i][1][test_set] for h in histories) / len(histories) for i in range(len(steps))]
             ax.plot(steps, mean, marker="o", color=plt.cm.tab10(methods.index(method)), label=method)
-        ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success", title=f"{task} / {test_set}")
+        ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success")
+        ax.set_title(f"{task} / {test_set}", fontsize=9)
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
