@@ -69,6 +69,9 @@ ABLATIONS = [
 ]
 
 
+LANGUAGE_HEADER = "## Instructions as contexts"
+
+
 def load_example():
     spec = importlib.util.spec_from_file_location("sds_maze", ROOT / "examples" / "sds_maze.py")
     module = importlib.util.module_from_spec(spec)
@@ -325,10 +328,16 @@ def main(argv=None) -> None:
         + markdown_table(rows, methods)
         + f"\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
         + value_maps
-        + ("\nInstructions as contexts: [results_language.md](results_language.md) "
-           "(`python benchmarks/results.py --mode language`).\n" if args.mode == "quick" else "")
     )
     (docs / f"{name}.md").write_text(text)
+    # the quick results page ends with the language table, whichever of the two ran last
+    language, quick = docs / "results_language.md", docs / "results.md"
+    if language.exists() and quick.exists():
+        quick_text = quick.read_text().split(LANGUAGE_HEADER)[0].rstrip("\n")
+        table = "\n".join(line for line in language.read_text().splitlines() if line.startswith("|"))
+        quick.write_text(f"{quick_text}\n\n{LANGUAGE_HEADER}\n\n`python benchmarks/results.py --mode language`, "
+                         f"the same settings and seeds; details and plots in "
+                         f"[results_language.md](results_language.md).\n\n{table}\n")
     print(text)
 
 
