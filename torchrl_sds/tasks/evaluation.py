@@ -192,8 +192,8 @@ def evaluate(task: MazeTask, maze_name: str | None, policy, *, test_set: str | N
 
     Each env's first episode counts; contexts come from ``task.test_sets[test_set]`` (the
     first test set by default). Returns the overall success rate with a 95% Wilson interval,
-    the success per context where the task labels its contexts (``task.context_label``), and
-    per-episode tensors (success, context, length, and the ``(x, y)`` path). ``base_env`` is as in :func:`make_eval_env`.
+    the success per context (by ``task.context_label(context)`` where the task has one, else
+    by the context itself where it is discrete), and per-episode tensors (success, context, length, and the ``(x, y)`` path). ``base_env`` is as in :func:`make_eval_env`.
     """
     test_set = test_set or next(iter(task.test_sets))
     sampler = task.test_sets[test_set]
@@ -228,7 +228,10 @@ def evaluate(task: MazeTask, maze_name: str | None, policy, *, test_set: str | N
         "episode_length": torch.cat(lengths)[:num_episodes],
         "episode_xy": paths[:num_episodes],
     }
-    label = task.context_label(context)
+    # per-context success: by the task's own labels (e.g. the room an instruction names), else
+    # by the context itself where it is discrete
+    labeller = getattr(task, "context_label", None)
+    label = labeller(context) if labeller is not None else None if context.is_floating_point() else context
     if label is not None:
         result["success_per_context"] = {
             int(c): success[label == c].float().mean().item() for c in label.unique()

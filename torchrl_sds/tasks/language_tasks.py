@@ -163,6 +163,7 @@ class LanguageTask(MazeTask):
         return self.places[self.place_of(contexts)].to(contexts.device)
 
     def context_label(self, contexts: torch.Tensor) -> torch.Tensor:
+        """The place index, the label the evaluation reports success per context by."""
         return self.place_of(contexts)
 
     # -- the MazeTask interface, through the base task ----------------------------------

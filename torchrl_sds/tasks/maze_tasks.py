@@ -77,10 +77,6 @@ class MazeTask:
         """Uniform free points of each context's goal set (the oracle's own samples)."""
         raise NotImplementedError
 
-    def context_label(self, context: torch.Tensor) -> torch.Tensor | None:
-        """An integer label per context for per-context success (``None``: no such label)."""
-        return None if context.is_floating_point() else context
-
     # -- shared ------------------------------------------------------------------------
     def time_limit(self, context: torch.Tensor) -> torch.Tensor:
         """Steps allowed per episode: ``1.5 x`` the oracle's time along the shortest path."""
