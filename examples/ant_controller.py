@@ -43,6 +43,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
+from torchrl_sds.checkpoint import save_atomically
 from torchrl_sds.data.play import make_maze_gym_env
 
 ARENA_CELLS = 7  # free cells per side, walls around them
@@ -176,15 +177,6 @@ def evaluate(cfg: Config, actor, trials: int, seed: int) -> dict:
     success, steps = torch.cat(successes)[:trials], torch.cat(steps)[:trials]
     return {"success": success.float().mean().item(), "trials": len(success),
             "mean_steps_when_reached": steps[success].float().mean().item() if success.any() else None}
-
-
-def save_atomically(path: Path, state: dict) -> None:
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "wb") as file:
-        torch.save(state, file)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(partial, path)
 
 
 def main(cfg: Config) -> dict:

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +40,7 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds import SDSTransform
+from torchrl_sds.checkpoint import save_atomically
 from torchrl_sds.baselines import (
     ContextEncoder, GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
     fit_goal_generator, fit_reward_model, hindsight_transitions,
@@ -288,17 +288,6 @@ def main(cfg: Config) -> dict:
             print(f"    context {context}: {value:.2f}")
     print(f"plots: {out / 'sds_maze.png'}" + (f", {out / 'value_maps.png'}" if cfg.loss == "iql" else ""))
     return summary
-
-
-def save_atomically(path: Path, state: dict) -> None:
-    """Write a side file, then rename it over ``path``: a write killed half-way never
-    replaces the last good checkpoint (the rename is atomic; fsync makes it durable)."""
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "wb") as file:
-        torch.save(state, file)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(partial, path)
 
 
 def plot_results(path, task, results, history, blind, cfg):

@@ -13,6 +13,7 @@ import torch
 from tensordict import NestedKey, NonTensorData, NonTensorStack, TensorDictBase, unravel_key
 from torchrl.data import Composite, NonTensor, Unbounded
 
+from torchrl_sds.checkpoint import save_atomically
 from torchrl_sds.env import ContextTransform
 from torchrl_sds.goals import ContextGoalDataset
 
@@ -138,12 +139,11 @@ class SentenceEncoder:
         return view
 
     def save_cache(self) -> None:
-        """Writes the cached embeddings to ``cache_path`` (a side file renamed over it)."""
+        """Writes the cached embeddings to ``cache_path`` (atomically)."""
         self.cache_path.parent.mkdir(parents=True, exist_ok=True)
-        partial = self.cache_path.with_name(self.cache_path.name + ".partial")
         sentences = list(self._cache)
-        torch.save({"sentences": sentences, "embeddings": torch.stack([self._cache[s] for s in sentences])}, partial)
-        partial.replace(self.cache_path)
+        save_atomically(self.cache_path,
+                        {"sentences": sentences, "embeddings": torch.stack([self._cache[s] for s in sentences])})
 
 
 def goal_data_from_instructions(instructions: Sequence[str], goals, encoder: SentenceEncoder) -> ContextGoalDataset:
