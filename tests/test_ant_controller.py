@@ -1,24 +1,17 @@
 """examples/ant_controller.py: the goal-reaching task the ant's SAC controller trains on, and resuming."""
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-EXAMPLE = Path(__file__).parents[1] / "examples" / "ant_controller.py"
+from conftest import load_script
 
 
 @pytest.fixture(scope="module")
 def ant():
-    spec = importlib.util.spec_from_file_location("ant_controller", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/ant_controller.py")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -1,7 +1,6 @@
 """The SDS + IQL maze example: it trains, and a resumed run equals an uninterrupted one."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import signal
 import subprocess
@@ -11,16 +10,12 @@ from pathlib import Path
 import pytest
 import torch
 
-EXAMPLE = Path(__file__).parents[1] / "examples" / "sds_maze.py"
+from conftest import load_script
 
 
 @pytest.fixture(scope="module")
 def example():
-    spec = importlib.util.spec_from_file_location("sds_maze", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/sds_maze.py")
 
 
 @pytest.fixture(scope="module")
@@ -57,16 +52,13 @@ def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
     assert any(not torch.equal(final_weights(tmp_path / "short")[k], straight[k]) for k in straight)
 
 
-# Loads the example, makes torch.save write half of its bytes and then SIGKILL its own
-# process, and saves a checkpoint: a writer killed in the middle of a write.
+# Makes torch.save write half of its bytes and then SIGKILL its own process, and saves a
+# checkpoint as the examples do: a writer killed in the middle of a write.
 _KILLED_WRITER = """
-import importlib.util, io, os, signal, sys
+import io, os, signal, sys
 from pathlib import Path
 import torch
-spec = importlib.util.spec_from_file_location("sds_maze", sys.argv[1])
-example = importlib.util.module_from_spec(spec)
-sys.modules["sds_maze"] = example
-spec.loader.exec_module(example)
+from torchrl_sds.checkpoint import save_atomically
 
 def save_half_then_die(state, file):
     data = io.BytesIO()
@@ -76,7 +68,7 @@ def save_half_then_die(state, file):
     os.kill(os.getpid(), signal.SIGKILL)
 
 torch.save = save_half_then_die
-example.save_atomically(Path(sys.argv[2]), {"step": 2, "weights": torch.zeros(10_000)})
+save_atomically(Path(sys.argv[1]), {"step": 2, "weights": torch.zeros(10_000)})
 """
 
 
@@ -84,7 +76,7 @@ def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(example, tmp_p
     checkpoint = tmp_path / "checkpoint.pt"
     good = {"step": 1, "weights": torch.arange(10_000.0)}
     example.save_atomically(checkpoint, good)
-    writer = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(EXAMPLE), str(checkpoint)],
+    writer = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(checkpoint)],
                             capture_output=True, text=True)
     assert writer.returncode == -signal.SIGKILL, writer.stderr
     partial = checkpoint.with_name(checkpoint.name + ".partial")

@@ -1,10 +1,7 @@
 """The discrete-action CGO task: the gridworld env, its four-rooms task, and the example on it."""
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -13,6 +10,8 @@ from torchrl.envs.utils import check_env_specs
 
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import FOUR_ROOMS_GRID, GridFourRoomsTask, GridWorldEnv, random_walks
+
+from conftest import load_script
 
 UP, DOWN, LEFT, RIGHT = torch.eye(4, dtype=torch.long)
 
@@ -92,11 +91,7 @@ def test_oracle_path_succeeds_and_standing_still_fails():
 
 @pytest.fixture(scope="module")
 def example():
-    spec = importlib.util.spec_from_file_location("sds_gridworld", Path(__file__).parents[1] / "examples" / "sds_gridworld.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/sds_gridworld.py")
 
 
 @pytest.mark.parametrize("loss", ["iql", "cql"])
