@@ -7,7 +7,9 @@ across). Each episode starts near the arena's centre with a goal drawn 2-4 m fro
 reaching it (within 0.5 m) draws the next one. The policy observes the ant's state and the
 goal relative to the ant (world frame, clipped to 5 m so that far waypoints look like near
 ones); the reward is the speed toward the goal (m/s) plus an alive bonus, minus a control
-cost; an episode ends when the ant falls over or after 500 steps (25 s).
+cost; an episode ends when the ant falls over or after 500 steps (25 s). The task and the
+policy network are in torchrl_sds.tasks.ant, whose AntWaypointController then follows the
+maze planner's waypoints with the trained policy to record AntMaze play data.
 
 Training checkpoints everything it needs to go on (networks, optimizers, the replay buffer on
 disk, the frame count and RNG), so a rerun of the same command resumes; it can run in the
@@ -29,28 +31,19 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.data import LazyMemmapStorage, ReplayBuffer, Unbounded
 from torchrl.envs import Compose, DoubleToFloat, GymWrapper, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.libs.gym import default_info_dict_reader
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds.checkpoint import save_atomically
-from torchrl_sds.data.play import make_maze_gym_env
-
-ARENA_CELLS = 7  # free cells per side, walls around them
-GOAL_DISTANCE = (2.0, 4.0)  # metres from the ant
-REACHED = 0.5  # metres: D4RL's antmaze success radius
-MAX_GOAL_OFFSET = 5.0  # the relative goal the policy sees is clipped to this length
-HEALTHY_Z = (0.2, 1.0)  # torso height range of gymnasium's Ant: outside it the ant has fallen
+from torchrl_sds.tasks.ant import GoalReaching, make_ant_actor
 
 
 @dataclass
@@ -78,58 +71,6 @@ class Config:
     output_dir: str = "outputs/ant_controller"
 
 
-class GoalReaching(gym.Wrapper):
-    """The AntMaze ant in an open arena, reaching goals drawn 2-4 m away.
-
-    Observation: the ant's 27 entries, then the goal minus the ant's (x, y), clipped to
-    ``MAX_GOAL_OFFSET``. With ``new_goal_on_success`` a reached goal is replaced by a new
-    one (training); otherwise reaching it ends the episode (``terminated``; evaluation).
-    ``info["success"]`` is True on the step a goal is reached.
-    """
-
-    def __init__(self, *, alive_bonus=0.5, ctrl_cost=0.05, new_goal_on_success=True, max_episode_steps=10**6):
-        layout = [[1] * (ARENA_CELLS + 2)] + [[1] + [0] * ARENA_CELLS + [1] for _ in range(ARENA_CELLS)]
-        layout.append([1] * (ARENA_CELLS + 2))
-        centre = (ARENA_CELLS + 2) // 2
-        layout[centre][centre] = "r"
-        super().__init__(make_maze_gym_env("UMaze", "ant", max_episode_steps, maze_map=layout))
-        self.half_width = ARENA_CELLS * self.env.unwrapped.maze.maze_size_scaling / 2 - 1.0  # 1 m from walls
-        self.alive_bonus, self.ctrl_cost, self.new_goal_on_success = alive_bonus, ctrl_cost, new_goal_on_success
-        self.dt = self.env.unwrapped.ant_env.dt
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
-
-    def _draw_goal(self, xy):
-        while True:  # a goal 2-4 m away, inside the arena
-            angle, distance = self.np_random.uniform(0, 2 * np.pi), self.np_random.uniform(*GOAL_DISTANCE)
-            goal = xy + distance * np.array([np.cos(angle), np.sin(angle)])
-            if np.abs(goal).max() <= self.half_width:
-                return goal
-
-    def _observe(self, obs):
-        offset = self.goal - obs["achieved_goal"]
-        offset *= min(1.0, MAX_GOAL_OFFSET / max(np.linalg.norm(offset), 1e-8))
-        return np.concatenate([obs["observation"], offset])
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self.goal = self._draw_goal(obs["achieved_goal"])
-        self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
-        return self._observe(obs), {"success": np.array(False)}
-
-    def step(self, action):
-        obs, _, _, truncated, _ = self.env.step(action)
-        distance = np.linalg.norm(self.goal - obs["achieved_goal"])
-        reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
-        self.distance = distance
-        fallen = not HEALTHY_Z[0] <= obs["observation"][0] <= HEALTHY_Z[1]
-        success = distance <= REACHED
-        terminated = fallen or (success and not self.new_goal_on_success)
-        if success and self.new_goal_on_success:
-            self.goal = self._draw_goal(obs["achieved_goal"])
-            self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
-        return self._observe(obs), reward, terminated, truncated, {"success": np.array(success)}
-
-
 def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> TransformedEnv:
     def one():
         env = GymWrapper(GoalReaching(alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost,
@@ -144,18 +85,9 @@ def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> Transf
 def make_networks(cfg: Config, env):
     action_spec = env.action_spec_unbatched
     observation_dim, action_dim = env.observation_spec["observation"].shape[-1], action_spec.shape[-1]
-    actor = ProbabilisticActor(
-        TensorDictModule(
-            torch.nn.Sequential(MLP(in_features=observation_dim, out_features=2 * action_dim,
-                                    num_cells=[cfg.hidden] * 2), NormalParamExtractor()),
-            in_keys=["observation"], out_keys=["loc", "scale"],
-        ),
-        in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
-        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
-    )
     qvalue = ValueOperator(MLP(in_features=observation_dim + action_dim, out_features=1, num_cells=[cfg.hidden] * 2),
                            in_keys=["observation", "action"])
-    return actor, qvalue
+    return make_ant_actor(action_spec, cfg.hidden), qvalue
 
 
 @torch.no_grad()

@@ -1,4 +1,5 @@
-"""examples/ant_controller.py: the goal-reaching task the ant's SAC controller trains on, and resuming."""
+"""The ant's goal-reaching task, policy and waypoint following (torchrl_sds.tasks.ant), and
+examples/ant_controller.py, which trains the policy with SAC and resumes."""
 from __future__ import annotations
 
 
@@ -8,6 +9,9 @@ import torch
 
 from conftest import load_script
 
+from torchrl_sds.tasks.ant import GOAL_DISTANCE, AntWaypointController, GoalReaching, goal_observation, make_ant_actor
+from torchrl_sds.tasks.maze import MazeGeometry
+
 
 @pytest.fixture(scope="module")
 def ant():
@@ -15,17 +19,17 @@ def ant():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_goals_are_drawn_2_to_4_m_away_and_observed_relative_to_the_ant(ant, seed):
-    env = ant.GoalReaching()
+def test_goals_are_drawn_2_to_4_m_away_and_observed_relative_to_the_ant(seed):
+    env = GoalReaching()
     observation, _ = env.reset(seed=seed)
     xy = env.unwrapped.ant_env.data.qpos[:2]
-    assert ant.GOAL_DISTANCE[0] <= np.linalg.norm(env.goal - xy) <= ant.GOAL_DISTANCE[1]
+    assert GOAL_DISTANCE[0] <= np.linalg.norm(env.goal - xy) <= GOAL_DISTANCE[1]
     np.testing.assert_allclose(observation[-2:], env.goal - xy, atol=1e-6)
     assert observation.shape == (29,) and np.abs(env.goal).max() <= env.half_width
 
 
-def test_reward_is_speed_toward_the_goal_plus_alive_bonus_minus_control_cost(ant):
-    env = ant.GoalReaching(alive_bonus=0.5, ctrl_cost=0.05)
+def test_reward_is_speed_toward_the_goal_plus_alive_bonus_minus_control_cost():
+    env = GoalReaching(alive_bonus=0.5, ctrl_cost=0.05)
     env.reset(seed=0)
     before = env.distance
     action = np.full(8, 0.5)
@@ -35,8 +39,8 @@ def test_reward_is_speed_toward_the_goal_plus_alive_bonus_minus_control_cost(ant
 
 
 @pytest.mark.parametrize("training", [True, False])
-def test_reaching_the_goal(ant, training):
-    env = ant.GoalReaching(new_goal_on_success=training)
+def test_reaching_the_goal(training):
+    env = GoalReaching(new_goal_on_success=training)
     env.reset(seed=0)
     reached = env.goal.copy()
     env.goal = env.unwrapped.ant_env.data.qpos[:2].copy()  # put the goal under the ant
@@ -45,7 +49,7 @@ def test_reaching_the_goal(ant, training):
     assert terminated == (not training)
     if training:  # a new goal, 2-4 m away
         assert not np.allclose(env.goal, reached)
-        assert ant.GOAL_DISTANCE[0] <= env.distance <= ant.GOAL_DISTANCE[1]
+        assert GOAL_DISTANCE[0] <= env.distance <= GOAL_DISTANCE[1]
 
 
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
@@ -59,3 +63,41 @@ def test_training_resumes_from_its_checkpoint(ant, tmp_path):
     assert summary["frames"] == 500
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["frames"] == 500
     assert (tmp_path / "ant_controller.pt").exists() and summary["final"]["trials"] == 2
+
+
+def test_goal_observation_clips_far_goals_to_5_m():
+    ant_state = torch.randn(3, 27)
+    xy = torch.tensor([[0.0, 0.0], [1.0, 1.0], [0.0, 0.0]])
+    goal = torch.tensor([[3.0, 4.0], [1.0, 11.0], [-30.0, 40.0]])
+    observation = goal_observation(ant_state, xy, goal)
+    assert torch.equal(observation[:, :27], ant_state)
+    torch.testing.assert_close(observation[:, 27:], torch.tensor([[3.0, 4.0], [0.0, 5.0], [-3.0, 4.0]]))
+
+
+class OffsetPolicy(torch.nn.Module):
+    """A stand-in for the trained policy: its action's first two entries are the goal offset."""
+
+    def forward(self, observation):
+        return torch.nn.functional.pad(observation[..., 27:] / 10, (0, 6))
+
+
+def test_waypoint_controller_heads_for_the_planner_waypoint_not_through_walls():
+    from tensordict.nn import TensorDictModule
+
+    maze = MazeGeometry.named("UMaze", "ant")
+    controller = AntWaypointController(maze, TensorDictModule(OffsetPolicy(), ["observation"], ["action"]))
+    start, target = maze.cell_to_xy(torch.tensor([[1, 1]])), maze.cell_to_xy(torch.tensor([[3, 1]]))
+    action = controller(start, torch.zeros(1, 27), target)
+    waypoint = maze.waypoint(start, target)
+    assert not torch.allclose(waypoint, target)  # the wall between them: the path goes round
+    torch.testing.assert_close(action[:, :2], ((waypoint - start) / 10).clamp(-1, 1))
+    assert action.shape == (1, 8) and (action[:, 2:] == 0).all()
+
+
+def test_the_ant_actor_takes_the_goal_observation():
+    from torchrl.data import Bounded
+    from tensordict import TensorDict
+
+    actor = make_ant_actor(Bounded(-1.0, 1.0, shape=(8,)), hidden=16)
+    action = actor(TensorDict(observation=torch.randn(4, 29), batch_size=[4]))["action"]
+    assert action.shape == (4, 8) and action.abs().max() <= 1

@@ -78,7 +78,7 @@ def test_existing_dataset_is_never_overwritten(tmp_path):
 
 
 def test_bad_arguments():
-    with pytest.raises(ValueError, match="Only kind='random'"):
+    with pytest.raises(ValueError, match="need a controller that follows waypoints"):
         record_maze_dataset("sds/x-v0", robot="ant", kind="diverse")
     with pytest.raises(ValueError, match="Unknown kind"):
         record_maze_dataset("sds/x-v0", kind="expert")
@@ -111,3 +111,26 @@ class TestAntMaze:
         assert rollout["observation"].dtype == torch.float32
         assert rollout["next", "success"].shape == (2, 3, 1)
         env.close()
+
+    def test_diverse_data_follow_waypoints_with_the_ant_controller(self, tmp_path):
+        from torchrl.data import Bounded
+
+        from torchrl_sds.tasks.ant import AntWaypointController, make_ant_actor
+
+        maze = MazeGeometry.named("UMaze", "ant")
+        actor = make_ant_actor(Bounded(-1.0, 1.0, shape=(8,)), hidden=16)  # untrained: the data path only
+        calls = []
+
+        class Recording(AntWaypointController):
+            def __call__(self, xy, ant_observation, target_xy, generator=None):
+                calls.append((xy, ant_observation))
+                return super().__call__(xy, ant_observation, target_xy, generator)
+
+        record_maze_dataset("sds/ant-diverse-v0", maze="UMaze", robot="ant", kind="diverse", num_steps=30,
+                            episode_length=15, root=tmp_path, progress=False,
+                            controller=Recording(maze, actor, noise=0.1))
+        data = learner_transitions(load_minari_transitions("sds/ant-diverse-v0", root=tmp_path), "ant")
+        assert data["observation"].shape == (30, 29) and len(calls) == 30
+        # the controller saw the ant's (x, y) and its 27 other entries, as the data hold them
+        torch.testing.assert_close(torch.stack([xy for xy, _ in calls]), data["observation"][:, :2])
+        torch.testing.assert_close(torch.stack([rest for _, rest in calls]), data["observation"][:, 2:])

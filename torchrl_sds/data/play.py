@@ -92,6 +92,7 @@ def record_maze_dataset(
     seed: int = 0,
     root: str | Path | None = None,
     progress: bool = True,
+    controller=None,
 ):
     """Records ``num_steps`` steps of maze play data as the Minari dataset ``dataset_id``.
 
@@ -100,7 +101,8 @@ def record_maze_dataset(
 
     Keyword Args:
         maze: ``"UMaze"``, ``"Medium"`` or ``"Large"``.
-        robot: ``"point"`` or ``"ant"`` (``"ant"`` only with ``kind="random"``).
+        robot: ``"point"`` or ``"ant"`` (the ant's ``"diverse"`` and ``"play"`` data need a
+            ``controller``).
         kind: one of :data:`KINDS`.
         num_steps: total number of transitions (the last episode is cut to fit).
         episode_length: steps per episode.
@@ -108,6 +110,10 @@ def record_maze_dataset(
         seed: seeds the environment, the targets and the noise.
         root: the Minari datasets folder (default: Minari's, or ``MINARI_DATASETS_PATH``).
         progress: show a progress bar.
+        controller: what follows the planner's waypoints: by default the point mass's
+            :class:`~torchrl_sds.tasks.maze.PDWaypointController`; for the ant an
+            :class:`~torchrl_sds.tasks.ant.AntWaypointController` with a trained policy. It is
+            called as ``controller(xy, rest_of_state, target_xy, generator)``.
 
     Returns:
         the created :class:`minari.MinariDataset`.
@@ -129,10 +135,11 @@ def record_maze_dataset(
 
     if kind not in KINDS:
         raise ValueError(f"Unknown kind {kind!r}; expected one of {KINDS}.")
-    if robot != "point" and kind != "random":
+    if robot != "point" and kind != "random" and controller is None:
         raise ValueError(
-            f"Only kind='random' data can be recorded for robot {robot!r}: the waypoint "
-            "controller drives the point mass only."
+            f"kind={kind!r} data for robot {robot!r} need a controller that follows waypoints "
+            "(an AntWaypointController with a policy trained by examples/ant_controller.py); "
+            "only kind='random' needs none."
         )
     with _minari_root(root):
         if dataset_id in minari.list_local_datasets():
@@ -142,7 +149,8 @@ def record_maze_dataset(
             )
         geometry = MazeGeometry.named(maze, robot)
         cells = play_cells(geometry) if kind == "play" else geometry.free_cells
-        controller = PDWaypointController(geometry, noise=noise)
+        if controller is None:
+            controller = PDWaypointController(geometry, noise=noise)
         generator = torch.Generator().manual_seed(seed)
         env = DataCollector(make_maze_gym_env(maze, robot, episode_length), record_infos=False)
         env.action_space.seed(seed)
@@ -156,10 +164,13 @@ def record_maze_dataset(
                 if kind == "random":
                     action = env.action_space.sample()
                 else:
+                    xy = torch.as_tensor(obs["achieved_goal"], dtype=torch.float32)
                     state = torch.as_tensor(obs["observation"], dtype=torch.float32)
-                    if (state[:2] - target).norm() < 0.5 * geometry.scaling:
+                    if (xy - target).norm() < 0.5 * geometry.scaling:
                         target = geometry.sample_free_xy(1, generator, cells)[0]
-                    action = controller(state[:2], state[2:4], target, generator).numpy()
+                    # the point's velocity follows its (x, y); the ant's observation leaves (x, y) out
+                    rest = state[2:4] if robot == "point" else state
+                    action = controller(xy, rest, target, generator).numpy()
                 obs, *_ = env.step(action)
                 steps += 1
                 bar.update()
@@ -171,7 +182,7 @@ def record_maze_dataset(
             author="torchrl-sds",
             author_email="torchrl-sds@users.noreply.github.com",
             code_permalink="https://github.com/torchrl-sds/torchrl-sds",
-            algorithm_name=f"sds-{kind}-planner-pd" if kind != "random" else "random-actions",
+            algorithm_name="random-actions" if kind == "random" else f"sds-{kind}-planner-{type(controller).__name__}",
             description=(
                 f"{kind} data on {env_id(maze, robot)}: {num_steps} steps, episodes of "
                 f"{episode_length} steps, action noise {noise}, seed {seed}. Made by torchrl-sds."

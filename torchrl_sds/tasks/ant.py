@@ -1,0 +1,136 @@
+"""The AntMaze ant's goal-reaching skill: its task, its policy network, and waypoint following.
+
+``examples/ant_controller.py`` trains the policy with SAC on :class:`GoalReaching`;
+:class:`AntWaypointController` then drives it along the maze planner's waypoints, which is
+how D4RL made its antmaze play data and how
+:func:`~torchrl_sds.data.play.record_maze_dataset` records ours for the ant.
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torchrl.data import TensorSpec
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
+
+from torchrl_sds.tasks.maze import MazeGeometry
+
+__all__ = ["GoalReaching", "AntWaypointController", "goal_observation", "make_ant_actor",
+           "GOAL_DISTANCE", "REACHED", "MAX_GOAL_OFFSET"]
+
+ARENA_CELLS = 7  # free cells per side of the training arena, walls around them
+GOAL_DISTANCE = (2.0, 4.0)  # metres from the ant
+REACHED = 0.5  # metres: D4RL's antmaze success radius
+MAX_GOAL_OFFSET = 5.0  # the relative goal the policy sees is clipped to this length
+HEALTHY_Z = (0.2, 1.0)  # torso height range of gymnasium's Ant: outside it the ant has fallen
+ANT_OBSERVATION_DIM = 27  # AntMaze's "observation" without contact forces (x, y left out)
+
+
+def goal_observation(ant_observation: torch.Tensor, xy: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """The policy's input: the ant's 27 entries, then ``goal - xy`` clipped to ``MAX_GOAL_OFFSET``.
+
+    Examples:
+        >>> goal_observation(torch.zeros(27), torch.zeros(2), torch.tensor([6.0, 8.0]))[-2:]
+        tensor([3., 4.])
+    """
+    offset = goal - xy
+    length = offset.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    return torch.cat([ant_observation, offset * (MAX_GOAL_OFFSET / length).clamp(max=1.0)], -1)
+
+
+def make_ant_actor(action_spec: TensorSpec, hidden: int = 256) -> ProbabilisticActor:
+    """The controller's policy: a 2-layer MLP on :func:`goal_observation` to a TanhNormal."""
+    action_dim = action_spec.shape[-1]
+    return ProbabilisticActor(
+        TensorDictModule(
+            torch.nn.Sequential(MLP(in_features=ANT_OBSERVATION_DIM + 2, out_features=2 * action_dim,
+                                    num_cells=[hidden] * 2), NormalParamExtractor()),
+            in_keys=["observation"], out_keys=["loc", "scale"],
+        ),
+        in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+    )
+
+
+class GoalReaching(gym.Wrapper):
+    """The AntMaze ant in an open 7 x 7-cell arena, reaching goals drawn 2-4 m away.
+
+    Each episode starts near the arena's centre. Observation: :func:`goal_observation`. Reward:
+    the speed toward the goal (m/s) plus ``alive_bonus``, minus ``ctrl_cost * |a|^2``. The
+    episode ends (``terminated``) when the torso leaves the healthy height range. With
+    ``new_goal_on_success`` a goal reached within ``REACHED`` is replaced by a new one
+    (training); otherwise reaching it ends the episode (evaluation). ``info["success"]`` is
+    True on the step a goal is reached.
+    """
+
+    def __init__(self, *, alive_bonus=0.5, ctrl_cost=0.05, new_goal_on_success=True, max_episode_steps=10**6):
+        from torchrl_sds.data.play import make_maze_gym_env
+
+        layout = [[1] * (ARENA_CELLS + 2)] + [[1] + [0] * ARENA_CELLS + [1] for _ in range(ARENA_CELLS)]
+        layout.append([1] * (ARENA_CELLS + 2))
+        centre = (ARENA_CELLS + 2) // 2
+        layout[centre][centre] = "r"
+        super().__init__(make_maze_gym_env("UMaze", "ant", max_episode_steps, maze_map=layout))
+        self.half_width = ARENA_CELLS * self.env.unwrapped.maze.maze_size_scaling / 2 - 1.0  # 1 m from walls
+        self.alive_bonus, self.ctrl_cost, self.new_goal_on_success = alive_bonus, ctrl_cost, new_goal_on_success
+        self.dt = self.env.unwrapped.ant_env.dt
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ANT_OBSERVATION_DIM + 2,), np.float64)
+
+    def _draw_goal(self, xy):
+        while True:  # a goal 2-4 m away, inside the arena
+            angle, distance = self.np_random.uniform(0, 2 * np.pi), self.np_random.uniform(*GOAL_DISTANCE)
+            goal = xy + distance * np.array([np.cos(angle), np.sin(angle)])
+            if np.abs(goal).max() <= self.half_width:
+                return goal
+
+    def _observe(self, obs):
+        return goal_observation(*(torch.as_tensor(x) for x in (obs["observation"], obs["achieved_goal"], self.goal))).numpy()
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.goal = self._draw_goal(obs["achieved_goal"])
+        self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        return self._observe(obs), {"success": np.array(False)}
+
+    def step(self, action):
+        obs, _, _, truncated, _ = self.env.step(action)
+        distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
+        self.distance = distance
+        fallen = not HEALTHY_Z[0] <= obs["observation"][0] <= HEALTHY_Z[1]
+        success = distance <= REACHED
+        terminated = fallen or (success and not self.new_goal_on_success)
+        if success and self.new_goal_on_success:
+            self.goal = self._draw_goal(obs["achieved_goal"])
+            self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        return self._observe(obs), reward, terminated, truncated, {"success": np.array(success)}
+
+
+class AntWaypointController:
+    """Drives the ant along the maze planner's waypoints with a goal-reaching policy.
+
+    ``controller(xy, ant_observation, target_xy)`` asks the planner for the next waypoint
+    toward ``target_xy`` (the next cell's centre, or the target in its own cell) and returns
+    the policy's deterministic action for reaching it, plus N(0, noise^2), clipped to [-1, 1].
+
+    Args:
+        maze (MazeGeometry): the maze (AntMaze scaling).
+        actor: a policy from :func:`make_ant_actor` (trained by ``examples/ant_controller.py``).
+        noise (float, optional): action noise. Defaults to ``0``.
+    """
+
+    def __init__(self, maze: MazeGeometry, actor, noise: float = 0.0):
+        self.maze, self.actor, self.noise = maze, actor, noise
+
+    @torch.no_grad()
+    def __call__(self, xy, ant_observation, target_xy, generator: torch.Generator | None = None) -> torch.Tensor:
+        waypoint = self.maze.waypoint(xy, target_xy)
+        observation = goal_observation(ant_observation.float(), xy.float(), waypoint.float())
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = self.actor(TensorDict(observation=observation, batch_size=observation.shape[:-1]))["action"]
+        if self.noise:
+            action = action + self.noise * torch.randn(action.shape, generator=generator)
+        return action.clamp(-1.0, 1.0)
