@@ -11,6 +11,7 @@ work (each claims runs with a lock file); start one per free core, with
     python benchmarks/results.py --mode full  # 10 seeds, 3 tasks, 1M transitions: a bigger machine
     python benchmarks/results.py --mode ablations  # fictitious ratio, reward scheme, actor rows, CQL
     python benchmarks/results.py --mode language   # instructions as contexts (the language extra)
+    python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller
 
 The table reports, per method and test set, the mean success over seeds with a 95%
 t-interval over seeds (the seeds vary goal-example subsampling, initialisation and
@@ -59,6 +60,21 @@ MODES["language"] = dict(tasks=["four_rooms_language", "four_rooms", "random_cel
                                "each place; `unseen_wordings`: the training frames around held-out wordings. "
                                "The rows without `_language` are the same runs as the quick results (room ids, "
                                "2D points).\n\n")
+# The paper's own domain, on AntMaze data recorded here (docs/mazes.md), next to its numbers
+MODES["antmaze"] = dict(tasks=["original", "four_rooms"], methods=["sds", "oracle", "pds", "goal_prediction"],
+                        seeds=3, config=dict(robot="ant", steps=10_000, eval_every=5000, eval_episodes=100,
+                                             data_size="quick"),
+                        title="Results: SDS against the paper's baselines on AntMaze (antmaze mode)",
+                        intro="The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded "
+                              "here, so the play data are recorded here the way D4RL made them, by a goal-reaching "
+                              "ant policy (trained with SAC, `examples/ant_controller.py`) following the maze "
+                              "planner's waypoints (docs/mazes.md). They are 10x smaller than D4RL's (100k "
+                              "transitions), start anywhere rather than in one corner, and the evaluation starts "
+                              "at the maze's central junction. The paper's numbers (METHOD.md; success %, mean over "
+                              "6 original and 4 four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS "
+                              "50.5, GP 31.2, oracle 66.6; four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
+# sections of docs/results.md copied from other modes' pages: (header, mode)
+APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
 # (name, settings): each is SDS + IQL on four_rooms with one change from the defaults
 ABLATIONS = [
     ("default", {}),
@@ -68,8 +84,6 @@ ABLATIONS = [
     ("loss=cql", {"loss": "cql"}),
 ]
 
-
-LANGUAGE_HEADER = "## Instructions as contexts"
 
 
 def load_example():
@@ -318,7 +332,7 @@ def main(argv=None) -> None:
         f"Produced by `{command}`: {len(summaries)} runs, whose training and evaluation loops took "
         f"{core_minutes(summaries):.0f} CPU-core minutes in all "
         f"(one process per core, `OMP_NUM_THREADS=1`; data loading and reward-model fitting not "
-        f"counted). PointMaze_{cfg['maze']}, "
+        f"counted). {cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
         f"(2x{cfg['hidden']} networks, batch {cfg['batch_size']}, {cfg['steps']:,} steps), "
         f"{seeds} seeds, {cfg['eval_episodes']} evaluation episodes per seed and test set. "
@@ -330,15 +344,26 @@ def main(argv=None) -> None:
         + value_maps
     )
     (docs / f"{name}.md").write_text(text)
-    # the quick results page ends with the language table, whichever of the two ran last
-    language, quick = docs / "results_language.md", docs / "results.md"
-    if language.exists() and quick.exists():
-        quick_text = quick.read_text().split(LANGUAGE_HEADER)[0].rstrip("\n")
-        table = "\n".join(line for line in language.read_text().splitlines() if line.startswith("|"))
-        quick.write_text(f"{quick_text}\n\n{LANGUAGE_HEADER}\n\n`python benchmarks/results.py --mode language`, "
-                         f"the same settings and seeds; details and plots in "
-                         f"[results_language.md](results_language.md).\n\n{table}\n")
+    append_sections(docs)
     print(text)
+
+
+def append_sections(docs: Path) -> None:
+    """End docs/results.md with the tables of the other modes' pages, whichever ran last."""
+    quick = docs / "results.md"
+    if not quick.exists():
+        return
+    text = quick.read_text()
+    for header, _ in APPENDED:  # keep what precedes the first appended section
+        text = text.split(f"\n{header}\n")[0]
+    text = text.rstrip("\n")
+    for header, mode in APPENDED:
+        page = docs / f"results_{mode}.md"
+        if page.exists():
+            table = "\n".join(line for line in page.read_text().splitlines() if line.startswith("|"))
+            text += (f"\n\n{header}\n\n`python benchmarks/results.py --mode {mode}`; details and plots in "
+                     f"[{page.name}]({page.name}).\n\n{table}")
+    quick.write_text(text + "\n")
 
 
 if __name__ == "__main__":

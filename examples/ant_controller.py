@@ -13,10 +13,14 @@ maze planner's waypoints with the trained policy to record AntMaze play data.
 
 Training checkpoints everything it needs to go on (networks, optimizers, the replay buffer on
 disk, the frame count and RNG), so a rerun of the same command resumes; it can run in the
-background over as many hours as it takes on 2 CPU cores (minutes on a GPU).
+background over as many hours as it takes on 2 CPU cores (minutes on a GPU). At the end it
+measures the policy on 100 open-space goals and on 100 traversals of AntMaze_Medium through
+the planner's waypoints (start to the farthest cell), and writes the weights with a record of
+both (``ant_controller.pt``, ``ant_controller.json``); copied into ``torchrl_sds/tasks/``
+they are the controller the package ships (``torchrl_sds.tasks.ant.load_ant_controller``).
 
-    python examples/ant_controller.py                  # trains (resumes), then 100 trials
-    python examples/ant_controller.py --frames 0       # only the 100 evaluation trials
+    python examples/ant_controller.py                  # trains (resumes), then the evaluations
+    python examples/ant_controller.py --frames 0       # only the evaluations
     python examples/ant_controller.py --help
 """
 from __future__ import annotations
@@ -43,7 +47,9 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds.checkpoint import save_atomically
-from torchrl_sds.tasks.ant import GoalReaching, make_ant_actor
+from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
+from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate
+from torchrl_sds.tasks.maze_tasks import make_task
 
 
 @dataclass
@@ -65,6 +71,8 @@ class Config:
     eval_trials: int = 20  # during training; the final evaluation runs --final-trials
     final_trials: int = 100
     trial_steps: int = 400  # 20 s to reach a goal 2-4 m away
+    traversal_maze: str = "Medium"
+    traversal_steps_per_cell: int = 200  # the traversals' time limit: 1.5 x this per cell of the path
     checkpoint_every: int = 20_000
     seed: int = 0
     logger: str = "csv"
@@ -91,7 +99,7 @@ def make_networks(cfg: Config, env):
 
 
 @torch.no_grad()
-def evaluate(cfg: Config, actor, trials: int, seed: int) -> dict:
+def evaluate_open_space(cfg: Config, actor, trials: int, seed: int) -> dict:
     """Success rate over ``trials`` episodes, each one goal 2-4 m away and ``trial_steps`` steps."""
     num_envs = min(10, trials)
     env = make_env(cfg, training=False, num_envs=num_envs)
@@ -109,6 +117,27 @@ def evaluate(cfg: Config, actor, trials: int, seed: int) -> dict:
     success, steps = torch.cat(successes)[:trials], torch.cat(steps)[:trials]
     return {"success": success.float().mean().item(), "trials": len(success),
             "mean_steps_when_reached": steps[success].float().mean().item() if success.any() else None}
+
+
+@torch.no_grad()
+def evaluate_traversal(cfg: Config, actor, trials: int, seed: int) -> dict:
+    """Success of ``trials`` traversals of the maze from its start to its farthest cell.
+
+    The policy follows the planner's waypoints (:class:`AntWaypointController`, no noise); a
+    traversal succeeds within 0.5 m of the far cell's centre, within the time limit of
+    ``traversal_steps_per_cell``. Also returns the median steps per cell of the successes:
+    the pace behind the ant's time limits in the CGO tasks.
+    """
+    task = dataclasses.replace(make_task("original", cfg.traversal_maze, robot="ant"),
+                               steps_per_cell=cfg.traversal_steps_per_cell)
+    policy = OraclePolicy(task, controller=AntWaypointController(task.maze, actor))
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        result = evaluate(task, cfg.traversal_maze, policy, num_episodes=trials, num_envs=min(25, trials),
+                          seed=seed, augmented_actions=False)
+    cells = int(task.maze.path_length(task.start_cell, task.maze.xy_to_cell(task.target)))
+    steps = result["episode_length"][result["episode_success"]]
+    return {"success": result["success"], "trials": result["num_episodes"], "maze": cfg.traversal_maze,
+            "path_cells": cells, "steps_per_cell": steps.float().median().item() / cells if len(steps) else None}
 
 
 def main(cfg: Config) -> dict:
@@ -160,7 +189,7 @@ def main(cfg: Config) -> dict:
             if logger is not None:
                 logger.log_scalar("goals_reached_per_1000_frames", 1000 * goals_reached / batch.numel(), step=frames)
             if frames % cfg.eval_every < cfg.frames_per_batch:
-                result = evaluate(cfg, actor, cfg.eval_trials, seed=cfg.seed + frames)
+                result = evaluate_open_space(cfg, actor, cfg.eval_trials, seed=cfg.seed + frames)
                 history.append((frames, result["success"]))
                 tqdm.write(f"{frames:,} frames: success {result['success']:.2f} over {result['trials']} trials "
                            f"({(time.perf_counter() - start) / 3600:.2f} h this run)")
@@ -179,11 +208,15 @@ def main(cfg: Config) -> dict:
         progress.close()
 
     torch.save(actor.state_dict(), out / "ant_controller.pt")
-    final = evaluate(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
-    summary = {"frames": frames, "final": final, "history": history, "config": dataclasses.asdict(cfg)}
+    final = evaluate_open_space(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
+    traversal = evaluate_traversal(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
+    summary = {"frames": frames, "final": final, "traversal": traversal, "history": history,
+               "command": "python examples/ant_controller.py", "config": dataclasses.asdict(cfg)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials "
-          f"after {frames:,} frames; weights: {out / 'ant_controller.pt'}")
+    (out / "ant_controller.json").write_text(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
+    print(f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials; "
+          f"AntMaze_{cfg.traversal_maze} traversed ({traversal['path_cells']} cells) in {traversal['success']:.0%} "
+          f"of {traversal['trials']}; after {frames:,} frames. Weights: {out / 'ant_controller.pt'}")
     return summary
 
 

@@ -1,4 +1,4 @@
-"""SDS + IQL (or CQL) on a PointMaze CGO task, from locally generated play data.
+"""SDS + IQL (or CQL) on a PointMaze or AntMaze CGO task, from locally generated play data.
 
 The learner sees unlabeled play transitions (recorded as a Minari dataset and loaded back)
 and positive context-goal examples; no reward, no oracle. SDSTransform turns replay-buffer
@@ -16,6 +16,7 @@ context), ``rp``, ``uds_rp`` and ``pds`` (learned reward models), and ``goal_pre
     python examples/sds_maze.py --task random_cells  # any task of torchrl_sds.tasks
     python examples/sds_maze.py --loss cql           # SDS + CQL
     python examples/sds_maze.py --labels pds         # a baseline on the same footing
+    python examples/sds_maze.py --robot ant          # AntMaze (data recorded by the shipped controller)
     python examples/sds_maze.py --preset paper       # the paper's settings: a GPU machine's job
     python examples/sds_maze.py --help               # every setting
 """
@@ -60,6 +61,7 @@ class Config:
     labels: str = "sds"  # sds | oracle | context_agnostic | rp | uds_rp | pds | goal_prediction
     loss: str = "iql"  # iql | cql
     maze: str = "Medium"
+    robot: str = "point"  # point | ant
     data_kind: str = "diverse"  # play data: diverse | play
     data_size: str = "quick"  # quick (100k transitions) | full (1M) | tiny (2k, for tests)
     goal_source: str = "dataset"  # dataset states (the paper) | oracle (outside the data)
@@ -95,7 +97,7 @@ PRESETS = {
 }
 # Settings a resumed run may change: how long it goes on, how it reports.
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger"}
-REAL_ACTION_SPEC = Bounded(-1.0, 1.0, shape=(2,))  # the point mass's force
+ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": Bounded(-1.0, 1.0, shape=(8,))}  # force, torques
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
               "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha")}
@@ -103,7 +105,7 @@ LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
 REWARD_MODELS = {"rp": (1, 0.0, 5.0), "uds_rp": (1, 0.0, 5.0), "pds": (10, 15.0, 15.0)}
 
 
-def make_buffer(cfg, task, play, goal_data):
+def make_buffer(cfg, task, play, goal_data, real_action_spec):
     """The replay buffer, labelled by SDS or by a baseline, and what the networks condition on.
 
     Returns the buffer; SDS's augmented action space (``None`` where actions stay real); a
@@ -114,7 +116,7 @@ def make_buffer(cfg, task, play, goal_data):
     context = TensorDictModule(ContextEncoder(task.context_spec, blind=cfg.labels == "context_agnostic"),
                                in_keys=["context"], out_keys=["context_features"])
     if cfg.labels in ("sds", "context_agnostic"):
-        sds = SDSTransform(goal_data, action_spec=REAL_ACTION_SPEC, fictitious_ratio=cfg.fictitious_ratio,
+        sds = SDSTransform(goal_data, action_spec=real_action_spec, fictitious_ratio=cfg.fictitious_ratio,
                            reward_scheme=cfg.reward_scheme)
         buffer = TensorDictReplayBuffer(storage=storage, transform=sds, batch_size=cfg.batch_size)
         buffer.extend(play.exclude("episode", "step"))
@@ -181,17 +183,18 @@ def main(cfg: Config) -> dict:
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    task = make_task(cfg.task, cfg.maze)
+    task = make_task(cfg.task, cfg.maze, cfg.robot)
 
     # 1. Data: play transitions from a local Minari dataset, goal examples of the task.
-    play = load_or_record(cfg.maze, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root, seed=cfg.seed)
+    play = load_or_record(cfg.maze, robot=cfg.robot, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root,
+                          seed=cfg.seed)
     goal_data = build_goal_examples(task, play["observation"], source=cfg.goal_source, seed=cfg.seed)
     print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
 
     # 2. SDSTransform (or a baseline's labelling) labels every sample of the replay buffer.
-    buffer, action_space, conditioning, goal_module = make_buffer(cfg, task, play, goal_data)
+    buffer, action_space, conditioning, goal_module = make_buffer(cfg, task, play, goal_data, ACTION_SPECS[cfg.robot])
     augmented = action_space is not None
-    action_spec = action_space.spec if augmented else REAL_ACTION_SPEC
+    action_spec = action_space.spec if augmented else ACTION_SPECS[cfg.robot]
 
     # 3. A stock TorchRL loss on the augmented action space; per-row losses ("none"), so the
     # actor can skip the fictitious rows.
@@ -278,7 +281,7 @@ def main(cfg: Config) -> dict:
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
     if cfg.loss == "iql":  # CQL has no state-value network
-        plot_value_maps(out / "value_maps.png", task, loss_module, play["observation"].shape[-1], goal_module)
+        plot_value_maps(out / "value_maps.png", task, loss_module, play["observation"], goal_module)
     plot_results(out / "sds_maze.png", task, results, history, blind, cfg)
     for name, r in results.items():
         low, high = r["ci95"]
@@ -308,20 +311,25 @@ def plot_results(path, task, results, history, blind, cfg):
                       label=f"{cfg.labels} + {cfg.loss} ({name})")
         ax_curve.axhline(blind[name]["success"], color=color, ls="--", label=f"context-blind ({name})")
     ax_curve.set(xlabel="gradient steps", ylabel="success rate", ylim=(0, 1.02),
-                 title=f"PointMaze_{cfg.maze}, {cfg.data_kind} data")
+                 title=f"{cfg.robot.capitalize()}Maze_{cfg.maze}, {cfg.data_kind} data")
     ax_curve.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def plot_value_maps(path, task, loss_module, observation_dim, goal_module=None):
-    """V(s, c) over the maze at zero velocity, for a few test contexts (GP: V(s, its goal for c))."""
+def plot_value_maps(path, task, loss_module, states, goal_module=None):
+    """V(s, c) over the maze, for a few test contexts (GP: V(s, its goal for c)).
+
+    Positions vary; the rest of the state is fixed: the point at rest, the ant in the data's
+    mean posture.
+    """
     contexts = next(iter(task.test_sets.values()))(512, torch.Generator().manual_seed(0))
     contexts = contexts[:4] if contexts.is_floating_point() else contexts.unique()[:4]
+    rest = states.new_zeros(states.shape[-1] - 2) if task.robot == "point" else states[:, 2:].mean(0)
 
     def value_fn(xy, context):
-        observation = torch.cat([xy, xy.new_zeros(len(xy), observation_dim - 2)], -1)
+        observation = torch.cat([xy, rest.expand(len(xy), -1)], -1)
         td = TensorDict(observation=observation, context=context.expand(len(xy), *context.shape),
                         batch_size=[len(xy)])
         if goal_module is not None:

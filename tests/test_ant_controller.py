@@ -9,7 +9,16 @@ import torch
 
 from conftest import load_script
 
-from torchrl_sds.tasks.ant import GOAL_DISTANCE, AntWaypointController, GoalReaching, goal_observation, make_ant_actor
+from tensordict import TensorDict
+from torchrl.data import Bounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_sds.tasks.ant import (
+    GOAL_DISTANCE, AntWaypointController, GoalReaching, goal_observation, has_fallen, load_ant_controller,
+    make_ant_actor, shipped_controller_record,
+)
+from torchrl_sds.tasks.evaluation import OraclePolicy
+from torchrl_sds.tasks.maze_tasks import make_task
 from torchrl_sds.tasks.maze import MazeGeometry
 
 
@@ -54,7 +63,7 @@ def test_reaching_the_goal(training):
 
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
     settings = dict(init_random_frames=200, frames_per_batch=100, updates_per_frame=0.1, batch_size=32, hidden=32,
-                    eval_every=10**9, final_trials=2, trial_steps=5, checkpoint_every=200, buffer_size=1000,
+                    eval_every=10**9, final_trials=2, trial_steps=5, traversal_steps_per_cell=2, checkpoint_every=200, buffer_size=1000,
                     logger="", output_dir=str(tmp_path))
     ant.main(ant.Config(frames=300, **settings))
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
@@ -95,9 +104,55 @@ def test_waypoint_controller_heads_for_the_planner_waypoint_not_through_walls():
 
 
 def test_the_ant_actor_takes_the_goal_observation():
-    from torchrl.data import Bounded
-    from tensordict import TensorDict
-
     actor = make_ant_actor(Bounded(-1.0, 1.0, shape=(8,)), hidden=16)
     action = actor(TensorDict(observation=torch.randn(4, 29), batch_size=[4]))["action"]
     assert action.shape == (4, 8) and action.abs().max() <= 1
+
+
+def test_saved_weights_load_into_the_same_policy(tmp_path):
+    torch.manual_seed(0)
+    actor = make_ant_actor(Bounded(-1.0, 1.0, shape=(8,)), hidden=16)
+    torch.save(actor.state_dict(), tmp_path / "ant_controller.pt")
+    loaded = load_ant_controller(tmp_path / "ant_controller.pt")
+    observation = TensorDict(observation=torch.randn(5, 29), batch_size=[5])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        torch.testing.assert_close(loaded(observation.clone())["action"], actor(observation.clone())["action"])
+    with pytest.raises(FileNotFoundError, match="examples/ant_controller.py"):
+        load_ant_controller(tmp_path / "missing.pt")
+
+
+def test_the_package_ships_a_controller_and_how_it_was_made():
+    actor = load_ant_controller()
+    assert actor(TensorDict(observation=torch.zeros(2, 29), batch_size=[2]))["action"].shape == (2, 8)
+    record = shipped_controller_record()
+    assert record["command"].startswith("python examples/ant_controller.py") and record["frames"] > 0
+
+
+@pytest.mark.parametrize("height, fallen", [(0.75, False), (0.25, False), (0.1, True), (1.2, True)])
+def test_has_fallen_reads_the_torso_height(height, fallen):
+    assert has_fallen(torch.tensor([height, *[0.0] * 26])) == fallen
+
+
+def test_the_oracle_drives_the_ant_with_its_whole_state():
+    task = make_task("four_rooms", "Medium", robot="ant")
+    seen = []
+
+    def controller(xy, rest, target, generator=None):
+        seen.append((xy, rest, target))
+        return torch.zeros(*xy.shape[:-1], 8)
+
+    observation = torch.randn(3, 29)
+    context = task.test_rooms
+    OraclePolicy(task, controller=controller)(TensorDict(observation=observation, context=context, batch_size=[3]))
+    ((xy, rest, target),) = seen
+    assert torch.equal(xy, observation[:, :2]) and torch.equal(rest, observation[:, 2:])
+    torch.testing.assert_close(target, task.oracle_target(context))
+
+
+def test_traversal_is_timed_by_the_steps_per_cell(ant):
+    cfg = ant.Config(traversal_steps_per_cell=2, hidden=16)
+    actor = make_ant_actor(Bounded(-1.0, 1.0, shape=(8,)), hidden=16)
+    result = ant.evaluate_traversal(cfg, actor, trials=2, seed=0)
+    # Medium, from the central junction to the farthest cell: 7 cells, 21 steps allowed
+    assert result["path_cells"] == 7 and result["trials"] == 2
+    assert result["success"] == 0.0 and result["steps_per_cell"] is None

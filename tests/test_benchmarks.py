@@ -56,3 +56,19 @@ def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(r
     assert results.finished(example, tmp_path, settings) == {"config": older}
     assert results.finished(example, tmp_path, {**settings, "depth": 3}) is None
     assert results.finished(example, tmp_path, {**settings, "steps": 11}) is None
+
+
+@pytest.mark.parametrize("pages", [["language"], ["antmaze"], ["language", "antmaze"]])
+def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, pages):
+    (tmp_path / "results.md").write_text("# Results\n\n| a | b |\n|---|---|\n| x | 1 |\n")
+    for mode in pages:
+        (tmp_path / f"results_{mode}.md").write_text(f"# {mode}\n\nintro\n\n| task | sds |\n|---|---|\n| {mode}-row | 0.5 |\n")
+    for _ in range(2):  # rewriting replaces the sections instead of adding them again
+        results.append_sections(tmp_path)
+    text = (tmp_path / "results.md").read_text()
+    assert text.startswith("# Results\n\n| a | b |") and text.count("| x | 1 |") == 1
+    headers = {"language": "## Instructions as contexts", "antmaze": "## AntMaze"}
+    for mode, header in headers.items():
+        assert text.count(header) == (mode in pages) and text.count(f"| {mode}-row | 0.5 |") == (mode in pages)
+    if len(pages) == 2:
+        assert text.index("## Instructions as contexts") < text.index("## AntMaze")

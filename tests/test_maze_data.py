@@ -78,8 +78,6 @@ def test_existing_dataset_is_never_overwritten(tmp_path):
 
 
 def test_bad_arguments():
-    with pytest.raises(ValueError, match="need a controller that follows waypoints"):
-        record_maze_dataset("sds/x-v0", robot="ant", kind="diverse")
     with pytest.raises(ValueError, match="Unknown kind"):
         record_maze_dataset("sds/x-v0", kind="expert")
     with pytest.raises(ValueError, match="Unknown task"):
@@ -134,3 +132,21 @@ class TestAntMaze:
         # the controller saw the ant's (x, y) and its 27 other entries, as the data hold them
         torch.testing.assert_close(torch.stack([xy for xy, _ in calls]), data["observation"][:, :2])
         torch.testing.assert_close(torch.stack([rest for _, rest in calls]), data["observation"][:, 2:])
+
+    @pytest.mark.parametrize("fall_at", [3, 7])
+    def test_an_ant_that_falls_over_starts_a_new_episode(self, tmp_path, monkeypatch, fall_at):
+        import torchrl_sds.data.play as play
+
+        steps = []
+
+        def has_fallen(ant_observation):  # a fall every fall_at steps
+            steps.append(None)
+            return len(steps) % fall_at == 0
+
+        monkeypatch.setattr(play, "has_fallen", has_fallen)
+        record_maze_dataset("sds/ant-falls-v0", maze="UMaze", robot="ant", kind="random", num_steps=20,
+                            episode_length=10, root=tmp_path, progress=False)
+        data = load_minari_transitions("sds/ant-falls-v0", root=tmp_path)
+        lengths = torch.bincount(data["episode"]).tolist()
+        assert sum(lengths) == 20 and lengths[:-1] == [fall_at] * (len(lengths) - 1)
+        assert lengths[-1] <= fall_at

@@ -205,3 +205,19 @@ def test_oracle_goal_positions_are_in_the_goal_set(name, maze):
     contexts = task.sample_train_contexts(5000, generator)
     xy = task.sample_goal_xy(contexts, generator)
     assert task.success(xy, contexts).all() and task.maze.is_free(xy).all()
+
+
+@pytest.mark.parametrize("name", ["original", "four_rooms", "random_cells"])
+@pytest.mark.parametrize("robot", ["point", "ant"])
+def test_time_limits_follow_the_steps_per_cell(name, robot):
+    import dataclasses
+
+    from torchrl_sds.tasks.maze_tasks import STEPS_PER_CELL, TIME_LIMIT_FACTOR
+
+    task = make_task(name, "Medium", robot)
+    slow = dataclasses.replace(task, steps_per_cell=3 * STEPS_PER_CELL[robot])
+    contexts = task.sample_train_contexts(16, torch.Generator().manual_seed(0))
+    cells = task.maze.path_length(task.start_cell.expand(16, 2), task.maze.xy_to_cell(task.oracle_target(contexts)))
+    expected = torch.ceil(TIME_LIMIT_FACTOR * 3 * STEPS_PER_CELL[robot] * cells.clamp_min(1)).long()
+    assert torch.equal(slow.time_limit(contexts), expected)
+    assert slow.max_time_limit() > task.max_time_limit()

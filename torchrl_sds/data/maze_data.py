@@ -3,6 +3,7 @@
 ``python -m torchrl_sds.data.maze_data`` records the quick PointMaze dataset (if it is not on
 disk yet), loads it back through :func:`~torchrl_sds.data.load_minari_transitions`, builds
 the goal examples of the three tasks, saves them and draws each task as a PNG.
+``--robot ant`` does the same for AntMaze, the ant driven by the shipped controller.
 """
 from __future__ import annotations
 
@@ -76,13 +77,15 @@ def build_goal_examples(task: MazeTask, states: torch.Tensor, *, source: str = "
     raise ValueError(f"source must be 'dataset' or 'oracle', got {source!r}.")
 
 
-def goal_examples_path(out: str | Path, maze: str, kind: str, size: str, task: str, source: str) -> Path:
-    return Path(out) / f"point-{maze.lower()}-{kind}-{size}" / f"{task}-{source}"
+def goal_examples_path(out: str | Path, maze: str, kind: str, size: str, task: str, source: str,
+                       robot: str = "point") -> Path:
+    return Path(out) / f"{robot}-{maze.lower()}-{kind}-{size}" / f"{task}-{source}"
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--maze", default="Medium", choices=["UMaze", "Medium", "Large"])
+    parser.add_argument("--robot", default="point", choices=["point", "ant"])
     parser.add_argument("--kind", default="diverse", choices=["diverse", "play"])
     parser.add_argument("--size", default="quick", choices=sorted(SIZES))
     parser.add_argument("--root", default="data/minari", help="Minari datasets folder")
@@ -92,16 +95,17 @@ def main(argv=None) -> None:
     parser.add_argument("--no-pictures", action="store_true")
     args = parser.parse_args(argv)
 
-    transitions = load_or_record(args.maze, kind=args.kind, size=args.size, root=args.root, seed=args.seed)
+    transitions = load_or_record(args.maze, robot=args.robot, kind=args.kind, size=args.size, root=args.root,
+                                 seed=args.seed)
     states = transitions["observation"]
-    print(f"{dataset_id(args.maze, 'point', args.kind, args.size)}: {len(states)} transitions, "
+    print(f"{dataset_id(args.maze, args.robot, args.kind, args.size)}: {len(states)} transitions, "
           f"mean |state| {states.abs().mean():.3f} (non-zero: loaded for real)")
     jobs = [(name, source) for name in TASKS for source in ("dataset", "oracle")]
     for name, source in tqdm(jobs, desc="goal examples"):
-        path = goal_examples_path(args.out, args.maze, args.kind, args.size, name, source)
+        path = goal_examples_path(args.out, args.maze, args.kind, args.size, name, source, args.robot)
         if path.exists():
             continue  # never overwrite what is on disk
-        task = make_task(name, args.maze)
+        task = make_task(name, args.maze, args.robot)
         goal_data = build_goal_examples(task, states, source=source, seed=args.seed)
         goal_data.save(path)
         tqdm.write(f"{name} ({source}): {len(goal_data)} goal examples -> {path}")
@@ -109,11 +113,12 @@ def main(argv=None) -> None:
         from torchrl_sds.tasks.pictures import draw_task
 
         for name in TASKS:
-            task = make_task(name, args.maze)
+            task = make_task(name, args.maze, args.robot)
             goal_data = ContextGoalDataset.load(
-                goal_examples_path(args.out, args.maze, args.kind, args.size, name, "dataset")
+                goal_examples_path(args.out, args.maze, args.kind, args.size, name, "dataset", args.robot)
             )
-            picture = Path(args.out) / f"{name}-{args.maze.lower()}-{args.kind}-{args.size}.png"
+            robot = "" if args.robot == "point" else f"{args.robot}-"  # the point's pictures keep their names
+            picture = Path(args.out) / f"{name}-{robot}{args.maze.lower()}-{args.kind}-{args.size}.png"
             draw_task(task, states, goal_data, picture)
             print(f"picture: {picture}")
 

@@ -1,17 +1,18 @@
 """D4RL-style play data for gymnasium-robotics mazes, recorded as Minari datasets.
 
-The point mass follows waypoints of the maze planner with a PD controller (how D4RL's maze2d
-data were made), with Gaussian action noise:
+The robot follows waypoints of the maze planner, with Gaussian action noise: the point mass
+with a PD controller (how D4RL's maze2d data were made), the ant with the goal-reaching policy
+trained by ``examples/ant_controller.py`` (how D4RL's antmaze data were made):
 
 - ``"diverse"``: each new target is a uniformly random free cell, episodes start anywhere;
 - ``"play"``: targets and starts are drawn from a fixed, hand-picked-like subset of the
   cells (a quarter of them, chosen by a fixed seed), as D4RL's antmaze ``play`` data command
   the robot between hand-picked locations;
-- ``"random"``: uniformly random actions, for any robot (the ant has no trained controller
-  here: its random-action data only exercise the code path).
+- ``"random"``: uniformly random actions, for any robot.
 
-The data carry no context and no terminal flag: episodes end by time limit only, and the
-environment's own reward (its built-in goal) is recorded by Minari but ignored by SDS.
+The data carry no context and no terminal flag: episodes end by time limit (or, for the ant,
+when it falls over: its torso leaves the healthy height range), and the environment's own
+reward (its built-in goal) is recorded by Minari but ignored by SDS.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ import gymnasium as gym
 import torch
 from tqdm import tqdm
 
-from torchrl_sds.tasks.maze import MazeGeometry, PDWaypointController
+from torchrl_sds.tasks.ant import has_fallen
+from torchrl_sds.tasks.maze import MazeGeometry, waypoint_controller
 
 __all__ = ["KINDS", "env_id", "make_maze_gym_env", "play_cells", "record_maze_dataset"]
 
@@ -101,8 +103,7 @@ def record_maze_dataset(
 
     Keyword Args:
         maze: ``"UMaze"``, ``"Medium"`` or ``"Large"``.
-        robot: ``"point"`` or ``"ant"`` (the ant's ``"diverse"`` and ``"play"`` data need a
-            ``controller``).
+        robot: ``"point"`` or ``"ant"``.
         kind: one of :data:`KINDS`.
         num_steps: total number of transitions (the last episode is cut to fit).
         episode_length: steps per episode.
@@ -110,10 +111,10 @@ def record_maze_dataset(
         seed: seeds the environment, the targets and the noise.
         root: the Minari datasets folder (default: Minari's, or ``MINARI_DATASETS_PATH``).
         progress: show a progress bar.
-        controller: what follows the planner's waypoints: by default the point mass's
-            :class:`~torchrl_sds.tasks.maze.PDWaypointController`; for the ant an
-            :class:`~torchrl_sds.tasks.ant.AntWaypointController` with a trained policy. It is
-            called as ``controller(xy, rest_of_state, target_xy, generator)``.
+        controller: what follows the planner's waypoints, called as
+            ``controller(xy, rest_of_state, target_xy, generator)``; by default
+            :func:`~torchrl_sds.tasks.maze.waypoint_controller` for the robot, with ``noise``
+            (for the ant: the trained policy shipped with the package).
 
     Returns:
         the created :class:`minari.MinariDataset`.
@@ -135,12 +136,6 @@ def record_maze_dataset(
 
     if kind not in KINDS:
         raise ValueError(f"Unknown kind {kind!r}; expected one of {KINDS}.")
-    if robot != "point" and kind != "random" and controller is None:
-        raise ValueError(
-            f"kind={kind!r} data for robot {robot!r} need a controller that follows waypoints "
-            "(an AntWaypointController with a policy trained by examples/ant_controller.py); "
-            "only kind='random' needs none."
-        )
     with _minari_root(root):
         if dataset_id in minari.list_local_datasets():
             raise FileExistsError(
@@ -149,8 +144,8 @@ def record_maze_dataset(
             )
         geometry = MazeGeometry.named(maze, robot)
         cells = play_cells(geometry) if kind == "play" else geometry.free_cells
-        if controller is None:
-            controller = PDWaypointController(geometry, noise=noise)
+        if controller is None and kind != "random":
+            controller = waypoint_controller(geometry, robot, noise)
         generator = torch.Generator().manual_seed(seed)
         env = DataCollector(make_maze_gym_env(maze, robot, episode_length), record_infos=False)
         env.action_space.seed(seed)
@@ -174,6 +169,8 @@ def record_maze_dataset(
                 obs, *_ = env.step(action)
                 steps += 1
                 bar.update()
+                if robot == "ant" and has_fallen(obs["observation"]):
+                    break  # an ant on its back stays there: start the next episode
             episode += 1
         bar.close()
         dataset = env.create_dataset(

@@ -7,19 +7,22 @@ how D4RL made its antmaze play data and how
 """
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule
-from torchrl.data import TensorSpec
+from torchrl.data import Bounded, TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
 from torchrl_sds.tasks.maze import MazeGeometry
 
-__all__ = ["GoalReaching", "AntWaypointController", "goal_observation", "make_ant_actor",
-           "GOAL_DISTANCE", "REACHED", "MAX_GOAL_OFFSET"]
+__all__ = ["GoalReaching", "AntWaypointController", "goal_observation", "make_ant_actor", "load_ant_controller",
+           "has_fallen", "GOAL_DISTANCE", "REACHED", "MAX_GOAL_OFFSET", "CONTROLLER_WEIGHTS"]
 
 ARENA_CELLS = 7  # free cells per side of the training arena, walls around them
 GOAL_DISTANCE = (2.0, 4.0)  # metres from the ant
@@ -27,6 +30,10 @@ REACHED = 0.5  # metres: D4RL's antmaze success radius
 MAX_GOAL_OFFSET = 5.0  # the relative goal the policy sees is clipped to this length
 HEALTHY_Z = (0.2, 1.0)  # torso height range of gymnasium's Ant: outside it the ant has fallen
 ANT_OBSERVATION_DIM = 27  # AntMaze's "observation" without contact forces (x, y left out)
+ANT_ACTION_SPEC = Bounded(-1.0, 1.0, shape=(8,))  # the ant's joint torques
+#: The trained policy's weights, shipped with the package; ``ant_controller.json`` beside them
+#: says how they were made and how well they do. ``examples/ant_controller.py`` makes both.
+CONTROLLER_WEIGHTS = Path(__file__).with_name("ant_controller.pt")
 
 
 def goal_observation(ant_observation: torch.Tensor, xy: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
@@ -53,6 +60,38 @@ def make_ant_actor(action_spec: TensorSpec, hidden: int = 256) -> ProbabilisticA
         in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
         distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
     )
+
+
+def has_fallen(ant_observation) -> bool:
+    """Whether the torso has left the healthy height range (its height is the first entry)."""
+    return not HEALTHY_Z[0] <= float(ant_observation[0]) <= HEALTHY_Z[1]
+
+
+def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
+    """The trained goal-reaching policy: :func:`make_ant_actor` with the weights at ``path``.
+
+    Args:
+        path: a state dict saved by ``examples/ant_controller.py`` (its ``ant_controller.pt``).
+            Defaults to the weights shipped with the package (:data:`CONTROLLER_WEIGHTS`).
+
+    Examples:
+        >>> actor = load_ant_controller()
+        >>> actor(TensorDict(observation=torch.zeros(3, 29), batch_size=[3]))["action"].shape
+        torch.Size([3, 8])
+    """
+    path = Path(path or CONTROLLER_WEIGHTS)
+    if not path.exists():
+        raise FileNotFoundError(f"No ant controller weights at {path}; `python examples/ant_controller.py` trains them.")
+    weights = torch.load(path, weights_only=True)
+    hidden = weights["module.0.module.0.0.weight"].shape[0]
+    actor = make_ant_actor(ANT_ACTION_SPEC, hidden)
+    actor.load_state_dict(weights)
+    return actor.eval()
+
+
+def shipped_controller_record() -> dict:
+    """How the shipped weights were made: frames, success over trials, the command."""
+    return json.loads(CONTROLLER_WEIGHTS.with_suffix(".json").read_text())
 
 
 class GoalReaching(gym.Wrapper):
@@ -100,7 +139,7 @@ class GoalReaching(gym.Wrapper):
         distance = np.linalg.norm(self.goal - obs["achieved_goal"])
         reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
         self.distance = distance
-        fallen = not HEALTHY_Z[0] <= obs["observation"][0] <= HEALTHY_Z[1]
+        fallen = has_fallen(obs["observation"])
         success = distance <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)
         if success and self.new_goal_on_success:

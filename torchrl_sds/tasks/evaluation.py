@@ -20,7 +20,7 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform
-from torchrl_sds.tasks.maze import PDWaypointController
+from torchrl_sds.tasks.maze import waypoint_controller
 from torchrl_sds.tasks.maze_tasks import MazeTask
 
 __all__ = [
@@ -122,47 +122,48 @@ def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, 
 
 
 class OraclePolicy(TensorDictModuleBase):
-    """The scripted oracle: planner + PD controller toward a point of the context's goal set.
+    """The scripted oracle: the planner's waypoints toward a point of the context's goal set.
 
     It reads the task's oracle target (the learner never has it), so it is a reference, not a
-    baseline. Point mass only.
+    baseline. The observation is ``(x, y)`` then the rest of the robot's state.
 
     Args:
         task (MazeTask): the task whose oracle targets it follows.
         action_space (AugmentedActionSpace, optional): if given, actions are embedded in it.
+        controller (optional): what follows the waypoints; defaults to
+            :func:`~torchrl_sds.tasks.maze.waypoint_controller` for the task's robot.
     """
 
-    def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None):
+    def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None, controller=None):
         super().__init__()
-        if task.robot != "point":
-            raise ValueError("The scripted oracle drives the point mass only.")
         self.in_keys, self.out_keys = ["observation", "context"], ["action"]
         self.task = task
-        self.controller = PDWaypointController(task.maze)
+        self.controller = controller or waypoint_controller(task.maze, task.robot)
         self.action_space = action_space
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         observation = tensordict.get("observation")
         target = self.task.oracle_target(tensordict.get("context"))
-        action = self.controller(observation[..., :2], observation[..., 2:4], target)
+        action = self.controller(observation[..., :2], observation[..., 2:], target)
         if self.action_space is not None:
             action = self.action_space.embed(action)
         return tensordict.set("action", action)
 
 
 class WanderingPolicy(TensorDictModuleBase):
-    """The context-blind play behaviour: planner + PD toward random cells, new one on arrival.
+    """The context-blind play behaviour: waypoints toward random cells, a new one on arrival.
 
     This is how the ``diverse`` play data were made; it ignores the context, so its success
-    is what a policy that learned nothing about contexts would score.
+    is what a policy that learned nothing about contexts would score. ``controller``: as in
+    :class:`OraclePolicy`, with action noise ``noise``.
     """
 
     def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None,
-                 noise: float = 0.3, seed: int = 0):
+                 noise: float = 0.3, seed: int = 0, controller=None):
         super().__init__()
         self.in_keys, self.out_keys = ["observation", "step_count"], ["action"]
         self.task = task
-        self.controller = PDWaypointController(task.maze, noise=noise)
+        self.controller = controller or waypoint_controller(task.maze, task.robot, noise)
         self.action_space = action_space
         self.generator = torch.Generator().manual_seed(seed)
         self.targets = None
@@ -178,7 +179,7 @@ class WanderingPolicy(TensorDictModuleBase):
         if renew.any():
             new = self.task.maze.sample_free_xy(int(renew.sum()), self.generator)
             self.targets[renew] = new
-        action = self.controller(xy, observation[..., 2:4], self.targets, self.generator)
+        action = self.controller(xy, observation[..., 2:], self.targets, self.generator)
         if self.action_space is not None:
             action = self.action_space.embed(action)
         return tensordict.set("action", action)

@@ -40,17 +40,22 @@ class MazeTask:
         robot: ``"point"`` or ``"ant"``.
         start_cell: the evaluation episodes' start cell (they start at its centre plus the
             environment's reset noise). Defaults to the first free cell (top-left).
+        steps_per_cell: the time limits' pace (:meth:`time_limit`). Defaults to the robot's
+            entry in :data:`STEPS_PER_CELL`.
     """
 
     maze: MazeGeometry
     robot: str = "point"
     start_cell: torch.Tensor | None = None
+    steps_per_cell: float | None = None
     name: str = field(init=False, default="")
 
     def __post_init__(self):
         if self.start_cell is None:
             self.start_cell = self.maze.free_cells[0]
         self.start_cell = torch.as_tensor(self.start_cell)
+        if self.steps_per_cell is None:
+            self.steps_per_cell = STEPS_PER_CELL[self.robot]
 
     # -- what every task defines -------------------------------------------------------
     @property
@@ -82,12 +87,12 @@ class MazeTask:
         """Steps allowed per episode: ``1.5 x`` the oracle's time along the shortest path."""
         target_cell = self.maze.xy_to_cell(self.oracle_target(context))
         cells = self.maze.path_length(self.start_cell.expand_as(target_cell), target_cell)
-        return torch.ceil(TIME_LIMIT_FACTOR * STEPS_PER_CELL[self.robot] * cells.clamp_min(1)).long()
+        return torch.ceil(TIME_LIMIT_FACTOR * self.steps_per_cell * cells.clamp_min(1)).long()
 
     def max_time_limit(self) -> int:
         """The longest time limit of any context: the farthest free cell's."""
         farthest = self.maze.distance[self.maze.cell_index(self.start_cell)].max().clamp_min(1)
-        return int(torch.ceil(TIME_LIMIT_FACTOR * STEPS_PER_CELL[self.robot] * farthest))
+        return int(torch.ceil(TIME_LIMIT_FACTOR * self.steps_per_cell * farthest))
 
     def start_xy(self) -> torch.Tensor:
         return self.maze.cell_to_xy(self.start_cell)
