@@ -9,9 +9,11 @@ work (each claims runs with a lock file); start one per free core, with
 
     python benchmarks/results.py              # quick: ~1.5 h on 2 CPU cores
     python benchmarks/results.py --mode full  # 10 seeds, 3 tasks, 1M transitions: a bigger machine
+    python benchmarks/results.py --mode full --device cuda  # ... with the networks on a GPU
     python benchmarks/results.py --mode ablations  # fictitious ratio, reward scheme, actor rows, CQL
     python benchmarks/results.py --mode language   # instructions as contexts (the language extra)
     python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller
+    python benchmarks/results.py --mode antmaze_full  # 10 seeds, 3 tasks, every baseline, 1M transitions: a GPU's job
 
 The table reports, per method and test set, the mean success over seeds with a 95%
 t-interval over seeds (the seeds vary goal-example subsampling, initialisation and
@@ -73,6 +75,9 @@ MODES["antmaze"] = dict(tasks=["original", "four_rooms"], methods=["sds", "oracl
                               "at the maze's central junction. The paper's numbers (METHOD.md; success %, mean over "
                               "6 original and 4 four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS "
                               "50.5, GP 31.2, oracle 66.6; four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
+MODES["antmaze_full"] = dict(MODES["antmaze"], tasks=["original", "four_rooms", "random_cells"], methods=METHODS,
+                             seeds=10, config=dict(MODES["full"]["config"], robot="ant"),
+                             title="Results: SDS against the paper's baselines on AntMaze (antmaze_full mode)")
 # sections of docs/results.md copied from other modes' pages: (header, mode)
 APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
 # (name, settings): each is SDS + IQL on four_rooms with one change from the defaults
@@ -103,7 +108,7 @@ def finished(example, output_dir: Path, settings: dict) -> dict | None:
         # a setting added to Config after the run was recorded must be at its default
         defaults = dataclasses.asdict(example.Config())
         recorded = {**{k: defaults[k] for k in config if k not in summary["config"]}, **summary["config"]}
-        if recorded == config:
+        if {**recorded, "device": config["device"]} == config:  # where it ran does not change the run
             return summary
     return None
 
@@ -264,6 +269,7 @@ def main(argv=None) -> None:
     parser.add_argument("--seeds", type=int, help="number of seeds (default: the mode's)")
     parser.add_argument("--methods", nargs="+", choices=METHODS, help="a subset of the mode's methods")
     parser.add_argument("--tasks", nargs="+", help="a subset of the mode's tasks")
+    parser.add_argument("--device", default="cpu", help="where the networks learn, e.g. cuda")
     parser.add_argument("--runs-dir", default=str(ROOT / "outputs" / "results"))
     parser.add_argument("--docs-dir", default=str(ROOT / "docs"))
     args = parser.parse_args(argv)
@@ -277,7 +283,7 @@ def main(argv=None) -> None:
         base = MODES["quick"]["config"]
         seeds = args.seeds or 2
         runs = {("four_rooms", name, seed): (Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}",
-                                             {**base, "task": "four_rooms", "seed": seed, **change})
+                                             {**base, "task": "four_rooms", "seed": seed, "device": args.device, **change})
                 for name, change in ABLATIONS for seed in range(seeds)}
         summaries = run_all(example, runs)
         rows = aggregate(summaries)
@@ -303,7 +309,8 @@ def main(argv=None) -> None:
     tasks, methods = args.tasks or mode["tasks"], args.methods or mode["methods"]
     # seed-major: a cut-short benchmark still covers every method
     runs = {(task, method, seed): (Path(args.runs_dir) / mode.get("runs", args.mode) / task / method / f"seed{seed}",
-                                   {**mode["config"], "task": task, "labels": method, "seed": seed})
+                                   {**mode["config"], "task": task, "labels": method, "seed": seed,
+                                    "device": args.device})
             for seed in range(seeds) for task in tasks for method in methods}
     summaries = run_all(example, runs)
     rows = aggregate(summaries)

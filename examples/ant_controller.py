@@ -21,6 +21,7 @@ they are the controller the package ships (``torchrl_sds.tasks.ant.load_ant_cont
 
     python examples/ant_controller.py                  # trains (resumes), then the evaluations
     python examples/ant_controller.py --frames 0       # only the evaluations
+    python examples/ant_controller.py --device cuda    # the networks on a GPU
     python examples/ant_controller.py --help
 """
 from __future__ import annotations
@@ -48,7 +49,7 @@ from tqdm import tqdm
 
 from torchrl_sds.checkpoint import save_atomically
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
-from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate
+from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze_tasks import make_task
 
 
@@ -75,6 +76,8 @@ class Config:
     traversal_steps_per_cell: int = 200  # the traversals' time limit: 1.5 x this per cell of the path
     checkpoint_every: int = 20_000
     seed: int = 0
+    compile: bool = True  # torch.compile the loss: about half the update time here (same maths)
+    device: str = "cpu"  # where the networks learn ("cuda" on a GPU); the simulator always runs on the CPU
     logger: str = "csv"
     output_dir: str = "outputs/ant_controller"
 
@@ -146,28 +149,30 @@ def main(cfg: Config) -> dict:
     torch.manual_seed(cfg.seed)
     env = make_env(cfg)
     env.set_seed(cfg.seed)
-    actor, qvalue = make_networks(cfg, env)
+    actor, qvalue = (net.to(cfg.device) for net in make_networks(cfg, env))
     loss_module = SACLoss(actor, qvalue, num_qvalue_nets=2, action_spec=env.action_spec_unbatched)
     loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    losses_of = torch.compile(loss_module) if cfg.compile else loss_module
     # the live buffer is memory-mapped in a temporary folder; checkpoints copy it to out/buffer
     buffer = ReplayBuffer(storage=LazyMemmapStorage(cfg.buffer_size), batch_size=cfg.batch_size)
     checkpoint, frames, history = out / "checkpoint.pt", 0, []
     logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs") if cfg.logger else None
 
     if checkpoint.exists():
-        state = torch.load(checkpoint, weights_only=False)
+        state = torch.load(checkpoint, weights_only=False, map_location=cfg.device)
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["rng"])
+        torch.set_rng_state(state["rng"].cpu())
         frames, history = state["frames"], state["history"]
         buffer.loads(out / "buffer")
         print(f"resumed at {frames:,} frames, {len(buffer):,} transitions in the buffer")
 
     if frames < cfg.frames:
         collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=cfg.frames - frames,
-                              init_random_frames=max(0, cfg.init_random_frames - frames))
+                              init_random_frames=max(0, cfg.init_random_frames - frames), env_device="cpu",
+                              policy_device=cfg.device, storing_device="cpu")
         progress = tqdm(total=cfg.frames, initial=frames, desc="SAC ant", unit="frame", mininterval=10)
         start = time.perf_counter()
         for batch in collector:
@@ -177,7 +182,7 @@ def main(cfg: Config) -> dict:
             goals_reached = int(batch["next", "success"].sum())
             if frames >= cfg.init_random_frames:
                 for _ in range(int(cfg.updates_per_frame * batch.numel())):
-                    losses = loss_module(buffer.sample())
+                    losses = losses_of(buffer.sample().to(cfg.device))
                     loss = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
                     optimizer.zero_grad()
                     loss.backward()
@@ -189,7 +194,7 @@ def main(cfg: Config) -> dict:
             if logger is not None:
                 logger.log_scalar("goals_reached_per_1000_frames", 1000 * goals_reached / batch.numel(), step=frames)
             if frames % cfg.eval_every < cfg.frames_per_batch:
-                result = evaluate_open_space(cfg, actor, cfg.eval_trials, seed=cfg.seed + frames)
+                result = evaluate_open_space(cfg, on_cpu(actor), cfg.eval_trials, seed=cfg.seed + frames)
                 history.append((frames, result["success"]))
                 tqdm.write(f"{frames:,} frames: success {result['success']:.2f} over {result['trials']} trials "
                            f"({(time.perf_counter() - start) / 3600:.2f} h this run)")
@@ -207,6 +212,7 @@ def main(cfg: Config) -> dict:
         collector.shutdown()
         progress.close()
 
+    actor = on_cpu(actor)
     torch.save(actor.state_dict(), out / "ant_controller.pt")
     final = evaluate_open_space(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     traversal = evaluate_traversal(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
@@ -223,7 +229,8 @@ def main(cfg: Config) -> dict:
 def parse_args(argv=None) -> Config:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(Config):
-        parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
+        kind = (lambda s: s.lower() in ("1", "true", "yes")) if isinstance(f.default, bool) else type(f.default)
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
     return Config(**vars(parser.parse_args(argv)))
 
 

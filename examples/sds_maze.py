@@ -47,7 +47,7 @@ from torchrl_sds.baselines import (
     fit_goal_generator, fit_reward_model, hindsight_transitions,
 )
 from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
-from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate
+from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze_tasks import make_task
 from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
 
@@ -80,6 +80,7 @@ class Config:
     temperature: float = 10.0  # IQL's beta
     tau: float = 0.005  # target-network EMA
     compile: bool = False  # torch.compile the loss: 0.63x the step time here (docs/performance.md)
+    device: str = "cpu"  # where the networks learn ("cuda" on a GPU); buffer and simulators stay on the CPU
     reward_model_steps: int = 2000  # rp, uds_rp, pds, goal_prediction: fitting their model(s)
     eval_every: int = 2500
     eval_episodes: int = 100
@@ -96,7 +97,7 @@ PRESETS = {
                   checkpoint_every=10_000),
 }
 # Settings a resumed run may change: how long it goes on, how it reports.
-_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger"}
+_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger", "device"}
 ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": Bounded(-1.0, 1.0, shape=(8,))}  # force, torques
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
@@ -198,8 +199,8 @@ def main(cfg: Config) -> dict:
 
     # 3. A stock TorchRL loss on the augmented action space; per-row losses ("none"), so the
     # actor can skip the fictitious rows.
-    actor, qvalue, value = make_networks(conditioning, play["observation"].shape[-1], action_spec, cfg.hidden,
-                                         cfg.depth)
+    actor, qvalue, value = (net.to(cfg.device) for net in make_networks(
+        conditioning, play["observation"].shape[-1], action_spec, cfg.hidden, cfg.depth))
     policy = actor if goal_module is None else TensorDictSequential(goal_module, actor)
     if cfg.loss == "iql":
         loss_module = IQLLoss(actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature,
@@ -215,7 +216,7 @@ def main(cfg: Config) -> dict:
 
     def evaluate_all(policy):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return {name: evaluate(task, cfg.maze, policy, test_set=name, num_episodes=cfg.eval_episodes,
+            return {name: evaluate(task, cfg.maze, on_cpu(policy), test_set=name, num_episodes=cfg.eval_episodes,
                                    num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1,
                                    augmented_actions=augmented)
                     for name in task.test_sets}
@@ -225,7 +226,7 @@ def main(cfg: Config) -> dict:
     checkpoint = out / "checkpoint.pt"
     first_step, history = 1, []
     if checkpoint.exists():  # resume exactly: weights, optimizer, RNG, curve so far
-        state = torch.load(checkpoint, weights_only=False)
+        state = torch.load(checkpoint, weights_only=False, map_location=cfg.device)
         resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
         if resumable(state["config"]) != resumable(dataclasses.asdict(cfg)):
             raise RuntimeError(
@@ -234,12 +235,12 @@ def main(cfg: Config) -> dict:
             )
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["rng"])
+        torch.set_rng_state(state["rng"].cpu())
         first_step, history = state["step"] + 1, state["history"]
         print(f"resumed from {checkpoint} at step {state['step']}")
     start = time.perf_counter()
     for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
-        batch = buffer.sample()
+        batch = buffer.sample().to(cfg.device)
         losses = losses_of(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
         if augmented and cfg.actor_on_relabelled_only:
             losses["loss_actor"] = losses["loss_actor"][~batch["is_fictitious"]]
@@ -281,7 +282,7 @@ def main(cfg: Config) -> dict:
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
     if cfg.loss == "iql":  # CQL has no state-value network
-        plot_value_maps(out / "value_maps.png", task, loss_module, play["observation"], goal_module)
+        plot_value_maps(out / "value_maps.png", task, on_cpu(loss_module), play["observation"], goal_module)
     plot_results(out / "sds_maze.png", task, results, history, blind, cfg)
     for name, r in results.items():
         low, high = r["ci95"]

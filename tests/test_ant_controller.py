@@ -62,7 +62,7 @@ def test_reaching_the_goal(training):
 
 
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
-    settings = dict(init_random_frames=200, frames_per_batch=100, updates_per_frame=0.1, batch_size=32, hidden=32,
+    settings = dict(init_random_frames=200, frames_per_batch=100, updates_per_frame=0.1, batch_size=32, hidden=32, compile=False,
                     eval_every=10**9, final_trials=2, trial_steps=5, traversal_steps_per_cell=2, checkpoint_every=200, buffer_size=1000,
                     logger="", output_dir=str(tmp_path))
     ant.main(ant.Config(frames=300, **settings))

@@ -122,6 +122,23 @@ def test_every_labelling_and_loss_trains_and_logs(example, data_root, tmp_path, 
     assert (tmp_path / "value_maps.png").exists() == (loss == "iql")
 
 
+@pytest.mark.parametrize("labels, action_dims", [("sds", 9), ("goal_prediction", 8)])
+def test_antmaze_runs_on_the_ant_state_and_torques(example, data_root, tmp_path, labels, action_dims):
+    # the tiny dataset is recorded by the controller shipped with the package
+    summary = example.main(tiny_config(example, data_root, tmp_path, robot="ant", steps=10, labels=labels,
+                                       reward_model_steps=5))
+    assert summary["config"]["robot"] == "ant" and summary["dataset_transitions"] == 2000
+    assert 0.0 <= summary["success"]["other_rooms"] <= 1.0
+    weights = final_weights(tmp_path)
+    actor_out = [v for k, v in weights.items() if k.startswith("actor_network_params") and k.endswith("weight")][-1]
+    assert actor_out.shape[0] == 2 * action_dims  # loc and scale of the ant's 8 torques (and SDS's a+ slot)
+    q_in = [v for k, v in weights.items() if k.startswith("qvalue_network_params") and k.endswith("weight")][0]
+    v_in = [v for k, v in weights.items() if k.startswith("value_network_params") and k.endswith("weight")][0]
+    assert q_in.shape[-1] - v_in.shape[-1] == action_dims  # Q reads (x, y, 27 ant dims, context) and the action
+    assert v_in.shape[-1] > 29
+    assert (tmp_path / "value_maps.png").exists()
+
+
 def test_unknown_labels_are_refused(example, data_root, tmp_path):
     with pytest.raises(ValueError, match="unknown --labels 'sdss'"):
         example.main(tiny_config(example, data_root, tmp_path, labels="sdss"))

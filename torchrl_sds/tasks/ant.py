@@ -82,7 +82,7 @@ def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
     path = Path(path or CONTROLLER_WEIGHTS)
     if not path.exists():
         raise FileNotFoundError(f"No ant controller weights at {path}; `python examples/ant_controller.py` trains them.")
-    weights = torch.load(path, weights_only=True)
+    weights = torch.load(path, weights_only=True, map_location="cpu")
     hidden = weights["module.0.module.0.0.weight"].shape[0]
     actor = make_ant_actor(ANT_ACTION_SPEC, hidden)
     actor.load_state_dict(weights)

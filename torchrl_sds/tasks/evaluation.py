@@ -29,6 +29,7 @@ __all__ = [
     "WanderingPolicy",
     "evaluate",
     "make_eval_env",
+    "on_cpu",
 ]
 
 
@@ -119,6 +120,18 @@ def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, 
     if augmented_actions:
         transforms.append(AugmentedActionTransform())
     return TransformedEnv(base, Compose(*transforms))
+
+
+def on_cpu(module: torch.nn.Module) -> torch.nn.Module:
+    """``module`` for the CPU simulators: itself if all its parameters are on the CPU, else a CPU copy.
+
+    Examples:
+        >>> layer = torch.nn.Linear(2, 2)
+        >>> on_cpu(layer) is layer
+        True
+    """
+    on_the_cpu = all(parameter.device.type == "cpu" for parameter in module.parameters())
+    return module if on_the_cpu else copy.deepcopy(module).cpu()
 
 
 class OraclePolicy(TensorDictModuleBase):
