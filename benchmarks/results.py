@@ -63,21 +63,22 @@ MODES["language"] = dict(tasks=["four_rooms_language", "four_rooms", "random_cel
                                "The rows without `_language` are the same runs as the quick results (room ids, "
                                "2D points).\n\n")
 # The paper's own domain, on AntMaze data recorded here (docs/mazes.md), next to its numbers
+ANTMAZE_INTRO = ("The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded here, so the "
+                 "play data are recorded here the way D4RL made them, by a goal-reaching ant policy (trained with "
+                 "SAC, `examples/ant_controller.py`) following the maze planner's waypoints (docs/mazes.md). "
+                 "They {size}, start anywhere rather than in one corner, and the evaluation starts at the maze's "
+                 "central junction. The paper's numbers (METHOD.md; success %, mean over 6 original and 4 "
+                 "four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS 50.5, GP 31.2, oracle 66.6; "
+                 "four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
 MODES["antmaze"] = dict(tasks=["original", "four_rooms"], methods=["sds", "oracle", "pds", "goal_prediction"],
                         seeds=3, config=dict(robot="ant", steps=10_000, eval_every=5000, eval_episodes=100,
                                              data_size="quick"),
                         title="Results: SDS against the paper's baselines on AntMaze (antmaze mode)",
-                        intro="The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded "
-                              "here, so the play data are recorded here the way D4RL made them, by a goal-reaching "
-                              "ant policy (trained with SAC, `examples/ant_controller.py`) following the maze "
-                              "planner's waypoints (docs/mazes.md). They are 10x smaller than D4RL's (100k "
-                              "transitions), start anywhere rather than in one corner, and the evaluation starts "
-                              "at the maze's central junction. The paper's numbers (METHOD.md; success %, mean over "
-                              "6 original and 4 four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS "
-                              "50.5, GP 31.2, oracle 66.6; four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
-MODES["antmaze_full"] = dict(MODES["antmaze"], tasks=["original", "four_rooms", "random_cells"], methods=METHODS,
-                             seeds=10, config=dict(MODES["full"]["config"], robot="ant"),
-                             title="Results: SDS against the paper's baselines on AntMaze (antmaze_full mode)")
+                        intro=ANTMAZE_INTRO.format(size="are 10x smaller than D4RL's (100k transitions)"))
+MODES["antmaze_full"] = dict(tasks=["original", "four_rooms", "random_cells"], methods=METHODS, seeds=10,
+                             config=dict(MODES["full"]["config"], robot="ant"),
+                             title="Results: SDS against the paper's baselines on AntMaze (antmaze_full mode)",
+                             intro=ANTMAZE_INTRO.format(size="are as large as D4RL's (1M transitions)"))
 # sections of docs/results.md copied from other modes' pages: (header, mode)
 APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
 # (name, settings): each is SDS + IQL on four_rooms with one change from the defaults
@@ -328,17 +329,20 @@ def main(argv=None) -> None:
             shutil.copy(run[0] / "value_maps.png", docs / f"{name}_values_{task}.png")
             value_maps += f"\n![SDS value maps, {task}]({name}_values_{task}.png)\n"
     if value_maps:
-        value_maps = ("\nV(s, c) learned by SDS + IQL (seed 0) over the maze at zero velocity, one "
+        first = next(iter(summaries.values()))
+        posture = "at zero velocity" if first["config"].get("robot", "point") == "point" else "in the data's mean posture"
+        value_maps = (f"\nV(s, c) learned by SDS + IQL (seed 0) over the maze {posture}, one "
                       "panel per context; the star is the start. Value spreads out from each "
                       "context's goal examples.\n" + value_maps)
     first = next(iter(summaries.values()))
     cfg = first["config"]
+    where = ("CPU-core minutes in all (one process per core, `OMP_NUM_THREADS=1`" if args.device == "cpu"
+             else f"minutes in all (networks on `{args.device}`")
     title = mode.get("title", f"Results: SDS against the paper's baselines ({args.mode} mode)")
     text = (
         f"# {title}\n\n" + mode.get("intro", "") +
         f"Produced by `{command}`: {len(summaries)} runs, whose training and evaluation loops took "
-        f"{core_minutes(summaries):.0f} CPU-core minutes in all "
-        f"(one process per core, `OMP_NUM_THREADS=1`; data loading and reward-model fitting not "
+        f"{core_minutes(summaries):.0f} {where}; data loading and reward-model fitting not "
         f"counted). {cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
         f"(2x{cfg['hidden']} networks, batch {cfg['batch_size']}, {cfg['steps']:,} steps), "

@@ -47,7 +47,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from torchrl_sds.checkpoint import save_atomically
+from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze_tasks import make_task
@@ -140,7 +140,9 @@ def evaluate_traversal(cfg: Config, actor, trials: int, seed: int) -> dict:
     cells = int(task.maze.path_length(task.start_cell, task.maze.xy_to_cell(task.target)))
     steps = result["episode_length"][result["episode_success"]]
     return {"success": result["success"], "trials": result["num_episodes"], "maze": cfg.traversal_maze,
-            "path_cells": cells, "steps_per_cell": steps.float().median().item() / cells if len(steps) else None}
+            "path_cells": cells, "time_limit": int(task.time_limit(task.target[None])[0]),
+            "longest_episode": int(result["episode_length"].max()),
+            "steps_per_cell": steps.float().median().item() / cells if len(steps) else None}
 
 
 def main(cfg: Config) -> dict:
@@ -165,6 +167,7 @@ def main(cfg: Config) -> dict:
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"].cpu())
+        set_cuda_rng_state(state.get("cuda_rng"))
         frames, history = state["frames"], state["history"]
         buffer.loads(out / "buffer")
         print(f"resumed at {frames:,} frames, {len(buffer):,} transitions in the buffer")
@@ -208,6 +211,7 @@ def main(cfg: Config) -> dict:
                 os.replace(out / "buffer.partial", out / "buffer")
                 save_atomically(checkpoint, {"frames": frames, "loss_module": loss_module.state_dict(),
                                              "optimizer": optimizer.state_dict(), "rng": torch.get_rng_state(),
+                                             "cuda_rng": cuda_rng_state(),
                                              "history": history, "config": dataclasses.asdict(cfg)})
         collector.shutdown()
         progress.close()
@@ -217,13 +221,19 @@ def main(cfg: Config) -> dict:
     final = evaluate_open_space(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     traversal = evaluate_traversal(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     summary = {"frames": frames, "final": final, "traversal": traversal, "history": history,
-               "command": "python examples/ant_controller.py", "config": dataclasses.asdict(cfg)}
+               "command": command_line(cfg), "config": dataclasses.asdict(cfg)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "ant_controller.json").write_text(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
     print(f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials; "
           f"AntMaze_{cfg.traversal_maze} traversed ({traversal['path_cells']} cells) in {traversal['success']:.0%} "
           f"of {traversal['trials']}; after {frames:,} frames. Weights: {out / 'ant_controller.pt'}")
     return summary
+
+
+def command_line(cfg: Config) -> str:
+    """The command that runs ``cfg``: this script with the settings that differ from the defaults."""
+    changed = [(f.name, getattr(cfg, f.name)) for f in dataclasses.fields(Config) if getattr(cfg, f.name) != f.default]
+    return " ".join(["python examples/ant_controller.py", *(f"--{name.replace('_', '-')} {value}" for name, value in changed)])
 
 
 def parse_args(argv=None) -> Config:

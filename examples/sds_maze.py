@@ -41,12 +41,13 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds import SDSTransform
-from torchrl_sds.checkpoint import save_atomically
+from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state
 from torchrl_sds.baselines import (
     ContextEncoder, GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
     fit_goal_generator, fit_reward_model, hindsight_transitions,
 )
 from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
+from torchrl_sds.tasks.ant import ANT_ACTION_SPEC
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze_tasks import make_task
 from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
@@ -98,7 +99,7 @@ PRESETS = {
 }
 # Settings a resumed run may change: how long it goes on, how it reports.
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger", "device"}
-ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": Bounded(-1.0, 1.0, shape=(8,))}  # force, torques
+ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": ANT_ACTION_SPEC}  # force, torques
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
               "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha")}
@@ -227,8 +228,10 @@ def main(cfg: Config) -> dict:
     first_step, history = 1, []
     if checkpoint.exists():  # resume exactly: weights, optimizer, RNG, curve so far
         state = torch.load(checkpoint, weights_only=False, map_location=cfg.device)
+        # a setting added to Config after the checkpoint was written must be at its default
+        recorded = {**dataclasses.asdict(Config()), **state["config"]}
         resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
-        if resumable(state["config"]) != resumable(dataclasses.asdict(cfg)):
+        if resumable(recorded) != resumable(dataclasses.asdict(cfg)):
             raise RuntimeError(
                 f"{checkpoint} comes from a run with another configuration; pass another "
                 f"--output-dir or delete {out} to start over."
@@ -236,6 +239,7 @@ def main(cfg: Config) -> dict:
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"].cpu())
+        set_cuda_rng_state(state.get("cuda_rng"))
         first_step, history = state["step"] + 1, state["history"]
         print(f"resumed from {checkpoint} at step {state['step']}")
     start = time.perf_counter()
@@ -262,7 +266,8 @@ def main(cfg: Config) -> dict:
         if step % cfg.checkpoint_every == 0 or step == cfg.steps:  # evaluation leaves the RNG alone
             save_atomically(checkpoint, {
                 "step": step, "loss_module": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
-                "rng": torch.get_rng_state(), "history": history, "config": dataclasses.asdict(cfg),
+                "rng": torch.get_rng_state(), "cuda_rng": cuda_rng_state(), "history": history,
+                "config": dataclasses.asdict(cfg),
             })
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
         results = evaluate_all(policy)

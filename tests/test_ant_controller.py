@@ -128,9 +128,15 @@ def test_the_package_ships_a_controller_and_how_it_was_made():
     assert record["command"].startswith("python examples/ant_controller.py") and record["frames"] > 0
 
 
-@pytest.mark.parametrize("height, fallen", [(0.75, False), (0.25, False), (0.1, True), (1.2, True)])
-def test_has_fallen_reads_the_torso_height(height, fallen):
-    assert has_fallen(torch.tensor([height, *[0.0] * 26])) == fallen
+@pytest.mark.parametrize("height, quaternion, fallen", [
+    (0.75, (1.0, 0.0, 0.0, 0.0), False), (0.25, (1.0, 0.0, 0.0, 0.0), False),
+    (0.75, (0.0, 0.0, 0.0, 1.0), False),  # turned about the vertical: still upright
+    (0.1, (1.0, 0.0, 0.0, 0.0), True), (1.2, (1.0, 0.0, 0.0, 0.0), True),
+    (0.3, (0.0, 1.0, 0.0, 0.0), True), (0.3, (0.0, 0.0, 1.0, 0.0), True),  # on its back, in range
+    (0.5, (0.9239, 0.3827, 0.0, 0.0), False),  # tilted 45 degrees
+])
+def test_has_fallen_reads_the_torso_height_and_orientation(height, quaternion, fallen):
+    assert has_fallen(torch.tensor([height, *quaternion, *[0.0] * 22])) == fallen
 
 
 def test_the_oracle_drives_the_ant_with_its_whole_state():
@@ -153,6 +159,14 @@ def test_traversal_is_timed_by_the_steps_per_cell(ant):
     cfg = ant.Config(traversal_steps_per_cell=2, hidden=16)
     actor = make_ant_actor(Bounded(-1.0, 1.0, shape=(8,)), hidden=16)
     result = ant.evaluate_traversal(cfg, actor, trials=2, seed=0)
-    # Medium, from the central junction to the farthest cell: 7 cells, 21 steps allowed
+    # Medium, from the central junction to the farthest cell: 7 cells, 1.5 x 2 x 7 = 21 steps allowed
     assert result["path_cells"] == 7 and result["trials"] == 2
+    assert result["time_limit"] == 21 and result["longest_episode"] == 21
     assert result["success"] == 0.0 and result["steps_per_cell"] is None
+
+
+def test_the_record_names_the_command_that_reproduces_the_run(ant):
+    assert ant.command_line(ant.Config()) == "python examples/ant_controller.py"
+    command = ant.command_line(ant.Config(device="cuda", frames=1000))
+    assert command == "python examples/ant_controller.py --frames 1000 --device cuda"
+    assert ant.parse_args(command.split()[2:]) == ant.Config(device="cuda", frames=1000)

@@ -105,6 +105,19 @@ def test_resume_refuses_another_configuration(example, data_root, tmp_path):
         example.main(tiny_config(example, data_root, tmp_path, steps=20, fictitious_ratio=0.3))
 
 
+def test_a_checkpoint_written_before_a_setting_existed_resumes_at_its_default(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path, steps=10))
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    del state["config"]["robot"]  # as written before the setting existed
+    torch.save(state, tmp_path / "checkpoint.pt")
+    assert example.main(tiny_config(example, data_root, tmp_path, steps=20))["history"][-1][0] == 20
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    del state["config"]["depth"]
+    torch.save(state, tmp_path / "checkpoint.pt")
+    with pytest.raises(RuntimeError, match="another configuration"):  # a non-default value is another run
+        example.main(tiny_config(example, data_root, tmp_path, steps=30, depth=3))
+
+
 @pytest.mark.parametrize(
     "labels, loss",
     [("sds", "cql"), ("oracle", "iql"), ("context_agnostic", "iql"), ("rp", "iql"), ("uds_rp", "iql"),

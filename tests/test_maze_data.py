@@ -86,6 +86,19 @@ def test_bad_arguments():
         build_goal_examples(make_task("original"), torch.zeros(4, 4), source="model")
 
 
+def test_ant_data_are_named_by_the_controller_that_records_them(tmp_path):
+    from torchrl_sds.data.maze_data import dataset_id
+    from torchrl_sds.tasks.ant import CONTROLLER_WEIGHTS, controller_tag
+
+    tag = controller_tag()
+    assert dataset_id("Medium", "ant", "play") == f"sds/antmaze-medium-play-quick-{tag}-v0"
+    assert dataset_id("Medium", "ant", "random") == "sds/antmaze-medium-random-quick-v0"
+    assert dataset_id("Medium") == "sds/pointmaze-medium-diverse-quick-v0"
+    other = tmp_path / "other.pt"
+    other.write_bytes(CONTROLLER_WEIGHTS.read_bytes() + b"\0")
+    assert controller_tag(other) != tag and len(tag) == 8
+
+
 class TestAntMaze:
     """The same code path for the ant, on a tiny random-action dataset."""
 

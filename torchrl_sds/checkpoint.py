@@ -1,4 +1,4 @@
-"""Checkpoint writes that an interruption cannot corrupt."""
+"""Checkpoints: writes that an interruption cannot corrupt, and the random states to resume exactly."""
 from __future__ import annotations
 
 import os
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["save_atomically"]
+__all__ = ["save_atomically", "cuda_rng_state", "set_cuda_rng_state"]
 
 
 def save_atomically(path: str | Path, state) -> None:
@@ -29,3 +29,18 @@ def save_atomically(path: str | Path, state) -> None:
         file.flush()
         os.fsync(file.fileno())
     os.replace(partial, path)
+
+
+def cuda_rng_state() -> list[torch.Tensor] | None:
+    """Every GPU's random state (sampling on a GPU draws from it), or ``None`` without CUDA.
+
+    Examples:
+        >>> set_cuda_rng_state(cuda_rng_state())  # a no-op round trip, with or without a GPU
+    """
+    return torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None
+
+
+def set_cuda_rng_state(state: list[torch.Tensor] | None) -> None:
+    """Restores :func:`cuda_rng_state`'s result; ``None`` (a checkpoint without one) leaves it."""
+    if state is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([s.cpu() for s in state])

@@ -8,6 +8,7 @@ the goal examples of the three tasks, saves them and draws each task as a PNG.
 from __future__ import annotations
 
 import argparse
+import fcntl
 from pathlib import Path
 
 import torch
@@ -25,9 +26,21 @@ __all__ = ["SIZES", "dataset_id", "learner_transitions", "load_or_record", "buil
 SIZES = {"tiny": 2_000, "quick": 100_000, "full": 1_000_000}
 
 
+def _recorder(robot: str, kind: str) -> str:
+    """``"-<hash>"`` of the ant controller that records the data, so new weights mean new data."""
+    if robot == "ant" and kind != "random":
+        from torchrl_sds.tasks.ant import controller_tag
+
+        return f"-{controller_tag()}"
+    return ""
+
+
 def dataset_id(maze: str, robot: str = "point", kind: str = "diverse", size: str = "quick") -> str:
-    """Our local Minari ids, e.g. ``"sds/pointmaze-medium-diverse-quick-v0"``."""
-    return f"sds/{robot}maze-{maze.lower()}-{kind}-{size}-v0"
+    """Our local Minari ids, e.g. ``"sds/pointmaze-medium-diverse-quick-v0"``.
+
+    The ant's ids end with a hash of the shipped controller's weights, before the version.
+    """
+    return f"sds/{robot}maze-{maze.lower()}-{kind}-{size}{_recorder(robot, kind)}-v0"
 
 
 def learner_transitions(raw: TensorDictBase, robot: str = "point") -> TensorDict:
@@ -55,14 +68,21 @@ def learner_transitions(raw: TensorDictBase, robot: str = "point") -> TensorDict
 
 def load_or_record(maze: str, *, robot="point", kind="diverse", size="quick", root="data/minari",
                    seed=0, progress=True) -> TensorDict:
-    """The learner transitions of our dataset, recorded first if it is not on disk."""
+    """The learner transitions of our dataset, recorded first if it is not on disk.
+
+    Processes sharing ``root`` (e.g. benchmark workers) take turns: one records, the others
+    wait and then load its data.
+    """
     name = dataset_id(maze, robot, kind, size)
-    try:
-        raw = load_minari_transitions(name, root=root)
-    except FileNotFoundError:
-        record_maze_dataset(name, maze=maze, robot=robot, kind=kind, num_steps=SIZES[size],
-                            seed=seed, root=root, progress=progress)
-        raw = load_minari_transitions(name, root=root)
+    Path(root).mkdir(parents=True, exist_ok=True)
+    with open(Path(root) / ".recording.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or its process dies
+        try:
+            raw = load_minari_transitions(name, root=root)
+        except FileNotFoundError:
+            record_maze_dataset(name, maze=maze, robot=robot, kind=kind, num_steps=SIZES[size],
+                                seed=seed, root=root, progress=progress)
+            raw = load_minari_transitions(name, root=root)
     return learner_transitions(raw, robot)
 
 
@@ -79,7 +99,7 @@ def build_goal_examples(task: MazeTask, states: torch.Tensor, *, source: str = "
 
 def goal_examples_path(out: str | Path, maze: str, kind: str, size: str, task: str, source: str,
                        robot: str = "point") -> Path:
-    return Path(out) / f"{robot}-{maze.lower()}-{kind}-{size}" / f"{task}-{source}"
+    return Path(out) / f"{robot}-{maze.lower()}-{kind}-{size}{_recorder(robot, kind)}" / f"{task}-{source}"
 
 
 def main(argv=None) -> None:
@@ -118,7 +138,8 @@ def main(argv=None) -> None:
                 goal_examples_path(args.out, args.maze, args.kind, args.size, name, "dataset", args.robot)
             )
             robot = "" if args.robot == "point" else f"{args.robot}-"  # the point's pictures keep their names
-            picture = Path(args.out) / f"{name}-{robot}{args.maze.lower()}-{args.kind}-{args.size}.png"
+            picture = (Path(args.out) / f"{name}-{robot}{args.maze.lower()}-{args.kind}-{args.size}"
+                       f"{_recorder(args.robot, args.kind)}.png")
             draw_task(task, states, goal_data, picture)
             print(f"picture: {picture}")
 

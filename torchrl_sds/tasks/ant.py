@@ -7,6 +7,7 @@ how D4RL made its antmaze play data and how
 """
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from torchrl_sds.tasks.maze import MazeGeometry
 
 __all__ = ["GoalReaching", "AntWaypointController", "goal_observation", "make_ant_actor", "load_ant_controller",
-           "has_fallen", "GOAL_DISTANCE", "REACHED", "MAX_GOAL_OFFSET", "CONTROLLER_WEIGHTS"]
+           "shipped_controller_record", "controller_tag", "has_fallen", "GOAL_DISTANCE", "REACHED", "MAX_GOAL_OFFSET", "CONTROLLER_WEIGHTS"]
 
 ARENA_CELLS = 7  # free cells per side of the training arena, walls around them
 GOAL_DISTANCE = (2.0, 4.0)  # metres from the ant
@@ -63,8 +64,22 @@ def make_ant_actor(action_spec: TensorSpec, hidden: int = 256) -> ProbabilisticA
 
 
 def has_fallen(ant_observation) -> bool:
-    """Whether the torso has left the healthy height range (its height is the first entry)."""
-    return not HEALTHY_Z[0] <= float(ant_observation[0]) <= HEALTHY_Z[1]
+    """Whether the ant is down: its torso out of the healthy height range, or upside down.
+
+    Reads the torso's height and orientation quaternion ``(w, x, y, z)``, the first five of
+    the 27 entries. On its back the torso can stay above the height range's floor, so the
+    torso's up axis is checked too.
+
+    Examples:
+        >>> upright, on_its_back = torch.zeros(27), torch.zeros(27)
+        >>> upright[:2] = torch.tensor([0.6, 1.0])  # quaternion (1, 0, 0, 0)
+        >>> on_its_back[:3] = torch.tensor([0.3, 0.0, 1.0])  # half a turn about x
+        >>> has_fallen(upright), has_fallen(on_its_back)
+        (False, True)
+    """
+    height, _, qx, qy, _ = (float(v) for v in ant_observation[:5])
+    up_axis_z = 1.0 - 2.0 * (qx * qx + qy * qy)  # the torso's up axis, world z component
+    return not HEALTHY_Z[0] <= height <= HEALTHY_Z[1] or up_axis_z < 0.0
 
 
 def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
@@ -92,6 +107,15 @@ def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
 def shipped_controller_record() -> dict:
     """How the shipped weights were made: frames, success over trials, the command."""
     return json.loads(CONTROLLER_WEIGHTS.with_suffix(".json").read_text())
+
+
+def controller_tag(path: str | Path | None = None) -> str:
+    """A short hash of the controller's weights (default: the shipped ones), naming its data.
+
+    AntMaze datasets carry it in their ids, so data recorded by one controller are never
+    taken for another's.
+    """
+    return hashlib.sha256(Path(path or CONTROLLER_WEIGHTS).read_bytes()).hexdigest()[:8]
 
 
 class GoalReaching(gym.Wrapper):
@@ -139,7 +163,7 @@ class GoalReaching(gym.Wrapper):
         distance = np.linalg.norm(self.goal - obs["achieved_goal"])
         reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
         self.distance = distance
-        fallen = has_fallen(obs["observation"])
+        fallen = not HEALTHY_Z[0] <= obs["observation"][0] <= HEALTHY_Z[1]
         success = distance <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)
         if success and self.new_goal_on_success:

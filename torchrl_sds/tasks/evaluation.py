@@ -9,6 +9,7 @@ an episode when the oracle says the goal set is reached or the context's time li
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 
 import torch
@@ -123,14 +124,14 @@ def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, 
 
 
 def on_cpu(module: torch.nn.Module) -> torch.nn.Module:
-    """``module`` for the CPU simulators: itself if all its parameters are on the CPU, else a CPU copy.
+    """``module`` for the CPU simulators: itself if all its tensors are on the CPU, else a CPU copy.
 
     Examples:
         >>> layer = torch.nn.Linear(2, 2)
         >>> on_cpu(layer) is layer
         True
     """
-    on_the_cpu = all(parameter.device.type == "cpu" for parameter in module.parameters())
+    on_the_cpu = all(t.device.type == "cpu" for t in itertools.chain(module.parameters(), module.buffers()))
     return module if on_the_cpu else copy.deepcopy(module).cpu()
 
 
@@ -151,7 +152,7 @@ class OraclePolicy(TensorDictModuleBase):
         super().__init__()
         self.in_keys, self.out_keys = ["observation", "context"], ["action"]
         self.task = task
-        self.controller = controller or waypoint_controller(task.maze, task.robot)
+        self.controller = waypoint_controller(task.maze, task.robot) if controller is None else controller
         self.action_space = action_space
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -168,7 +169,7 @@ class WanderingPolicy(TensorDictModuleBase):
 
     This is how the ``diverse`` play data were made; it ignores the context, so its success
     is what a policy that learned nothing about contexts would score. ``controller``: as in
-    :class:`OraclePolicy`, with action noise ``noise``.
+    :class:`OraclePolicy`; the default one adds action noise ``noise`` (a given one keeps its own).
     """
 
     def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None,
@@ -176,7 +177,7 @@ class WanderingPolicy(TensorDictModuleBase):
         super().__init__()
         self.in_keys, self.out_keys = ["observation", "step_count"], ["action"]
         self.task = task
-        self.controller = controller or waypoint_controller(task.maze, task.robot, noise)
+        self.controller = waypoint_controller(task.maze, task.robot, noise) if controller is None else controller
         self.action_space = action_space
         self.generator = torch.Generator().manual_seed(seed)
         self.targets = None

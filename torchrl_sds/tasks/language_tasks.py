@@ -98,7 +98,7 @@ class LanguageTask(MazeTask):
     """
 
     def __init__(self, base: MazeTask, places: torch.Tensor, sentences: list[dict], encoder):
-        super().__init__(base.maze, base.robot, base.start_cell)
+        super().__init__(base.maze, base.robot, base.start_cell, base.steps_per_cell)
         missing = [(k, split) for k, place in enumerate(sentences) for split in TEST_SPLITS if not place.get(split)]
         if len(sentences) != len(places) or missing:
             raise ValueError(
