@@ -221,7 +221,7 @@ def main(cfg: Config) -> dict:
     final = evaluate_open_space(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     traversal = evaluate_traversal(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     summary = {"frames": frames, "final": final, "traversal": traversal, "history": history,
-               "command": command_line(cfg), "config": dataclasses.asdict(cfg)}
+               "command": command_line(dataclasses.replace(cfg, frames=frames)), "config": dataclasses.asdict(cfg)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "ant_controller.json").write_text(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
     print(f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials; "

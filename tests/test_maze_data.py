@@ -163,3 +163,13 @@ class TestAntMaze:
         lengths = torch.bincount(data["episode"]).tolist()
         assert sum(lengths) == 20 and lengths[:-1] == [fall_at] * (len(lengths) - 1)
         assert lengths[-1] <= fall_at
+
+    def test_an_ant_that_reaches_no_target_for_too_long_starts_a_new_episode(self, tmp_path, monkeypatch):
+        import torchrl_sds.data.play as play
+
+        monkeypatch.setattr(play, "ANT_STUCK_STEPS", 4)
+        standing_still = lambda xy, rest, target, generator=None: torch.zeros(8)  # noqa: E731
+        record_maze_dataset("sds/ant-stuck-v0", maze="Medium", robot="ant", kind="diverse", num_steps=20,
+                            episode_length=10, root=tmp_path, progress=False, controller=standing_still)
+        lengths = torch.bincount(load_minari_transitions("sds/ant-stuck-v0", root=tmp_path)["episode"]).tolist()
+        assert lengths == [5, 5, 5, 5]  # 5 steps without reaching the target: stuck

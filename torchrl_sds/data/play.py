@@ -11,8 +11,8 @@ trained by ``examples/ant_controller.py`` (how D4RL's antmaze data were made):
 - ``"random"``: uniformly random actions, for any robot.
 
 The data carry no context and no terminal flag: episodes end by time limit (or, for the ant,
-when it falls over: its torso leaves the healthy height range), and the environment's own
-reward (its built-in goal) is recorded by Minari but ignored by SDS.
+when it falls over or reaches no target for :data:`ANT_STUCK_STEPS` steps), and the
+environment's own reward (its built-in goal) is recorded by Minari but ignored by SDS.
 """
 from __future__ import annotations
 
@@ -27,9 +27,13 @@ from tqdm import tqdm
 from torchrl_sds.tasks.ant import has_fallen
 from torchrl_sds.tasks.maze import MazeGeometry, waypoint_controller
 
-__all__ = ["KINDS", "env_id", "make_maze_gym_env", "play_cells", "record_maze_dataset"]
+__all__ = ["KINDS", "NOISE", "ANT_STUCK_STEPS", "env_id", "make_maze_gym_env", "play_cells", "record_maze_dataset"]
 
 KINDS = ("play", "diverse", "random")
+#: Default action noise per robot; the ant's is that of Minari's re-creation of D4RL's antmaze data.
+NOISE = {"point": 0.3, "ant": 0.2}
+#: An ant that reaches no target for this many steps is stuck (on a wall, say): a new episode starts.
+ANT_STUCK_STEPS = 500
 _ENV_IDS = {"point": "PointMaze_{}-v3", "ant": "AntMaze_{}-v5"}
 
 
@@ -90,7 +94,7 @@ def record_maze_dataset(
     kind: str = "diverse",
     num_steps: int = 100_000,
     episode_length: int = 1000,
-    noise: float = 0.3,
+    noise: float | None = None,
     seed: int = 0,
     root: str | Path | None = None,
     progress: bool = True,
@@ -107,7 +111,8 @@ def record_maze_dataset(
         kind: one of :data:`KINDS`.
         num_steps: total number of transitions (the last episode is cut to fit).
         episode_length: steps per episode.
-        noise: standard deviation of the Gaussian noise on the controller's actions.
+        noise: standard deviation of the Gaussian noise on the controller's actions (default:
+            the robot's entry in :data:`NOISE`).
         seed: seeds the environment, the targets and the noise.
         root: the Minari datasets folder (default: Minari's, or ``MINARI_DATASETS_PATH``).
         progress: show a progress bar.
@@ -144,6 +149,7 @@ def record_maze_dataset(
             )
         geometry = MazeGeometry.named(maze, robot)
         cells = play_cells(geometry) if kind == "play" else geometry.free_cells
+        noise = NOISE[robot] if noise is None else noise
         if controller is None and kind != "random":
             controller = waypoint_controller(geometry, robot, noise)
         generator = torch.Generator().manual_seed(seed)
@@ -155,6 +161,7 @@ def record_maze_dataset(
             start = cells[torch.randint(len(cells), (1,), generator=generator)][0]
             obs, _ = env.reset(seed=seed + episode, options={"reset_cell": start.numpy()})
             target = geometry.sample_free_xy(1, generator, cells)[0]
+            since_target = 0
             for _ in range(min(episode_length, num_steps - steps)):
                 if kind == "random":
                     action = env.action_space.sample()
@@ -163,14 +170,16 @@ def record_maze_dataset(
                     state = torch.as_tensor(obs["observation"], dtype=torch.float32)
                     if (xy - target).norm() < 0.5 * geometry.scaling:
                         target = geometry.sample_free_xy(1, generator, cells)[0]
+                        since_target = 0
                     # the point's velocity follows its (x, y); the ant's observation leaves (x, y) out
                     rest = state[2:4] if robot == "point" else state
                     action = controller(xy, rest, target, generator).numpy()
                 obs, *_ = env.step(action)
-                steps += 1
+                steps, since_target = steps + 1, since_target + 1
                 bar.update()
-                if robot == "ant" and has_fallen(obs["observation"]):
-                    break  # an ant on its back stays there: start the next episode
+                stuck = kind != "random" and since_target > ANT_STUCK_STEPS
+                if robot == "ant" and (has_fallen(obs["observation"]) or stuck):
+                    break  # an ant on its back (or stuck) stays there: start the next episode
             episode += 1
         bar.close()
         dataset = env.create_dataset(
