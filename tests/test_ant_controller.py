@@ -61,6 +61,16 @@ def test_reaching_the_goal(training):
         assert GOAL_DISTANCE[0] <= env.distance <= GOAL_DISTANCE[1]
 
 
+@pytest.mark.parametrize("quaternion, fallen", [((1.0, 0.0, 0.0, 0.0), False), ((0.0, 1.0, 0.0, 0.0), True)])
+def test_an_ant_on_its_back_ends_the_episode(quaternion, fallen):
+    env = GoalReaching()
+    env.reset(seed=0)
+    data = env.unwrapped.ant_env.data
+    data.qpos[2], data.qpos[3:7] = 0.5, quaternion  # in the healthy height range either way
+    _, _, terminated, _, _ = env.step(np.zeros(8))
+    assert terminated == fallen
+
+
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
     settings = dict(init_random_frames=200, frames_per_batch=100, updates_per_frame=0.1, batch_size=32, hidden=32, compile=False,
                     eval_every=10**9, final_trials=2, trial_steps=5, traversal_steps_per_cell=2, checkpoint_every=200, buffer_size=1000,

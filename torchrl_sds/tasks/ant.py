@@ -123,7 +123,7 @@ class GoalReaching(gym.Wrapper):
 
     Each episode starts near the arena's centre. Observation: :func:`goal_observation`. Reward:
     the speed toward the goal (m/s) plus ``alive_bonus``, minus ``ctrl_cost * |a|^2``. The
-    episode ends (``terminated``) when the torso leaves the healthy height range. With
+    episode ends (``terminated``) when the ant falls (:func:`has_fallen`). With
     ``new_goal_on_success`` a goal reached within ``REACHED`` is replaced by a new one
     (training); otherwise reaching it ends the episode (evaluation). ``info["success"]`` is
     True on the step a goal is reached.
@@ -163,7 +163,7 @@ class GoalReaching(gym.Wrapper):
         distance = np.linalg.norm(self.goal - obs["achieved_goal"])
         reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
         self.distance = distance
-        fallen = not HEALTHY_Z[0] <= obs["observation"][0] <= HEALTHY_Z[1]
+        fallen = has_fallen(obs["observation"])  # on its back, too: no alive bonus for lying there
         success = distance <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)
         if success and self.new_goal_on_success:
