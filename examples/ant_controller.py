@@ -68,6 +68,7 @@ class Config:
     episode_steps: int = 500
     alive_bonus: float = 0.5
     ctrl_cost: float = 0.05
+    max_tilt: float = 60.0  # degrees from upright that end an episode (set at 790k frames of the shipped run; 90 before)
     eval_every: int = 50_000
     eval_trials: int = 20  # during training; the final evaluation runs --final-trials
     final_trials: int = 100
@@ -84,7 +85,7 @@ class Config:
 
 def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> TransformedEnv:
     def one():
-        env = GymWrapper(GoalReaching(alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost,
+        env = GymWrapper(GoalReaching(alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost, max_tilt=cfg.max_tilt,
                                       new_goal_on_success=training))
         return env.set_info_dict_reader(default_info_dict_reader(["success"], spec=[Unbounded(shape=(), dtype=torch.bool)]))
 

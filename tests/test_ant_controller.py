@@ -100,7 +100,7 @@ class OffsetPolicy(torch.nn.Module):
         return torch.nn.functional.pad(observation[..., 27:] / 10, (0, 6))
 
 
-def test_waypoint_controller_heads_for_the_planner_waypoint_not_through_walls():
+def test_waypoint_controller_feeds_the_policy_its_goal_on_the_way_to_the_planner_waypoint():
     from tensordict.nn import TensorDictModule
 
     maze = MazeGeometry.named("UMaze", "ant")
@@ -109,8 +109,22 @@ def test_waypoint_controller_heads_for_the_planner_waypoint_not_through_walls():
     action = controller(start, torch.zeros(1, 27), target)
     waypoint = maze.waypoint(start, target)
     assert not torch.allclose(waypoint, target)  # the wall between them: the path goes round
-    torch.testing.assert_close(action[:, :2], ((waypoint - start) / 10).clamp(-1, 1))
+    torch.testing.assert_close(action[:, :2], (controller.goal(start, target) - start) / 10)
+    torch.testing.assert_close(controller.goal(start, target), start + 2.0 * (waypoint - start) / 4.0)
     assert action.shape == (1, 8) and (action[:, 2:] == 0).all()
+
+
+# UMaze (ant): free cells (1, 1)-(1, 3), (2, 3), (3, 1)-(3, 3); centres 4 m apart, (1, 1) at (-4, 4)
+@pytest.mark.parametrize("xy, target, goal", [
+    ((-4.0, 4.0), (-4.0, -4.0), (-2.0, 4.0)),  # lookahead along the corridor to the next cell
+    ((-3.0, 5.5), (-4.0, -4.0), (-1.0, 4.0)),  # off the axis: back onto it
+    ((2.5, 4.5), (-4.0, -4.0), (4.0, 2.5)),  # entering a turn's cell: onto the new axis, wide of the corner
+    ((3.0, 3.0), (-4.0, -4.0), (4.0, 1.0)),  # in the turn's cell: along the new heading
+    ((-3.0, -3.5), (-4.5, -4.0), (-4.5, -4.0)),  # in the target's cell: the target
+])
+def test_waypoint_goals_follow_the_corridors_axes(xy, target, goal):
+    controller = AntWaypointController(MazeGeometry.named("UMaze", "ant"), actor=None, lookahead=2.0)
+    torch.testing.assert_close(controller.goal(torch.tensor([xy]), torch.tensor([target])), torch.tensor([goal]))
 
 
 def test_the_ant_actor_takes_the_goal_observation():
@@ -147,6 +161,18 @@ def test_the_package_ships_a_controller_and_how_it_was_made():
 ])
 def test_has_fallen_reads_the_torso_height_and_orientation(height, quaternion, fallen):
     assert has_fallen(torch.tensor([height, *quaternion, *[0.0] * 22])) == fallen
+
+
+@pytest.mark.parametrize("max_tilt, fallen", [(90.0, False), (60.0, True), (80.0, False)])
+def test_training_episodes_end_when_the_ant_tilts_too_far(max_tilt, fallen):
+    env = GoalReaching(max_tilt=max_tilt)
+    env.reset(seed=0)
+    data = env.unwrapped.ant_env.data
+    half_angle = np.radians(75.0) / 2  # 75 degrees about the x axis, high enough not to touch the floor
+    data.qpos[2], data.qpos[3:7] = 0.95, (np.cos(half_angle), np.sin(half_angle), 0.0, 0.0)
+    data.qvel[:] = 0.0
+    _, _, terminated, _, _ = env.step(np.zeros(8))
+    assert terminated == fallen
 
 
 def test_the_oracle_drives_the_ant_with_its_whole_state():

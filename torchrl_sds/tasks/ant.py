@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import gymnasium as gym
@@ -63,23 +64,25 @@ def make_ant_actor(action_spec: TensorSpec, hidden: int = 256) -> ProbabilisticA
     )
 
 
-def has_fallen(ant_observation) -> bool:
-    """Whether the ant is down: its torso out of the healthy height range, or upside down.
+def has_fallen(ant_observation, max_tilt: float = 90.0) -> bool:
+    """Whether the ant is down: its torso out of the healthy height range, or tilted over.
 
     Reads the torso's height and orientation quaternion ``(w, x, y, z)``, the first five of
     the 27 entries. On its back the torso can stay above the height range's floor, so the
-    torso's up axis is checked too.
+    angle between the torso's up axis and the vertical is checked too: past ``max_tilt``
+    degrees (default 90: on its side or back) the ant counts as down.
 
     Examples:
-        >>> upright, on_its_back = torch.zeros(27), torch.zeros(27)
+        >>> upright, on_its_back, tilted = torch.zeros(27), torch.zeros(27), torch.zeros(27)
         >>> upright[:2] = torch.tensor([0.6, 1.0])  # quaternion (1, 0, 0, 0)
         >>> on_its_back[:3] = torch.tensor([0.3, 0.0, 1.0])  # half a turn about x
-        >>> has_fallen(upright), has_fallen(on_its_back)
-        (False, True)
+        >>> tilted[:3] = torch.tensor([0.6, 0.866, 0.5])  # 60 degrees about x
+        >>> has_fallen(upright), has_fallen(on_its_back), has_fallen(tilted), has_fallen(tilted, max_tilt=45.0)
+        (False, True, False, True)
     """
     height, _, qx, qy, _ = (float(v) for v in ant_observation[:5])
     up_axis_z = 1.0 - 2.0 * (qx * qx + qy * qy)  # the torso's up axis, world z component
-    return not HEALTHY_Z[0] <= height <= HEALTHY_Z[1] or up_axis_z < 0.0
+    return not HEALTHY_Z[0] <= height <= HEALTHY_Z[1] or up_axis_z < math.cos(math.radians(max_tilt))
 
 
 def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
@@ -123,13 +126,15 @@ class GoalReaching(gym.Wrapper):
 
     Each episode starts near the arena's centre. Observation: :func:`goal_observation`. Reward:
     the speed toward the goal (m/s) plus ``alive_bonus``, minus ``ctrl_cost * |a|^2``. The
-    episode ends (``terminated``) when the ant falls (:func:`has_fallen`). With
+    episode ends (``terminated``) when the ant falls or tilts past ``max_tilt`` degrees
+    (:func:`has_fallen`): a bounding gait that pitches far flips over in long runs. With
     ``new_goal_on_success`` a goal reached within ``REACHED`` is replaced by a new one
     (training); otherwise reaching it ends the episode (evaluation). ``info["success"]`` is
     True on the step a goal is reached.
     """
 
-    def __init__(self, *, alive_bonus=0.5, ctrl_cost=0.05, new_goal_on_success=True, max_episode_steps=10**6):
+    def __init__(self, *, alive_bonus=0.5, ctrl_cost=0.05, max_tilt=60.0, new_goal_on_success=True,
+                 max_episode_steps=10**6):
         from torchrl_sds.data.play import make_maze_gym_env
 
         layout = [[1] * (ARENA_CELLS + 2)] + [[1] + [0] * ARENA_CELLS + [1] for _ in range(ARENA_CELLS)]
@@ -138,7 +143,8 @@ class GoalReaching(gym.Wrapper):
         layout[centre][centre] = "r"
         super().__init__(make_maze_gym_env("UMaze", "ant", max_episode_steps, maze_map=layout))
         self.half_width = ARENA_CELLS * self.env.unwrapped.maze.maze_size_scaling / 2 - 1.0  # 1 m from walls
-        self.alive_bonus, self.ctrl_cost, self.new_goal_on_success = alive_bonus, ctrl_cost, new_goal_on_success
+        self.alive_bonus, self.ctrl_cost, self.max_tilt = alive_bonus, ctrl_cost, max_tilt
+        self.new_goal_on_success = new_goal_on_success
         self.dt = self.env.unwrapped.ant_env.dt
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ANT_OBSERVATION_DIM + 2,), np.float64)
 
@@ -163,7 +169,7 @@ class GoalReaching(gym.Wrapper):
         distance = np.linalg.norm(self.goal - obs["achieved_goal"])
         reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
         self.distance = distance
-        fallen = has_fallen(obs["observation"])  # on its back, too: no alive bonus for lying there
+        fallen = has_fallen(obs["observation"], self.max_tilt)  # on its back, too: no alive bonus for lying there
         success = distance <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)
         if success and self.new_goal_on_success:
@@ -175,23 +181,49 @@ class GoalReaching(gym.Wrapper):
 class AntWaypointController:
     """Drives the ant along the maze planner's waypoints with a goal-reaching policy.
 
-    ``controller(xy, ant_observation, target_xy)`` asks the planner for the next waypoint
-    toward ``target_xy`` (the next cell's centre, or the target in its own cell) and returns
-    the policy's deterministic action for reaching it, plus N(0, noise^2), clipped to [-1, 1].
+    ``controller(xy, ant_observation, target_xy)`` gives the policy a goal on the line from the
+    centre of the ant's cell to the next cell's centre on the planner's path, ``lookahead``
+    metres ahead of the ant's projection on that line (no farther than the next centre), or the
+    target itself once in the target's cell; it returns the policy's deterministic action plus
+    N(0, noise^2), clipped to [-1, 1]. Heading for the next centre straight away, as the point
+    mass does, cuts the corners of turns: the ant catches the wall and flips.
 
     Args:
         maze (MazeGeometry): the maze (AntMaze scaling).
         actor: a policy from :func:`make_ant_actor` (trained by ``examples/ant_controller.py``).
         noise (float, optional): action noise. Defaults to ``0``.
+        lookahead (float, optional): metres from the ant's projection to its goal. Defaults
+            to ``2.0``, the near end of the goal distances the policy was trained on.
+
+    Examples:
+        >>> maze = MazeGeometry.named("UMaze", "ant")
+        >>> controller = AntWaypointController(maze, make_ant_actor(ANT_ACTION_SPEC))
+        >>> start, target = maze.cell_to_xy(torch.tensor([1, 1])), maze.cell_to_xy(torch.tensor([3, 1]))
+        >>> controller.goal(start + torch.tensor([0.5, 0.3]), target)  # on the corridor's axis, 2 m on
+        tensor([-1.5000,  4.0000])
+        >>> controller(start, torch.zeros(27), target).shape
+        torch.Size([8])
     """
 
-    def __init__(self, maze: MazeGeometry, actor, noise: float = 0.0):
-        self.maze, self.actor, self.noise = maze, actor, noise
+    def __init__(self, maze: MazeGeometry, actor, noise: float = 0.0, lookahead: float = 2.0):
+        self.maze, self.actor, self.noise, self.lookahead = maze, actor, noise, lookahead
+
+    def goal(self, xy: torch.Tensor, target_xy: torch.Tensor) -> torch.Tensor:
+        """Where the policy heads from ``xy`` on its way to ``target_xy``."""
+        waypoint = self.maze.waypoint(xy, target_xy)
+        centre = self.maze.cell_to_xy(self.maze.xy_to_cell(xy))
+        axis = waypoint - centre
+        length = axis.norm(dim=-1, keepdim=True)
+        direction = axis / length.clamp_min(1e-6)
+        ahead = ((xy - centre) * direction).sum(-1, keepdim=True) + self.lookahead
+        on_axis = centre + torch.minimum(ahead, length) * direction
+        # the target's own cell, or a point in a wall's margin: the planner's waypoint is the target
+        heads_for_target = (waypoint == target_xy).all(-1, keepdim=True)
+        return torch.where(heads_for_target, waypoint, on_axis)
 
     @torch.no_grad()
     def __call__(self, xy, ant_observation, target_xy, generator: torch.Generator | None = None) -> torch.Tensor:
-        waypoint = self.maze.waypoint(xy, target_xy)
-        observation = goal_observation(ant_observation.float(), xy.float(), waypoint.float())
+        observation = goal_observation(ant_observation.float(), xy.float(), self.goal(xy.float(), target_xy.float()))
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             action = self.actor(TensorDict(observation=observation, batch_size=observation.shape[:-1]))["action"]
         if self.noise:
