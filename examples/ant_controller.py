@@ -7,9 +7,12 @@ across). Each episode starts near the arena's centre with a goal drawn 2-4 m fro
 reaching it (within 0.5 m) draws the next one. The policy observes the ant's state and the
 goal relative to the ant (world frame, clipped to 5 m so that far waypoints look like near
 ones); the reward is the speed toward the goal (m/s) plus an alive bonus, minus a control
-cost; an episode ends when the ant falls over or after 500 steps (25 s). The task and the
-policy network are in torchrl_sds.tasks.ant, whose AntWaypointController then follows the
-maze planner's waypoints with the trained policy to record AntMaze play data.
+cost; an episode ends when the ant falls over or tilts past 60 degrees, or after 500 steps
+(25 s). With ``--training-maze Large`` (or UMaze, Medium) the episodes run in that maze
+instead, the goal leading along the planner's path to a target in another cell: the turns
+and walls of waypoint following, which the open arena lacks. The task and the policy
+network are in torchrl_sds.tasks.ant, whose AntWaypointController then follows the maze
+planner's waypoints with the trained policy to record AntMaze play data.
 
 Training checkpoints everything it needs to go on (networks, optimizers, the replay buffer on
 disk, the frame count and RNG), so a rerun of the same command resumes; it can run in the
@@ -21,6 +24,7 @@ they are the controller the package ships (``torchrl_sds.tasks.ant.load_ant_cont
 
     python examples/ant_controller.py                  # trains (resumes), then the evaluations
     python examples/ant_controller.py --frames 0       # only the evaluations
+    python examples/ant_controller.py --training-maze Large  # go on in AntMaze_Large
     python examples/ant_controller.py --device cuda    # the networks on a GPU
     python examples/ant_controller.py --help
 """
@@ -66,6 +70,7 @@ class Config:
     gamma: float = 0.99
     tau: float = 0.005
     episode_steps: int = 500
+    training_maze: str = "open"  # where training episodes run: the open arena, or UMaze/Medium/Large along waypoints
     alive_bonus: float = 0.5
     ctrl_cost: float = 0.05
     max_tilt: float = 60.0  # degrees from upright that end an episode (set at 790k frames of the shipped run; 90 before)
@@ -85,7 +90,8 @@ class Config:
 
 def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> TransformedEnv:
     def one():
-        env = GymWrapper(GoalReaching(alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost, max_tilt=cfg.max_tilt,
+        maze = cfg.training_maze if training and cfg.training_maze != "open" else None  # trials: the open arena
+        env = GymWrapper(GoalReaching(maze=maze, alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost, max_tilt=cfg.max_tilt,
                                       new_goal_on_success=training))
         return env.set_info_dict_reader(default_info_dict_reader(["success"], spec=[Unbounded(shape=(), dtype=torch.bool)]))
 

@@ -47,12 +47,39 @@ def test_reward_is_speed_toward_the_goal_plus_alive_bonus_minus_control_cost():
     assert reward == pytest.approx(expected) and not terminated and not info["success"]
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_in_a_maze_the_goal_leads_along_the_planner_path_to_a_target_in_another_cell(seed):
+    env = GoalReaching(maze="Medium")
+    observation, _ = env.reset(seed=seed)
+    maze, xy = env.planner.maze, env.unwrapped.ant_env.data.qpos[:2].copy()
+    target_cell, ant_cell = maze.xy_to_cell(torch.as_tensor(env.target)), maze.xy_to_cell(torch.as_tensor(xy))
+    assert not torch.equal(target_cell, ant_cell) and maze.cell_index(target_cell) >= 0
+    assert np.abs(env.target - maze.cell_to_xy(target_cell).numpy()).max() <= 1.0
+    expected = env.planner.goal(torch.as_tensor(xy), torch.as_tensor(env.target)).numpy()
+    np.testing.assert_allclose(env.goal, expected, atol=1e-5)
+    np.testing.assert_allclose(observation[-2:], goal_observation(torch.zeros(27), torch.as_tensor(xy), torch.as_tensor(expected))[-2:].numpy(), atol=1e-5)
+    seen = env.goal.copy()
+    _, reward, _, _, _ = env.step(np.zeros(8))
+    new_xy = env.unwrapped.ant_env.data.qpos[:2]
+    expected_reward = (np.linalg.norm(seen - xy) - np.linalg.norm(seen - new_xy)) / env.dt + env.alive_bonus
+    assert reward == pytest.approx(expected_reward, abs=1e-4)  # toward the goal it was shown, before the next one
+
+
+def test_maze_episodes_start_in_different_cells():
+    env = GoalReaching(maze="Medium")
+    starts = set()
+    for seed in range(6):
+        env.reset(seed=seed)
+        starts.add(tuple(env.planner.maze.xy_to_cell(torch.as_tensor(env.unwrapped.ant_env.data.qpos[:2])).tolist()))
+    assert len(starts) > 1
+
+
 @pytest.mark.parametrize("training", [True, False])
 def test_reaching_the_goal(training):
     env = GoalReaching(new_goal_on_success=training)
     env.reset(seed=0)
     reached = env.goal.copy()
-    env.goal = env.unwrapped.ant_env.data.qpos[:2].copy()  # put the goal under the ant
+    env.target = env.unwrapped.ant_env.data.qpos[:2].copy()  # put the target under the ant
     _, _, terminated, _, info = env.step(np.zeros(8))
     assert info["success"]
     assert terminated == (not training)

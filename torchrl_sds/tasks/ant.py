@@ -122,59 +122,89 @@ def controller_tag(path: str | Path | None = None) -> str:
 
 
 class GoalReaching(gym.Wrapper):
-    """The AntMaze ant in an open 7 x 7-cell arena, reaching goals drawn 2-4 m away.
+    """The AntMaze ant reaching goals: in an open 7 x 7-cell arena, or along a maze's corridors.
 
-    Each episode starts near the arena's centre. Observation: :func:`goal_observation`. Reward:
-    the speed toward the goal (m/s) plus ``alive_bonus``, minus ``ctrl_cost * |a|^2``. The
-    episode ends (``terminated``) when the ant falls or tilts past ``max_tilt`` degrees
-    (:func:`has_fallen`): a bounding gait that pitches far flips over in long runs. With
-    ``new_goal_on_success`` a goal reached within ``REACHED`` is replaced by a new one
-    (training); otherwise reaching it ends the episode (evaluation). ``info["success"]`` is
-    True on the step a goal is reached.
+    In the open arena (``maze=None``) each episode starts near the centre and goals are drawn
+    2-4 m away. In a maze (``"UMaze"``, ``"Medium"``, ``"Large"``) episodes start in any free
+    cell, targets are drawn near the centres of other cells, and the policy's goal is where
+    :class:`AntWaypointController` heads on the planner's path to the target: the skill the
+    ant's play data need, turns at walls included. Observation: :func:`goal_observation` of
+    that goal. Reward: the speed toward it (m/s) plus ``alive_bonus``, minus
+    ``ctrl_cost * |a|^2``. The episode ends (``terminated``) when the ant falls or tilts past
+    ``max_tilt`` degrees (:func:`has_fallen`): a bounding gait that pitches far flips over in
+    long runs. With ``new_goal_on_success`` a target reached within ``REACHED`` is replaced by
+    a new one (training); otherwise reaching it ends the episode (evaluation).
+    ``info["success"]`` is True on the step a target is reached.
+
+    Examples:
+        >>> env = GoalReaching(maze="UMaze")
+        >>> observation, _ = env.reset(seed=0)
+        >>> observation.shape, bool(np.linalg.norm(env.goal - env.unwrapped.data.qpos[:2]) <= 4.0)
+        ((29,), True)
     """
 
-    def __init__(self, *, alive_bonus=0.5, ctrl_cost=0.05, max_tilt=60.0, new_goal_on_success=True,
-                 max_episode_steps=10**6):
+    def __init__(self, *, maze: str | None = None, alive_bonus=0.5, ctrl_cost=0.05, max_tilt=60.0,
+                 new_goal_on_success=True, max_episode_steps=10**6):
         from torchrl_sds.data.play import make_maze_gym_env
 
-        layout = [[1] * (ARENA_CELLS + 2)] + [[1] + [0] * ARENA_CELLS + [1] for _ in range(ARENA_CELLS)]
-        layout.append([1] * (ARENA_CELLS + 2))
-        centre = (ARENA_CELLS + 2) // 2
-        layout[centre][centre] = "r"
-        super().__init__(make_maze_gym_env("UMaze", "ant", max_episode_steps, maze_map=layout))
+        if maze is None:
+            layout = [[1] * (ARENA_CELLS + 2)] + [[1] + [0] * ARENA_CELLS + [1] for _ in range(ARENA_CELLS)]
+            layout.append([1] * (ARENA_CELLS + 2))
+            centre = (ARENA_CELLS + 2) // 2
+            layout[centre][centre] = "r"
+            self.planner = None
+        else:
+            geometry = MazeGeometry.named(maze, "ant")
+            layout = [list(row) for row in geometry.layout]  # no reset cell marked: episodes start anywhere
+            self.planner = AntWaypointController(geometry, actor=None)
+        super().__init__(make_maze_gym_env(maze or "UMaze", "ant", max_episode_steps, maze_map=layout))
         self.half_width = ARENA_CELLS * self.env.unwrapped.maze.maze_size_scaling / 2 - 1.0  # 1 m from walls
         self.alive_bonus, self.ctrl_cost, self.max_tilt = alive_bonus, ctrl_cost, max_tilt
         self.new_goal_on_success = new_goal_on_success
         self.dt = self.env.unwrapped.ant_env.dt
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ANT_OBSERVATION_DIM + 2,), np.float64)
 
-    def _draw_goal(self, xy):
+    def _draw_target(self, xy):
+        if self.planner is not None:  # within 1 m of the centre of another free cell
+            maze = self.planner.maze
+            here = maze.xy_to_cell(torch.as_tensor(xy))
+            others = maze.free_cells[(maze.free_cells != here).any(-1)]
+            centre = maze.cell_to_xy(others[self.np_random.integers(len(others))]).numpy()
+            return centre + self.np_random.uniform(-1.0, 1.0, 2)
         while True:  # a goal 2-4 m away, inside the arena
             angle, distance = self.np_random.uniform(0, 2 * np.pi), self.np_random.uniform(*GOAL_DISTANCE)
             goal = xy + distance * np.array([np.cos(angle), np.sin(angle)])
             if np.abs(goal).max() <= self.half_width:
                 return goal
 
+    def _aim(self, xy):
+        """Point the policy's goal at the target, through the planner's waypoints in a maze."""
+        if self.planner is None:
+            self.goal = self.target
+        else:
+            self.goal = self.planner.goal(torch.as_tensor(xy), torch.as_tensor(self.target)).numpy()
+        self.distance = np.linalg.norm(self.goal - xy)
+
     def _observe(self, obs):
         return goal_observation(*(torch.as_tensor(x) for x in (obs["observation"], obs["achieved_goal"], self.goal))).numpy()
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self.goal = self._draw_goal(obs["achieved_goal"])
-        self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        self.target = self._draw_target(obs["achieved_goal"])
+        self._aim(obs["achieved_goal"])
         return self._observe(obs), {"success": np.array(False)}
 
     def step(self, action):
         obs, _, _, truncated, _ = self.env.step(action)
-        distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+        xy = obs["achieved_goal"]
+        distance = np.linalg.norm(self.goal - xy)  # to the goal the policy saw when it acted
         reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
-        self.distance = distance
         fallen = has_fallen(obs["observation"], self.max_tilt)  # on its back, too: no alive bonus for lying there
-        success = distance <= REACHED
+        success = np.linalg.norm(self.target - xy) <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)
         if success and self.new_goal_on_success:
-            self.goal = self._draw_goal(obs["achieved_goal"])
-            self.distance = np.linalg.norm(self.goal - obs["achieved_goal"])
+            self.target = self._draw_target(xy)
+        self._aim(xy)
         return self._observe(obs), reward, terminated, truncated, {"success": np.array(success)}
 
 
