@@ -47,6 +47,15 @@ def test_reward_is_speed_toward_the_goal_plus_alive_bonus_minus_control_cost():
     assert reward == pytest.approx(expected) and not terminated and not info["success"]
 
 
+@pytest.mark.parametrize("max_speed", [0.5, 1.0])
+def test_speed_toward_the_goal_earns_at_most_max_speed(max_speed):
+    env = GoalReaching(alive_bonus=0.5, ctrl_cost=0.0, max_speed=max_speed)
+    env.reset(seed=0)
+    env.distance += 1.0  # as if the ant had come 1 m closer in one step: 20 m/s
+    _, reward, _, _, _ = env.step(np.zeros(8))
+    assert reward == pytest.approx(max_speed + 0.5)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_in_a_maze_the_goal_leads_along_the_planner_path_to_a_target_in_another_cell(seed):
     env = GoalReaching(maze="Medium")

@@ -129,8 +129,9 @@ class GoalReaching(gym.Wrapper):
     cell, targets are drawn near the centres of other cells, and the policy's goal is where
     :class:`AntWaypointController` heads on the planner's path to the target: the skill the
     ant's play data need, turns at walls included. Observation: :func:`goal_observation` of
-    that goal. Reward: the speed toward it (m/s) plus ``alive_bonus``, minus
-    ``ctrl_cost * |a|^2``. The episode ends (``terminated``) when the ant falls or tilts past
+    that goal. Reward: the speed toward it (m/s, at most ``max_speed``: running faster earns
+    nothing more, so a steady gait beats a bounding one that flips) plus ``alive_bonus``,
+    minus ``ctrl_cost * |a|^2``. The episode ends (``terminated``) when the ant falls or tilts past
     ``max_tilt`` degrees (:func:`has_fallen`): a bounding gait that pitches far flips over in
     long runs. With ``new_goal_on_success`` a target reached within ``REACHED`` is replaced by
     a new one (training); otherwise reaching it ends the episode (evaluation).
@@ -143,8 +144,8 @@ class GoalReaching(gym.Wrapper):
         ((29,), True)
     """
 
-    def __init__(self, *, maze: str | None = None, alive_bonus=0.5, ctrl_cost=0.05, max_tilt=60.0,
-                 new_goal_on_success=True, max_episode_steps=10**6):
+    def __init__(self, *, maze: str | None = None, alive_bonus=0.5, ctrl_cost=0.05, max_speed=1.0,
+                 max_tilt=60.0, new_goal_on_success=True, max_episode_steps=10**6):
         from torchrl_sds.data.play import make_maze_gym_env
 
         if maze is None:
@@ -159,7 +160,7 @@ class GoalReaching(gym.Wrapper):
             self.planner = AntWaypointController(geometry, actor=None)
         super().__init__(make_maze_gym_env(maze or "UMaze", "ant", max_episode_steps, maze_map=layout))
         self.half_width = ARENA_CELLS * self.env.unwrapped.maze.maze_size_scaling / 2 - 1.0  # 1 m from walls
-        self.alive_bonus, self.ctrl_cost, self.max_tilt = alive_bonus, ctrl_cost, max_tilt
+        self.alive_bonus, self.ctrl_cost, self.max_speed, self.max_tilt = alive_bonus, ctrl_cost, max_speed, max_tilt
         self.new_goal_on_success = new_goal_on_success
         self.dt = self.env.unwrapped.ant_env.dt
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ANT_OBSERVATION_DIM + 2,), np.float64)
@@ -198,7 +199,8 @@ class GoalReaching(gym.Wrapper):
         obs, _, _, truncated, _ = self.env.step(action)
         xy = obs["achieved_goal"]
         distance = np.linalg.norm(self.goal - xy)  # to the goal the policy saw when it acted
-        reward = (self.distance - distance) / self.dt + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
+        speed = min((self.distance - distance) / self.dt, self.max_speed)
+        reward = speed + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
         fallen = has_fallen(obs["observation"], self.max_tilt)  # on its back, too: no alive bonus for lying there
         success = np.linalg.norm(self.target - xy) <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)
