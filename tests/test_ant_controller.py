@@ -146,16 +146,16 @@ def test_waypoint_controller_feeds_the_policy_its_goal_on_the_way_to_the_planner
     waypoint = maze.waypoint(start, target)
     assert not torch.allclose(waypoint, target)  # the wall between them: the path goes round
     torch.testing.assert_close(action[:, :2], (controller.goal(start, target) - start) / 10)
-    torch.testing.assert_close(controller.goal(start, target), start + 2.0 * (waypoint - start) / 4.0)
+    torch.testing.assert_close(controller.goal(start, target), start + 2.0 * (waypoint - start) / 4.0)  # 2 m on
     assert action.shape == (1, 8) and (action[:, 2:] == 0).all()
 
 
 # UMaze (ant): free cells (1, 1)-(1, 3), (2, 3), (3, 1)-(3, 3); centres 4 m apart, (1, 1) at (-4, 4)
 @pytest.mark.parametrize("xy, target, goal", [
     ((-4.0, 4.0), (-4.0, -4.0), (-2.0, 4.0)),  # lookahead along the corridor to the next cell
-    ((-3.0, 5.5), (-4.0, -4.0), (-1.0, 4.0)),  # off the axis: back onto it
-    ((2.5, 4.5), (-4.0, -4.0), (4.0, 2.5)),  # entering a turn's cell: onto the new axis, wide of the corner
-    ((3.0, 3.0), (-4.0, -4.0), (4.0, 1.0)),  # in the turn's cell: along the new heading
+    ((-3.0, 5.5), (-4.0, -4.0), (-2.5, 4.0)),  # off the axis: back onto it, the nearer the farther off
+    ((2.5, 4.5), (-4.0, -4.0), (4.0, 4.0)),  # entering a turn's cell: its centre first, not the corner
+    ((3.0, 3.0), (-4.0, -4.0), (4.0, 2.0)),  # round the turn: along the new heading
     ((-3.0, -3.5), (-4.5, -4.0), (-4.5, -4.0)),  # in the target's cell: the target
 ])
 def test_waypoint_goals_follow_the_corridors_axes(xy, target, goal):

@@ -214,11 +214,13 @@ class AntWaypointController:
     """Drives the ant along the maze planner's waypoints with a goal-reaching policy.
 
     ``controller(xy, ant_observation, target_xy)`` gives the policy a goal on the line from the
-    centre of the ant's cell to the next cell's centre on the planner's path, ``lookahead``
-    metres ahead of the ant's projection on that line (no farther than the next centre), or the
-    target itself once in the target's cell; it returns the policy's deterministic action plus
-    N(0, noise^2), clipped to [-1, 1]. Heading for the next centre straight away, as the point
-    mass does, cuts the corners of turns: the ant catches the wall and flips.
+    centre of the ant's cell to the next cell's centre on the planner's path (the corridor's
+    axis), ``lookahead`` metres on from the ant less its distance from the axis (so an ant
+    entering a turn's cell heads for its centre first, and the goal slides round the corner as
+    it comes), between the two centres; or the target itself once in the target's cell. It
+    returns the policy's deterministic action plus N(0, noise^2), clipped to [-1, 1]. Heading
+    for the next centre straight away, as the point mass does, cuts the corners of turns at
+    full speed: the ant flips.
 
     Args:
         maze (MazeGeometry): the maze (AntMaze scaling).
@@ -231,8 +233,8 @@ class AntWaypointController:
         >>> maze = MazeGeometry.named("UMaze", "ant")
         >>> controller = AntWaypointController(maze, make_ant_actor(ANT_ACTION_SPEC))
         >>> start, target = maze.cell_to_xy(torch.tensor([1, 1])), maze.cell_to_xy(torch.tensor([3, 1]))
-        >>> controller.goal(start + torch.tensor([0.5, 0.3]), target)  # on the corridor's axis, 2 m on
-        tensor([-1.5000,  4.0000])
+        >>> controller.goal(start + torch.tensor([0.5, 0.3]), target)  # on the axis, 2.2 m on from the centre
+        tensor([-1.8000,  4.0000])
         >>> controller(start, torch.zeros(27), target).shape
         torch.Size([8])
     """
@@ -247,8 +249,11 @@ class AntWaypointController:
         axis = waypoint - centre
         length = axis.norm(dim=-1, keepdim=True)
         direction = axis / length.clamp_min(1e-6)
-        ahead = ((xy - centre) * direction).sum(-1, keepdim=True) + self.lookahead
-        on_axis = centre + torch.minimum(ahead, length) * direction
+        offset = xy - centre
+        along = (offset * direction).sum(-1, keepdim=True)
+        off_axis = (offset - along * direction).norm(dim=-1, keepdim=True)
+        ahead = along + self.lookahead - off_axis
+        on_axis = centre + torch.minimum(ahead.clamp_min(0.0), length) * direction
         # the target's own cell, or a point in a wall's margin: the planner's waypoint is the target
         heads_for_target = (waypoint == target_xy).all(-1, keepdim=True)
         return torch.where(heads_for_target, waypoint, on_axis)
