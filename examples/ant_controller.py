@@ -6,8 +6,8 @@ ant (its 27-dim observation, contact forces left out), in an open 7 x 7-cell are
 across). Each episode starts near the arena's centre with a goal drawn 2-4 m from the ant;
 reaching it (within 0.5 m) draws the next one. The policy observes the ant's state and the
 goal relative to the ant (world frame, clipped to 5 m so that far waypoints look like near
-ones); the reward is the speed toward the goal (m/s, capped at 1 m/s) plus an alive bonus,
-minus a control cost; an episode ends when the ant falls over or tilts past 60 degrees, or after 500 steps
+ones); the reward is the speed toward the goal (m/s, capped at 1 m/s, faster costs) plus an
+alive bonus, minus a control cost; an episode ends when the ant falls over or tilts past 60 degrees, or after 500 steps
 (25 s). With ``--training-maze Large`` (or UMaze, Medium) the episodes run in that maze
 instead, the goal leading along the planner's path to a target in another cell: the turns
 and walls of waypoint following, which the open arena lacks. The task and the policy
@@ -73,7 +73,8 @@ class Config:
     training_maze: str = "open"  # where training episodes run: the open arena, or UMaze/Medium/Large along waypoints
     alive_bonus: float = 0.5
     ctrl_cost: float = 0.05
-    max_speed: float = 1.0  # m/s: the speed reward's cap (set at 920k frames of the shipped run; none before)
+    max_speed: float = 1.0  # m/s: the speed reward's cap (set at 930k frames of the shipped run; none before)
+    overspeed_cost: float = 1.0  # per m/s above max_speed (set at 1.06M frames of the shipped run; 0 before)
     max_tilt: float = 60.0  # degrees from upright that end an episode (set at 790k frames of the shipped run; 90 before)
     eval_every: int = 50_000
     eval_trials: int = 20  # during training; the final evaluation runs --final-trials
@@ -93,7 +94,7 @@ def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> Transf
     def one():
         maze = cfg.training_maze if training and cfg.training_maze != "open" else None  # trials: the open arena
         env = GymWrapper(GoalReaching(maze=maze, alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost, max_speed=cfg.max_speed,
-                                      max_tilt=cfg.max_tilt,
+                                      overspeed_cost=cfg.overspeed_cost, max_tilt=cfg.max_tilt,
                                       new_goal_on_success=training))
         return env.set_info_dict_reader(default_info_dict_reader(["success"], spec=[Unbounded(shape=(), dtype=torch.bool)]))
 

@@ -56,6 +56,19 @@ def test_speed_toward_the_goal_earns_at_most_max_speed(max_speed):
     assert reward == pytest.approx(max_speed + 0.5)
 
 
+@pytest.mark.parametrize("overspeed_cost", [0.0, 1.0, 2.0])
+def test_torso_speed_above_max_speed_costs(overspeed_cost):
+    env = GoalReaching(alive_bonus=0.0, ctrl_cost=0.0, max_speed=1.0, overspeed_cost=overspeed_cost)
+    env.reset(seed=0)
+    env.unwrapped.ant_env.data.qvel[:2] = (3.0, 0.0)  # sliding at 3 m/s
+    before = env.distance
+    observation, reward, _, _, _ = env.step(np.zeros(8))
+    speed = np.linalg.norm(observation[13:15])
+    assert speed > 1.0
+    expected = min((before - env.distance) / env.dt, 1.0) - overspeed_cost * (speed - 1.0)
+    assert reward == pytest.approx(expected, abs=1e-5)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_in_a_maze_the_goal_leads_along_the_planner_path_to_a_target_in_another_cell(seed):
     env = GoalReaching(maze="Medium")

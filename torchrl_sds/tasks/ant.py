@@ -32,6 +32,7 @@ REACHED = 0.5  # metres: D4RL's antmaze success radius
 MAX_GOAL_OFFSET = 5.0  # the relative goal the policy sees is clipped to this length
 HEALTHY_Z = (0.2, 1.0)  # torso height range of gymnasium's Ant: outside it the ant has fallen
 ANT_OBSERVATION_DIM = 27  # AntMaze's "observation" without contact forces (x, y left out)
+TORSO_VELOCITY = slice(13, 15)  # the torso's (vx, vy) in those 27 entries
 ANT_ACTION_SPEC = Bounded(-1.0, 1.0, shape=(8,))  # the ant's joint torques
 #: The trained policy's weights, shipped with the package; ``ant_controller.json`` beside them
 #: says how they were made and how well they do. ``examples/ant_controller.py`` makes both.
@@ -129,9 +130,9 @@ class GoalReaching(gym.Wrapper):
     cell, targets are drawn near the centres of other cells, and the policy's goal is where
     :class:`AntWaypointController` heads on the planner's path to the target: the skill the
     ant's play data need, turns at walls included. Observation: :func:`goal_observation` of
-    that goal. Reward: the speed toward it (m/s, at most ``max_speed``: running faster earns
-    nothing more, so a steady gait beats a bounding one that flips) plus ``alive_bonus``,
-    minus ``ctrl_cost * |a|^2``. The episode ends (``terminated``) when the ant falls or tilts past
+    that goal (m/s, at most ``max_speed``), minus ``overspeed_cost`` per m/s of the torso's
+    horizontal speed above ``max_speed``, plus ``alive_bonus``, minus ``ctrl_cost * |a|^2``:
+    a steady gait beats a bounding one, which flips in long runs. The episode ends (``terminated``) when the ant falls or tilts past
     ``max_tilt`` degrees (:func:`has_fallen`): a bounding gait that pitches far flips over in
     long runs. With ``new_goal_on_success`` a target reached within ``REACHED`` is replaced by
     a new one (training); otherwise reaching it ends the episode (evaluation).
@@ -145,7 +146,7 @@ class GoalReaching(gym.Wrapper):
     """
 
     def __init__(self, *, maze: str | None = None, alive_bonus=0.5, ctrl_cost=0.05, max_speed=1.0,
-                 max_tilt=60.0, new_goal_on_success=True, max_episode_steps=10**6):
+                 overspeed_cost=1.0, max_tilt=60.0, new_goal_on_success=True, max_episode_steps=10**6):
         from torchrl_sds.data.play import make_maze_gym_env
 
         if maze is None:
@@ -160,7 +161,8 @@ class GoalReaching(gym.Wrapper):
             self.planner = AntWaypointController(geometry, actor=None)
         super().__init__(make_maze_gym_env(maze or "UMaze", "ant", max_episode_steps, maze_map=layout))
         self.half_width = ARENA_CELLS * self.env.unwrapped.maze.maze_size_scaling / 2 - 1.0  # 1 m from walls
-        self.alive_bonus, self.ctrl_cost, self.max_speed, self.max_tilt = alive_bonus, ctrl_cost, max_speed, max_tilt
+        self.alive_bonus, self.ctrl_cost, self.max_tilt = alive_bonus, ctrl_cost, max_tilt
+        self.max_speed, self.overspeed_cost = max_speed, overspeed_cost
         self.new_goal_on_success = new_goal_on_success
         self.dt = self.env.unwrapped.ant_env.dt
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ANT_OBSERVATION_DIM + 2,), np.float64)
@@ -200,7 +202,9 @@ class GoalReaching(gym.Wrapper):
         xy = obs["achieved_goal"]
         distance = np.linalg.norm(self.goal - xy)  # to the goal the policy saw when it acted
         speed = min((self.distance - distance) / self.dt, self.max_speed)
-        reward = speed + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
+        overspeed = max(float(np.linalg.norm(obs["observation"][TORSO_VELOCITY])) - self.max_speed, 0.0)
+        reward = (speed - self.overspeed_cost * overspeed + self.alive_bonus
+                  - self.ctrl_cost * float(np.square(action).sum()))
         fallen = has_fallen(obs["observation"], self.max_tilt)  # on its back, too: no alive bonus for lying there
         success = np.linalg.norm(self.target - xy) <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)
