@@ -170,6 +170,7 @@ def test_waypoint_controller_feeds_the_policy_its_goal_on_the_way_to_the_planner
     ((2.5, 4.5), (-4.0, -4.0), (4.0, 4.0)),  # entering a turn's cell: its centre first, not the corner
     ((3.0, 3.0), (-4.0, -4.0), (4.0, 2.0)),  # round the turn: along the new heading
     ((-3.0, -3.5), (-4.5, -4.0), (-4.5, -4.0)),  # in the target's cell: the target
+    ((4.5, -2.5), (0.0, -4.0), (4.0, -4.0)),  # a target on the next centre is still reached round the corner
 ])
 def test_waypoint_goals_follow_the_corridors_axes(xy, target, goal):
     controller = AntWaypointController(MazeGeometry.named("UMaze", "ant"), actor=None, lookahead=2.0)

@@ -258,8 +258,9 @@ class AntWaypointController:
         off_axis = (offset - along * direction).norm(dim=-1, keepdim=True)
         ahead = along + self.lookahead - off_axis
         on_axis = centre + torch.minimum(ahead.clamp_min(0.0), length) * direction
-        # the target's own cell, or a point in a wall's margin: the planner's waypoint is the target
-        heads_for_target = (waypoint == target_xy).all(-1, keepdim=True)
+        # in the target's own cell, or either in a wall's margin: the planner heads for the target
+        here, there = (self.maze.cell_index(self.maze.xy_to_cell(p)) for p in (xy, target_xy))
+        heads_for_target = ((here == there) | (here < 0) | (there < 0)).unsqueeze(-1)
         return torch.where(heads_for_target, waypoint, on_axis)
 
     @torch.no_grad()
