@@ -21,10 +21,11 @@ from torchrl_sds.tasks.maze import MazeGeometry
 
 __all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "make_task", "TASKS"]
 
-#: Steps the planner + PD oracle needs per maze cell, measured on PointMaze (about 20 steps
-#: per cell on Medium and Large: 139 steps for 7 cells, 240 for 12). The ant's is a guess
-#: (no trained ant controller here) until one is measured.
-STEPS_PER_CELL = {"point": 20, "ant": 60}
+#: Steps the planner + waypoint controller needs per maze cell: measured on PointMaze (about
+#: 20 steps per cell on Medium and Large: 139 steps for 7 cells, 240 for 12) and for the ant
+#: with the shipped controller (median 101 steps per cell over the successful traversals of
+#: AntMaze_Medium's 7 cells, ``torchrl_sds/tasks/ant_controller.json``).
+STEPS_PER_CELL = {"point": 20, "ant": 100}
 #: Time limit = this factor x the oracle's shortest-path time from the start.
 TIME_LIMIT_FACTOR = 1.5
 # cdist's matmul shortcut errs by ~1e-3: too coarse at a goal ball's boundary
