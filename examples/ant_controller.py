@@ -7,8 +7,8 @@ across). Each episode starts near the arena's centre with a goal drawn 2-4 m fro
 reaching it (within 0.5 m) draws the next one. The policy observes the ant's state and the
 goal relative to the ant (world frame, clipped to 5 m so that far waypoints look like near
 ones); the reward is the speed toward the goal (m/s, capped at 1 m/s, faster costs) plus an
-alive bonus, minus a control cost; an episode ends when the ant falls over or tilts past 60 degrees, or after 500 steps
-(25 s). With ``--training-maze Large`` (or UMaze, Medium) the episodes run in that maze
+alive bonus, minus a control cost; an episode ends when the ant falls over or tilts past 60
+degrees, or after 500 steps (25 s). With ``--training-maze Large`` (or UMaze, Medium) the episodes run in that maze
 instead, the goal leading along the planner's path to a target in another cell: the turns
 and walls of waypoint following, which the open arena lacks. The task and the policy
 network are in torchrl_sds.tasks.ant, whose AntWaypointController then follows the maze
@@ -75,7 +75,7 @@ class Config:
     ctrl_cost: float = 0.05
     max_speed: float = 1.0  # m/s: the speed reward's cap (set at 930k frames of the shipped run; none before)
     overspeed_cost: float = 1.0  # per m/s above max_speed (set at 1.06M frames of the shipped run; 0 before)
-    max_tilt: float = 60.0  # degrees from upright that end an episode (set at 790k frames of the shipped run; 90 before)
+    max_tilt: float = 60.0  # degrees from upright that end an episode (set at 820k frames of the shipped run; 90 before)
     eval_every: int = 50_000
     eval_trials: int = 20  # during training; the final evaluation runs --final-trials
     final_trials: int = 100

@@ -130,11 +130,11 @@ class GoalReaching(gym.Wrapper):
     cell, targets are drawn near the centres of other cells, and the policy's goal is where
     :class:`AntWaypointController` heads on the planner's path to the target: the skill the
     ant's play data need, turns at walls included. Observation: :func:`goal_observation` of
-    that goal (m/s, at most ``max_speed``), minus ``overspeed_cost`` per m/s of the torso's
-    horizontal speed above ``max_speed``, plus ``alive_bonus``, minus ``ctrl_cost * |a|^2``:
-    a steady gait beats a bounding one, which flips in long runs. The episode ends (``terminated``) when the ant falls or tilts past
-    ``max_tilt`` degrees (:func:`has_fallen`): a bounding gait that pitches far flips over in
-    long runs. With ``new_goal_on_success`` a target reached within ``REACHED`` is replaced by
+    that goal. Reward: the speed toward it (m/s, at most ``max_speed``), minus
+    ``overspeed_cost`` per m/s of the torso's horizontal speed above ``max_speed``, plus
+    ``alive_bonus``, minus ``ctrl_cost * |a|^2``: a steady gait beats a bounding one, which
+    flips in long runs. The episode ends (``terminated``) when the ant falls or tilts past
+    ``max_tilt`` degrees (:func:`has_fallen`). With ``new_goal_on_success`` a target reached within ``REACHED`` is replaced by
     a new one (training); otherwise reaching it ends the episode (evaluation).
     ``info["success"]`` is True on the step a target is reached.
 
