@@ -70,12 +70,12 @@ def load_or_record(maze: str, *, robot="point", kind="diverse", size="quick", ro
                    seed=0, progress=True) -> TensorDict:
     """The learner transitions of our dataset, recorded first if it is not on disk.
 
-    Processes sharing ``root`` (e.g. benchmark workers) take turns: one records, the others
-    wait and then load its data.
+    Processes asking for the same dataset (e.g. benchmark workers) take turns: one records,
+    the others wait and then load its data. Different datasets record in parallel.
     """
     name = dataset_id(maze, robot, kind, size)
     Path(root).mkdir(parents=True, exist_ok=True)
-    with open(Path(root) / ".recording.lock", "w") as lock:
+    with open(Path(root) / f".recording-{name.replace('/', '_')}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or its process dies
         try:
             raw = load_minari_transitions(name, root=root)

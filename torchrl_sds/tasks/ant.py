@@ -248,9 +248,9 @@ class AntWaypointController:
 
     def goal(self, xy: torch.Tensor, target_xy: torch.Tensor) -> torch.Tensor:
         """Where the policy heads from ``xy`` on its way to ``target_xy``."""
-        waypoint = self.maze.waypoint(xy, target_xy)
+        next_centre, heads_for_target = self.maze.next_on_path(xy, target_xy)
         centre = self.maze.cell_to_xy(self.maze.xy_to_cell(xy))
-        axis = waypoint - centre
+        axis = next_centre - centre
         length = axis.norm(dim=-1, keepdim=True)
         direction = axis / length.clamp_min(1e-6)
         offset = xy - centre
@@ -258,10 +258,7 @@ class AntWaypointController:
         off_axis = (offset - along * direction).norm(dim=-1, keepdim=True)
         ahead = along + self.lookahead - off_axis
         on_axis = centre + torch.minimum(ahead.clamp_min(0.0), length) * direction
-        # in the target's own cell, or either in a wall's margin: the planner heads for the target
-        here, there = (self.maze.cell_index(self.maze.xy_to_cell(p)) for p in (xy, target_xy))
-        heads_for_target = ((here == there) | (here < 0) | (there < 0)).unsqueeze(-1)
-        return torch.where(heads_for_target, waypoint, on_axis)
+        return torch.where(heads_for_target.unsqueeze(-1), target_xy, on_axis)
 
     @torch.no_grad()
     def __call__(self, xy, ant_observation, target_xy, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -136,19 +136,24 @@ class MazeGeometry:
         """Shortest-path length in cells (4-connected moves)."""
         return self.distance[self.cell_index(from_cells), self.cell_index(to_cells)]
 
+    def next_on_path(self, xy: torch.Tensor, target_xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(centre, heads_for_target)``: the next cell's centre on a shortest path from ``xy``
+        to ``target_xy``, and whether to head for the target itself instead (in the target's
+        own cell, or either point inside a wall cell's contact margin; ``centre`` is then
+        meaningless)."""
+        here = self.cell_index(self.xy_to_cell(xy))
+        there = self.cell_index(self.xy_to_cell(target_xy))
+        hop = self.next_hop[here.clamp_min(0), there.clamp_min(0)]
+        return self.cell_to_xy(self.free_cells[hop]), (here == there) | (here < 0) | (there < 0)
+
     def waypoint(self, xy: torch.Tensor, target_xy: torch.Tensor) -> torch.Tensor:
         """Where to head next on a shortest path from ``xy`` to ``target_xy``.
 
         The centre of the next cell on the path, or the target itself once in its cell.
         Points that sit in a wall cell (inside the contact margin) head for their target.
         """
-        here = self.cell_index(self.xy_to_cell(xy))
-        there = self.cell_index(self.xy_to_cell(target_xy))
-        valid = (here >= 0) & (there >= 0)
-        hop = self.next_hop[here.clamp_min(0), there.clamp_min(0)]
-        hop_xy = self.cell_to_xy(self.free_cells[hop])
-        use_target = ((here == there) | ~valid).unsqueeze(-1)
-        return torch.where(use_target, target_xy, hop_xy)
+        centre, heads_for_target = self.next_on_path(xy, target_xy)
+        return torch.where(heads_for_target.unsqueeze(-1), target_xy, centre)
 
     def sample_free_xy(self, n: int, generator: torch.Generator | None = None, cells=None) -> torch.Tensor:
         """Uniform points in free cells (uniform over ``cells``, default all free cells)."""
