@@ -35,6 +35,7 @@ from pathlib import Path
 import matplotlib
 from scipy import stats
 
+from torchrl_sds.data.maze_data import dataset_id
 from torchrl_sds.tasks.evaluation import wilson_interval
 
 matplotlib.use("Agg")
@@ -109,8 +110,10 @@ def finished(example, output_dir: Path, settings: dict) -> dict | None:
         # a setting added to Config after the run was recorded must be at its default
         defaults = dataclasses.asdict(example.Config())
         recorded = {**{k: defaults[k] for k in config if k not in summary["config"]}, **summary["config"]}
-        if {**recorded, "device": config["device"]} == config:  # where it ran does not change the run
-            return summary
+        # the ant's dataset ids carry the controller's hash: a run on data of older weights is redone
+        dataset = dataset_id(config["maze"], config["robot"], config["data_kind"], config["data_size"])
+        if {**recorded, "device": config["device"]} == config and summary.get("dataset", dataset) == dataset:
+            return summary  # where it ran does not change the run
     return None
 
 

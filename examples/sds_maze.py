@@ -46,7 +46,7 @@ from torchrl_sds.baselines import (
     ContextEncoder, GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
     fit_goal_generator, fit_reward_model, hindsight_transitions,
 )
-from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
+from torchrl_sds.data.maze_data import build_goal_examples, dataset_id, load_or_record
 from torchrl_sds.tasks.ant import ANT_ACTION_SPEC
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze_tasks import make_task
@@ -280,6 +280,7 @@ def main(cfg: Config) -> dict:
         "context_blind_success": {name: r["success"] for name, r in blind.items()},
         "history": history,
         "train_seconds": round(train_seconds, 1),
+        "dataset": dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size),
         "dataset_transitions": play.numel(),
         "goal_examples": len(goal_data),
         "config": dataclasses.asdict(cfg),

@@ -58,6 +58,21 @@ def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(r
     assert results.finished(example, tmp_path, {**settings, "steps": 11}) is None
 
 
+@pytest.mark.parametrize("robot", ["point", "ant"])
+def test_a_run_on_other_data_is_not_reused(results, tmp_path, robot):
+    import dataclasses
+    import json
+
+    example = results.load_example()
+    settings = {"task": "four_rooms", "robot": robot}
+    config = dataclasses.asdict(example.Config(output_dir=str(tmp_path), logger="", **settings))
+    current = results.dataset_id("Medium", robot, "diverse", "quick")
+    for dataset, reused in ((current, True), (current.replace("-v0", "-old-v0"), False)):
+        summary = {"config": config, "dataset": dataset}
+        (tmp_path / "summary.json").write_text(json.dumps(summary))
+        assert (results.finished(example, tmp_path, settings) == summary) is reused
+
+
 @pytest.mark.parametrize("pages", [["language"], ["antmaze"], ["language", "antmaze"]])
 def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, pages):
     (tmp_path / "results.md").write_text("# Results\n\n| a | b |\n|---|---|\n| x | 1 |\n")
