@@ -86,6 +86,28 @@ def test_bad_arguments():
         build_goal_examples(make_task("original"), torch.zeros(4, 4), source="model")
 
 
+def test_tasks_the_data_do_not_cover_are_skipped(tmp_path, monkeypatch, capsys):
+    from torchrl_sds.data import maze_data
+    from torchrl_sds.tasks.maze_tasks import TASKS, OriginalTask, UncoveredGoalError
+
+    far = torch.full((10, 4), 100.0)  # no state in any goal set
+    with pytest.raises(UncoveredGoalError, match="do not cover"):
+        build_goal_examples(make_task("original", "UMaze"), far)
+    build = maze_data.build_goal_examples
+
+    def original_uncovered(task, states, source, seed):
+        return build(task, far if isinstance(task, OriginalTask) else states, source=source, seed=seed)
+
+    monkeypatch.setattr(maze_data, "build_goal_examples", original_uncovered)
+    out = tmp_path / "goals"
+    maze_data.main(["--maze", "UMaze", "--size", "tiny", "--root", str(tmp_path / "minari"), "--out", str(out)])
+    assert "original (dataset): skipped" in capsys.readouterr().out
+    (folder,) = out.glob("point-umaze-*")
+    assert {path.name for path in folder.iterdir()} == {f"{name}-{source}" for name in TASKS
+                                                        for source in ("dataset", "oracle")} - {"original-dataset"}
+    assert {path.name.split("-")[0] for path in out.glob("*.png")} == set(TASKS) - {"original"}
+
+
 def test_ant_data_are_named_by_the_controller_that_records_them(tmp_path):
     from torchrl_sds.data.maze_data import dataset_id
     from torchrl_sds.tasks.ant import CONTROLLER_WEIGHTS, controller_tag

@@ -18,7 +18,7 @@ from tqdm import tqdm
 from torchrl_sds.data.minari_io import load_minari_transitions
 from torchrl_sds.data.play import record_maze_dataset
 from torchrl_sds.goals import ContextGoalDataset
-from torchrl_sds.tasks.maze_tasks import TASKS, MazeTask, make_task
+from torchrl_sds.tasks.maze_tasks import TASKS, MazeTask, UncoveredGoalError, make_task
 
 __all__ = ["SIZES", "dataset_id", "learner_transitions", "load_or_record", "build_goal_examples", "main"]
 
@@ -126,7 +126,11 @@ def main(argv=None) -> None:
         if path.exists():
             continue  # never overwrite what is on disk
         task = make_task(name, args.maze, args.robot)
-        goal_data = build_goal_examples(task, states, source=source, seed=args.seed)
+        try:
+            goal_data = build_goal_examples(task, states, source=source, seed=args.seed)
+        except UncoveredGoalError as error:  # e.g. play data that never go near the task's target
+            tqdm.write(f"{name} ({source}): skipped, {error}")
+            continue
         goal_data.save(path)
         tqdm.write(f"{name} ({source}): {len(goal_data)} goal examples -> {path}")
     if not args.no_pictures:
@@ -134,9 +138,10 @@ def main(argv=None) -> None:
 
         for name in TASKS:
             task = make_task(name, args.maze, args.robot)
-            goal_data = ContextGoalDataset.load(
-                goal_examples_path(args.out, args.maze, args.kind, args.size, name, "dataset", args.robot)
-            )
+            path = goal_examples_path(args.out, args.maze, args.kind, args.size, name, "dataset", args.robot)
+            if not path.exists():
+                continue
+            goal_data = ContextGoalDataset.load(path)
             robot = "" if args.robot == "point" else f"{args.robot}-"  # the point's pictures keep their names
             picture = (Path(args.out) / f"{name}-{robot}{args.maze.lower()}-{args.kind}-{args.size}"
                        f"{_recorder(args.robot, args.kind)}.png")

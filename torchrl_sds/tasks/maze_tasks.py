@@ -19,7 +19,7 @@ from torchrl.data import Categorical, TensorSpec, Unbounded
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.maze import MazeGeometry
 
-__all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "make_task", "TASKS"]
+__all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "make_task", "TASKS", "UncoveredGoalError"]
 
 #: Steps the planner + waypoint controller needs per maze cell: measured on PointMaze (about
 #: 20 steps per cell on Medium and Large: 139 steps for 7 cells, 240 for 12) and for the ant
@@ -374,6 +374,10 @@ def make_task(name: str, maze: str = "Medium", robot: str = "point") -> MazeTask
     return TASKS[name](MazeGeometry.named(maze, robot), robot, torch.tensor(START_CELLS[maze]))
 
 
+class UncoveredGoalError(ValueError):
+    """No dataset state lies in a goal set: the data cannot give that task's goal examples."""
+
+
 def _require(index: torch.Tensor, where: str) -> None:
     if len(index) == 0:
-        raise ValueError(f"No dataset state lies in {where}: the data do not cover it.")
+        raise UncoveredGoalError(f"No dataset state lies in {where}: the data do not cover it.")
