@@ -59,13 +59,22 @@ def test_recorded_play_data_load_back_exactly(tmp_path, tapped, kind):
 
 def test_play_data_travel_between_play_cells(tmp_path):
     maze = MazeGeometry.named("Medium", "point")
-    cells = play_cells(maze)
-    assert len(cells) == len(maze.free_cells) // 4 and (play_cells(maze) == cells).all()
+    cells = play_cells("Medium")
+    assert len(cells) == len(maze.free_cells) // 4 and (play_cells("Medium") == cells).all()
+    assert len(cells.unique(dim=0)) == len(cells) and ((cells[:, None] == maze.free_cells).all(-1).any(-1)).all()
     record_maze_dataset("sds/play-v0", maze="Medium", kind="play", num_steps=400, episode_length=200,
                         root=tmp_path, progress=False, seed=3)
     raw = load_minari_transitions("sds/play-v0", root=tmp_path)
     starts = maze.xy_to_cell(raw["observation", "observation"][raw["step"] == 0][:, :2])
     assert all((cells == start).all(-1).any() for start in starts)
+
+
+@pytest.mark.parametrize("maze", ["UMaze", "Medium", "Large"])
+def test_play_cells_hold_the_evaluation_start_and_target(maze):
+    task = make_task("original", maze)
+    cells = play_cells(maze)
+    assert (cells[0] == task.start_cell).all() and (cells[1] == task.maze.xy_to_cell(task.target)).all()
+    assert len(cells) == max(4, len(task.maze.free_cells) // 4)
 
 
 def test_existing_dataset_is_never_overwritten(tmp_path):

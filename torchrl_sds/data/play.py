@@ -6,8 +6,9 @@ trained by ``examples/ant_controller.py`` (how D4RL's antmaze data were made):
 
 - ``"diverse"``: each new target is a uniformly random free cell, episodes start anywhere;
 - ``"play"``: targets and starts are drawn from a fixed, hand-picked-like subset of the
-  cells (a quarter of them, chosen by a fixed seed), as D4RL's antmaze ``play`` data command
-  the robot between hand-picked locations;
+  cells (:func:`play_cells`: the evaluation's start and target, and others chosen by a fixed
+  seed, a quarter of the cells), as D4RL's antmaze ``play`` data command the robot between
+  hand-picked locations;
 - ``"random"``: uniformly random actions, for any robot.
 
 The data carry no context and no terminal flag: episodes end by time limit (or, for the ant,
@@ -26,6 +27,7 @@ from tqdm import tqdm
 
 from torchrl_sds.tasks.ant import has_fallen
 from torchrl_sds.tasks.maze import MazeGeometry, waypoint_controller
+from torchrl_sds.tasks.maze_tasks import make_task
 
 __all__ = ["KINDS", "NOISE", "ANT_STUCK_STEPS", "env_id", "make_maze_gym_env", "play_cells", "record_maze_dataset"]
 
@@ -63,11 +65,23 @@ def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -
     )
 
 
-def play_cells(maze: MazeGeometry, seed: int = 1234) -> torch.Tensor:
-    """The fixed subset of cells that ``"play"`` data travel between."""
-    generator = torch.Generator().manual_seed(seed)
-    count = max(4, len(maze.free_cells) // 4)
-    return maze.free_cells[torch.randperm(len(maze.free_cells), generator=generator)[:count]]
+def play_cells(maze: str, seed: int = 1234) -> torch.Tensor:
+    """The fixed subset of ``maze``'s cells that ``"play"`` data travel between, ``[k, 2]``.
+
+    The evaluation's start cell and the ``original`` task's target cell, then cells drawn by
+    ``seed``: a quarter of the free cells in all, at least 4. D4RL's hand-picked locations
+    include its evaluation goal; without it, play data need never come near the target.
+
+    Examples:
+        >>> play_cells("UMaze").tolist()[:2]  # the start, then the farthest cell
+        [[1, 3], [3, 1]]
+    """
+    task = make_task("original", maze)
+    free = task.maze.free_cells
+    first = task.maze.cell_index(torch.stack([task.start_cell, task.maze.xy_to_cell(task.target)]))
+    others = torch.randperm(len(free), generator=torch.Generator().manual_seed(seed))
+    order = torch.cat([first, others[~torch.isin(others, first)]])
+    return free[order[: max(4, len(free) // 4)]]
 
 
 @contextlib.contextmanager
@@ -148,7 +162,7 @@ def record_maze_dataset(
                 f"{root or 'the Minari root'}; it is never overwritten. Delete it or pick another id."
             )
         geometry = MazeGeometry.named(maze, robot)
-        cells = play_cells(geometry) if kind == "play" else geometry.free_cells
+        cells = play_cells(maze) if kind == "play" else geometry.free_cells
         noise = NOISE[robot] if noise is None else noise
         if controller is None and kind != "random":
             controller = waypoint_controller(geometry, robot, noise)
