@@ -114,8 +114,9 @@ def finished(example, output_dir: Path, settings: dict) -> dict | None:
         recorded = {**{k: defaults[k] for k in config if k not in summary["config"]}, **summary["config"]}
         # the ant's dataset ids carry the controller's hash: a run on data of older weights is redone
         dataset = dataset_id(config["maze"], config["robot"], config["data_kind"], config["data_size"])
-        if {**recorded, "device": config["device"]} == config and summary.get("dataset", dataset) == dataset:
-            return summary  # where it ran does not change the run
+        how_it_ran = {k: config[k] for k in example.HOW_IT_RUNS}  # does not change the run
+        if {**recorded, **how_it_ran} == config and summary.get("dataset", dataset) == dataset:
+            return summary
     return None
 
 

@@ -97,8 +97,11 @@ PRESETS = {
     "paper": dict(steps=2_000_000, batch_size=1024, lr=1e-4, depth=3, data_size="full", eval_every=100_000,
                   checkpoint_every=10_000),
 }
-# Settings a resumed run may change: how long it goes on, how it reports.
-_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger", "device"}
+# Settings that change how a run computes, not what it learns (compiled steps differ from eager
+# ones by ~1e-8, docs/performance.md), so one run may switch them.
+HOW_IT_RUNS = {"device", "compile"}
+# Settings a resumed run may change: how long it goes on, how it reports, how it computes.
+_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger", *HOW_IT_RUNS}
 ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": ANT_ACTION_SPEC}  # force, torques
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
@@ -190,6 +193,7 @@ def main(cfg: Config) -> dict:
     # 1. Data: play transitions from a local Minari dataset, goal examples of the task.
     play = load_or_record(cfg.maze, robot=cfg.robot, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root,
                           seed=cfg.seed)
+    dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)  # the ant's carry the controller's hash
     goal_data = build_goal_examples(task, play["observation"], source=cfg.goal_source, seed=cfg.seed)
     print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
 
@@ -236,6 +240,9 @@ def main(cfg: Config) -> dict:
                 f"{checkpoint} comes from a run with another configuration; pass another "
                 f"--output-dir or delete {out} to start over."
             )
+        if state.get("dataset", dataset) != dataset:
+            raise RuntimeError(f"{checkpoint} was trained on {state['dataset']}, not {dataset}; pass another "
+                               f"--output-dir or delete {out} to start over.")
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"].cpu())
@@ -267,7 +274,7 @@ def main(cfg: Config) -> dict:
             save_atomically(checkpoint, {
                 "step": step, "loss_module": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
                 "rng": torch.get_rng_state(), "cuda_rng": cuda_rng_state(), "history": history,
-                "config": dataclasses.asdict(cfg),
+                "config": dataclasses.asdict(cfg), "dataset": dataset,
             })
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
         results = evaluate_all(policy)
@@ -280,7 +287,7 @@ def main(cfg: Config) -> dict:
         "context_blind_success": {name: r["success"] for name, r in blind.items()},
         "history": history,
         "train_seconds": round(train_seconds, 1),
-        "dataset": dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size),
+        "dataset": dataset,
         "dataset_transitions": play.numel(),
         "goal_examples": len(goal_data),
         "config": dataclasses.asdict(cfg),

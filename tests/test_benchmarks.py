@@ -54,6 +54,8 @@ def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(r
     older = {k: v for k, v in config.items() if k != "depth"}  # as written before "depth" existed
     (tmp_path / "summary.json").write_text(json.dumps({"config": older}))
     assert results.finished(example, tmp_path, settings) == {"config": older}
+    # how a run computes does not make it another run
+    assert results.finished(example, tmp_path, {**settings, "compile": True, "device": "cuda"}) == {"config": older}
     assert results.finished(example, tmp_path, {**settings, "depth": 3}) is None
     assert results.finished(example, tmp_path, {**settings, "steps": 11}) is None
 

@@ -105,6 +105,15 @@ def test_resume_refuses_another_configuration(example, data_root, tmp_path):
         example.main(tiny_config(example, data_root, tmp_path, steps=20, fictitious_ratio=0.3))
 
 
+def test_resume_refuses_a_checkpoint_trained_on_other_data(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path, steps=10))
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state["dataset"] = state["dataset"].replace("-v0", "-old-v0")  # as recorded by an older controller
+    torch.save(state, tmp_path / "checkpoint.pt")
+    with pytest.raises(RuntimeError, match="was trained on .*-old-v0"):
+        example.main(tiny_config(example, data_root, tmp_path, steps=20))
+
+
 def test_a_checkpoint_written_before_a_setting_existed_resumes_at_its_default(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
