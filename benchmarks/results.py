@@ -14,6 +14,7 @@ work (each claims runs with a lock file); start one per free core, with
     python benchmarks/results.py --mode language   # instructions as contexts (the language extra)
     python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller: ~28 CPU-core hours
     python benchmarks/results.py --mode antmaze_full  # 10 seeds, 3 tasks, every baseline, 1M transitions: a GPU's job
+    python benchmarks/results.py --mode antmaze --finished-only  # the pages from the runs finished so far
 
 The table reports, per method and test set, the mean success over seeds with a 95%
 t-interval over seeds (the seeds vary goal-example subsampling, initialisation and
@@ -234,15 +235,23 @@ def plot_bars(rows: dict, methods: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+def mean_curve(histories: list, test_set: str) -> tuple[list, list]:
+    """The evaluation steps every seed's history has, and the mean success over seeds at each.
+
+    A run resumed with another ``eval_every`` has evaluations at steps the others lack.
+    """
+    by_step = [dict(history) for history in histories]
+    steps = sorted(set.intersection(*(set(h) for h in by_step)))
+    return steps, [sum(h[step][test_set] for h in by_step) / len(by_step) for step in steps]
+
+
 def plot_curves(rows: dict, methods: list[str], path: Path) -> None:
     fig, axes = panels(len(rows), 3.5)
     for ax, ((task, test_set), by_method) in zip(axes, rows.items()):
         for method in methods:
             if method not in by_method:
                 continue
-            histories = by_method[method]["history"]
-            steps = [step for step, _ in histories[0]]
-            mean = [sum(h[i][1][test_set] for h in histories) / len(histories) for i in range(len(steps))]
+            steps, mean = mean_curve(by_method[method]["history"], test_set)
             ax.plot(steps, mean, marker="o", color=plt.cm.tab10(methods.index(method)), label=method)
         ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success")
         ax.set_title(f"{task} / {test_set}", fontsize=9)
@@ -252,7 +261,8 @@ def plot_curves(rows: dict, methods: list[str], path: Path) -> None:
     plt.close(fig)
 
 
-def markdown_table(rows: dict, methods: list[str]) -> str:
+def markdown_table(rows: dict, methods: list[str], seeds: int) -> str:
+    """Mean [t-interval over seeds] per method; a cell with fewer than ``seeds`` seeds says how many."""
     lines = ["| task / test set | " + " | ".join(methods) + " | context-blind |",
              "|---|" + "---|" * (len(methods) + 1)]
     for (task, test_set), by_method in rows.items():
@@ -263,7 +273,9 @@ def markdown_table(rows: dict, methods: list[str]) -> str:
             if r is None:
                 cells.append("-")
                 continue
-            text = f"{r['mean']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
+            text = f"{r['mean']:.2f}" + ("" if r["seeds"] < 2 else f" [{r['low']:.2f}, {r['high']:.2f}]")
+            if r["seeds"] < seeds:
+                text += f" ({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})"
             cells.append(f"**{text}**" if r["mean"] == best else text)
         blind = next(iter(by_method.values()))["blind"]
         lines.append(f"| {task} / {test_set} | " + " | ".join(cells) + f" | {blind:.2f} |")
@@ -276,6 +288,8 @@ def main(argv=None) -> None:
     parser.add_argument("--seeds", type=int, help="number of seeds (default: the mode's)")
     parser.add_argument("--methods", nargs="+", choices=METHODS, help="a subset of the mode's methods")
     parser.add_argument("--tasks", nargs="+", help="a subset of the mode's tasks")
+    parser.add_argument("--finished-only", action="store_true",
+                        help="write the pages from the runs finished so far, training none (a long benchmark's progress)")
     parser.add_argument("--device", default="cpu", help="where the networks learn, e.g. cuda")
     parser.add_argument("--runs-dir", default=str(ROOT / "outputs" / "results"))
     parser.add_argument("--docs-dir", default=str(ROOT / "docs"))
@@ -319,7 +333,13 @@ def main(argv=None) -> None:
                                    {**mode["config"], "task": task, "labels": method, "seed": seed,
                                     "device": args.device})
             for seed in range(seeds) for task in tasks for method in methods}
-    summaries = run_all(example, runs)
+    if args.finished_only:
+        summaries = {key: summary for key, (directory, settings) in runs.items()
+                     if (summary := finished(example, directory, settings)) is not None}
+        if not summaries:
+            raise SystemExit(f"no run of `{command}` has finished yet under {args.runs_dir}")
+    else:
+        summaries = run_all(example, runs)
     rows = aggregate(summaries)
     name = "results" if args.mode == "quick" else f"results_{args.mode}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
@@ -331,7 +351,7 @@ def main(argv=None) -> None:
     value_maps = ""
     for task in tasks:  # seed 0's SDS values: the picture of value spreading from the goals
         run = runs.get((task, "sds", 0))
-        if run is not None and (run[0] / "value_maps.png").exists():
+        if (task, "sds", 0) in summaries and (run[0] / "value_maps.png").exists():
             shutil.copy(run[0] / "value_maps.png", docs / f"{name}_values_{task}.png")
             value_maps += f"\n![SDS value maps, {task}]({name}_values_{task}.png)\n"
     if value_maps:
@@ -347,7 +367,10 @@ def main(argv=None) -> None:
     title = mode.get("title", f"Results: SDS against the paper's baselines ({args.mode} mode)")
     text = (
         f"# {title}\n\n" + mode.get("intro", "") +
-        f"Produced by `{command}`: {len(summaries)} runs, whose training and evaluation loops took "
+        f"Produced by `{command}`: {len(summaries)} runs" + (
+            "" if len(summaries) == len(runs) else
+            f" of {len(runs)} (a report of the runs finished so far, `--finished-only`; the same command "
+            f"without it trains the others)") + f", whose training and evaluation loops took "
         f"{core_minutes(summaries):.0f} {where}; data loading and reward-model fitting not "
         f"counted). {cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
@@ -356,7 +379,7 @@ def main(argv=None) -> None:
         f"Each cell: mean success over seeds [95% t-interval over seeds]; the best mean in bold. "
         f"The same networks, loss and evaluation for every method; only the replay buffer's "
         f"labelling differs (`examples/sds_maze.py --labels`).\n\n"
-        + markdown_table(rows, methods)
+        + markdown_table(rows, methods, seeds)
         + f"\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
         + value_maps
     )

@@ -229,7 +229,7 @@ def main(cfg: Config) -> dict:
     blind = evaluate_all(WanderingPolicy(task, action_space, seed=cfg.seed))
     logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs")
     checkpoint = out / "checkpoint.pt"
-    first_step, history = 1, []
+    first_step, history, earlier_seconds = 1, [], 0.0
     if checkpoint.exists():  # resume exactly: weights, optimizer, RNG, curve so far
         state = torch.load(checkpoint, weights_only=False, map_location=cfg.device)
         # a setting added to Config after the checkpoint was written must be at its default
@@ -248,6 +248,7 @@ def main(cfg: Config) -> dict:
         torch.set_rng_state(state["rng"].cpu())
         set_cuda_rng_state(state.get("cuda_rng"))
         first_step, history = state["step"] + 1, state["history"]
+        earlier_seconds = state.get("train_seconds", 0.0)  # the loop's time before this resume
         print(f"resumed from {checkpoint} at step {state['step']}")
     start = time.perf_counter()
     for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
@@ -275,10 +276,11 @@ def main(cfg: Config) -> dict:
                 "step": step, "loss_module": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
                 "rng": torch.get_rng_state(), "cuda_rng": cuda_rng_state(), "history": history,
                 "config": dataclasses.asdict(cfg), "dataset": dataset,
+                "train_seconds": earlier_seconds + time.perf_counter() - start,
             })
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
         results = evaluate_all(policy)
-    train_seconds = time.perf_counter() - start
+    train_seconds = earlier_seconds + time.perf_counter() - start
 
     summary = {
         "success": {name: r["success"] for name, r in results.items()},

@@ -21,12 +21,26 @@ def test_seed_interval(results):
     assert results.seed_interval([1.0, 1.0]) == (1.0, 1.0, 1.0)
 
 
+TINY = dict(maze="UMaze", data_size="tiny", goal_source="oracle", steps=10, batch_size=32, hidden=32,
+            eval_every=5, eval_episodes=2, checkpoint_every=10, reward_model_steps=5)
+
+
+def tiny_quick_mode(results, tmp_path, monkeypatch, seeds):
+    config = {**TINY, "data_root": str(tmp_path / "minari")}
+    monkeypatch.setitem(results.MODES, "quick", dict(tasks=["four_rooms"], methods=["sds", "oracle"], seeds=seeds,
+                                                     config=config))
+
+
+def forbid_training(results, monkeypatch):
+    """Make ``results`` fail the test if it trains a run: what it reports must be reused."""
+    example = results.load_example()
+    stub = SimpleNamespace(Config=example.Config, HOW_IT_RUNS=example.HOW_IT_RUNS,
+                           main=lambda cfg: pytest.fail(f"trained {cfg.output_dir}"))
+    monkeypatch.setattr(results, "load_example", lambda: stub)
+
+
 def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, monkeypatch):
-    tiny = dict(maze="UMaze", data_size="tiny", goal_source="oracle", data_root=str(tmp_path / "minari"),
-                steps=10, batch_size=32, hidden=32, eval_every=5, eval_episodes=2, checkpoint_every=10,
-                reward_model_steps=5)
-    monkeypatch.setitem(results.MODES, "quick", dict(tasks=["four_rooms"], methods=["sds", "oracle"], seeds=2,
-                                                     config=tiny))
+    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=2)
     argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
     results.main(argv)
     text = (tmp_path / "results.md").read_text()
@@ -37,11 +51,29 @@ def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, mo
         assert (tmp_path / picture).stat().st_size > 10_000
     assert "(results_values_four_rooms.png)" in text
     # a second call reuses every finished run
-    config = results.load_example().Config
-    stub = SimpleNamespace(Config=config, main=lambda cfg: pytest.fail(f"retrained {cfg.output_dir}"))
-    monkeypatch.setattr(results, "load_example", lambda: stub)
+    forbid_training(results, monkeypatch)
     results.main(argv)
     assert row in (tmp_path / "results.md").read_text().splitlines()
+
+
+def test_finished_only_reports_the_finished_runs_and_trains_none(results, tmp_path, monkeypatch):
+    argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
+    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=1)
+    results.main(argv)  # seed 0 of both methods
+    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=2)
+    forbid_training(results, monkeypatch)
+    results.main([*argv, "--finished-only"])
+    text = (tmp_path / "results.md").read_text()
+    assert "2 runs of 4" in text
+    (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
+    assert row.count("(1 seed)") == 2 and "[" not in row  # no interval from one seed
+
+
+def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
+    histories = [[(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
+                 [(10, {"a": 0.4}), (20, {"a": 0.8})]]
+    steps, mean = results.mean_curve(histories, "a")
+    assert steps == [10, 20] and mean == pytest.approx([0.3, 0.6])
 
 
 def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(results, tmp_path):
