@@ -217,6 +217,8 @@ def main(cfg: Config) -> dict:
     loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    if cfg.compile:  # a fresh cache: in a process training run after run (benchmarks/results.py),
+        torch.compiler.reset()  # the old runs' graphs would reach the recompile limit and fall back to eager
     losses_of = torch.compile(loss_module) if cfg.compile else loss_module
 
     def evaluate_all(policy):
