@@ -351,9 +351,9 @@ def main(argv=None) -> None:
          for (task, test_set), by_method in rows.items()}, indent=1))
     value_maps = ""
     for task in tasks:  # seed 0's SDS values: the picture of value spreading from the goals
-        run = runs.get((task, "sds", 0))
-        if (task, "sds", 0) in summaries and (run[0] / "value_maps.png").exists():
-            shutil.copy(run[0] / "value_maps.png", docs / f"{name}_values_{task}.png")
+        key = (task, "sds", 0)
+        if key in summaries and (runs[key][0] / "value_maps.png").exists():
+            shutil.copy(runs[key][0] / "value_maps.png", docs / f"{name}_values_{task}.png")
             value_maps += f"\n![SDS value maps, {task}]({name}_values_{task}.png)\n"
     if value_maps:
         first = next(iter(summaries.values()))

@@ -237,14 +237,11 @@ def main(cfg: Config) -> dict:
         # a setting added to Config after the checkpoint was written must be at its default
         recorded = {**dataclasses.asdict(Config()), **state["config"]}
         resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
+        start_over = f"pass another --output-dir or delete {out} to start over."
         if resumable(recorded) != resumable(dataclasses.asdict(cfg)):
-            raise RuntimeError(
-                f"{checkpoint} comes from a run with another configuration; pass another "
-                f"--output-dir or delete {out} to start over."
-            )
+            raise RuntimeError(f"{checkpoint} comes from a run with another configuration; {start_over}")
         if state.get("dataset", dataset) != dataset:
-            raise RuntimeError(f"{checkpoint} was trained on {state['dataset']}, not {dataset}; pass another "
-                               f"--output-dir or delete {out} to start over.")
+            raise RuntimeError(f"{checkpoint} was trained on {state['dataset']}, not {dataset}; {start_over}")
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"].cpu())
