@@ -277,7 +277,8 @@ def markdown_table(rows: dict, methods: list[str], seeds: int) -> str:
             text = f"{r['mean']:.2f}" + ("" if r["seeds"] < 2 else f" [{r['low']:.2f}, {r['high']:.2f}]")
             if r["seeds"] < seeds:
                 text += f" ({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})"
-            cells.append(f"**{text}**" if r["mean"] == best else text)
+            # A row where every method scored 0 has no best.
+            cells.append(f"**{text}**" if r["mean"] == best > 0 else text)
         blind = next(iter(by_method.values()))["blind"]
         lines.append(f"| {task} / {test_set} | " + " | ".join(cells) + f" | {blind:.2f} |")
     return "\n".join(lines)
@@ -377,7 +378,7 @@ def main(argv=None) -> None:
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
         f"(2x{cfg['hidden']} networks, batch {cfg['batch_size']}, {cfg['steps']:,} steps), "
         f"{seeds} seeds, {cfg['eval_episodes']} evaluation episodes per seed and test set. "
-        f"Each cell: mean success over seeds [95% t-interval over seeds]; the best mean in bold. "
+        f"Each cell: mean success over seeds [95% t-interval over seeds]; the best mean in bold (none in a row of zeros). "
         f"The same networks, loss and evaluation for every method; only the replay buffer's "
         f"labelling differs (`examples/sds_maze.py --labels`).\n\n"
         + markdown_table(rows, methods, seeds)

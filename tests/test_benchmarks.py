@@ -69,6 +69,20 @@ def test_finished_only_reports_the_finished_runs_and_trains_none(results, tmp_pa
     assert row.count("(1 seed)") == 2 and "[" not in row  # no interval from one seed
 
 
+@pytest.mark.parametrize("means, bold", [((0.4, 0.6), [False, True]), ((0.5, 0.5), [True, True]),
+                                         ((0.0, 0.0), [False, False])])
+def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold):
+    rows = {("four_rooms", "other_rooms"): {
+        "sds": dict(mean=means[0], low=means[0] - 0.1, high=means[0] + 0.1, seeds=3, blind=0.3),
+        "oracle": dict(mean=means[1], low=means[1], high=means[1], seeds=1, blind=0.3)}}
+    row = results.markdown_table(rows, ["sds", "oracle", "pds"], seeds=3).splitlines()[-1]
+    sds, oracle, pds, blind = [cell.strip() for cell in row.split("|")[2:-1]]
+    assert [cell.startswith("**") for cell in (sds, oracle)] == bold
+    assert f"{means[0]:.2f} [{means[0] - 0.1:.2f}, {means[0] + 0.1:.2f}]" in sds
+    assert oracle.strip("*") == f"{means[1]:.2f} (1 seed)"
+    assert (pds, blind) == ("-", "0.30")
+
+
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
     histories = [[(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
                  [(10, {"a": 0.4}), (20, {"a": 0.8})]]

@@ -114,6 +114,17 @@ def test_resume_refuses_a_checkpoint_trained_on_other_data(example, data_root, t
         example.main(tiny_config(example, data_root, tmp_path, steps=20))
 
 
+def test_a_resumed_run_counts_the_training_time_before_its_interruption(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path, steps=10))
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state["train_seconds"] = 1000.0  # as if the first 10 steps had taken that long
+    torch.save(state, tmp_path / "checkpoint.pt")
+    example.main(tiny_config(example, data_root, tmp_path, steps=20))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert 1000.0 < summary["train_seconds"] < 1000.0 + 600.0
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["train_seconds"] > 1000.0
+
+
 def test_a_checkpoint_written_before_a_setting_existed_resumes_at_its_default(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
