@@ -69,7 +69,7 @@ ANTMAZE_INTRO = ("The paper's domain, but not its data: D4RL's antmaze datasets 
                  "play data are recorded here the way D4RL made them, by a goal-reaching ant policy (trained with "
                  "SAC, `examples/ant_controller.py`) following the maze planner's waypoints (docs/mazes.md). "
                  "They {size}, start anywhere rather than in one corner, and the evaluation starts at the maze's "
-                 "central junction. The paper's numbers (METHOD.md; success %, mean over 6 original and 4 "
+                 "central junction. The paper's numbers (arXiv 2408.07753; success %, mean over 6 original and 4 "
                  "four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS 50.5, GP 31.2, oracle 66.6; "
                  "four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
 # steps: SDS's learned ant leaves its start only after ~50k updates (docs/mazes.md). compile: 92
@@ -165,7 +165,7 @@ def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
                 summaries[key] = summary
         if waiting and len(summaries) < len(runs):
             time.sleep(poll_seconds)
-    return summaries
+    return {key: summaries[key] for key in runs}  # in the runs' order, not the order they finished
 
 
 def core_minutes(summaries: dict) -> float:
@@ -314,7 +314,7 @@ def main(argv=None) -> None:
         text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}` ({seeds} seed(s), "
                 f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each; "
                 f"{core_minutes(summaries):.0f} CPU-core minutes). Success pooled over all seeds' "
-                f"episodes [95% Wilson interval], and per seed; each row changes one setting of "
+                f"episodes [95% Wilson interval], and per seed in seed order; each row changes one setting of "
                 f"the default.\n\n")
         text += "| setting | success | per seed |\n|---|---|---|\n"
         (by_name,) = rows.values()
@@ -377,8 +377,10 @@ def main(argv=None) -> None:
         f"counted). {cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
         f"(2x{cfg['hidden']} networks, batch {cfg['batch_size']}, {cfg['steps']:,} steps), "
-        f"{seeds} seeds, {cfg['eval_episodes']} evaluation episodes per seed and test set. "
-        f"Each cell: mean success over seeds [95% t-interval over seeds]; the best mean in bold (none in a row of zeros). "
+        f"{seeds} seeds" + ("" if len(summaries) == len(runs) else " planned (a cell with fewer finished says how many)")
+        + f", {cfg['eval_episodes']} evaluation episodes per seed and test set. "
+        f"Each cell: mean success over seeds [95% t-interval over seeds, given from 2 seeds]; the best "
+        f"mean in bold (none in a row of zeros). "
         f"The same networks, loss and evaluation for every method; only the replay buffer's "
         f"labelling differs (`examples/sds_maze.py --labels`).\n\n"
         + markdown_table(rows, methods, seeds)

@@ -91,7 +91,7 @@ class Config:
     output_dir: str = "outputs/maze"
 
 
-# The paper's IQL settings (METHOD.md) on the 1M-transition data; Config's defaults are "quick".
+# The paper's IQL settings (arXiv 2408.07753) on the 1M-transition data; Config's defaults are "quick".
 PRESETS = {
     "quick": {},
     "paper": dict(steps=2_000_000, batch_size=1024, lr=1e-4, depth=3, data_size="full", eval_every=100_000,
@@ -106,7 +106,7 @@ ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": ANT_ACTION_SPEC}
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
               "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha")}
-# Goal tests of the reward-model baselines: (ensemble size, pessimism k, percentile); METHOD.md
+# Goal tests of the reward-model baselines: (ensemble size, pessimism k, percentile), as in arXiv 2408.07753
 REWARD_MODELS = {"rp": (1, 0.0, 5.0), "uds_rp": (1, 0.0, 5.0), "pds": (10, 15.0, 15.0)}
 
 
@@ -359,7 +359,7 @@ def parse_args(argv=None) -> Config:
     """``--preset`` sets the defaults (``quick``: Config's own); any other flag overrides one."""
     presets = argparse.ArgumentParser(add_help=False)
     presets.add_argument("--preset", choices=sorted(PRESETS), default="quick",
-                         help="quick: minutes on 2 CPU cores; paper: the paper's IQL settings (METHOD.md)")
+                         help="quick: minutes on 2 CPU cores; paper: the paper's IQL settings (arXiv 2408.07753)")
     known, rest = presets.parse_known_args(argv)
     defaults = {**dataclasses.asdict(Config()), **PRESETS[known.preset]}
     parser = argparse.ArgumentParser(description=__doc__, parents=[presets],

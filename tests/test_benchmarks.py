@@ -83,6 +83,15 @@ def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold)
     assert (pds, blind) == ("-", "0.30")
 
 
+def test_runs_are_reported_in_their_order_whichever_finishes_first(results, tmp_path, monkeypatch):
+    runs = {("four_rooms", "sds", seed): (tmp_path / f"seed{seed}", {}) for seed in range(3)}
+    finish_order = iter([None, None, "seed2", "seed0", None, "seed1"])  # polls of seeds 0-2, then of 1
+    monkeypatch.setattr(results, "finished", lambda example, directory, settings: next(finish_order))
+    monkeypatch.setattr(results, "claim", lambda directory: False)  # another process trains them
+    summaries = results.run_all(None, runs, poll_seconds=0)
+    assert list(summaries) == list(runs) and list(summaries.values()) == ["seed0", "seed1", "seed2"]
+
+
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
     histories = [[(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
                  [(10, {"a": 0.4}), (20, {"a": 0.8})]]
