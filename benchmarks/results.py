@@ -18,16 +18,19 @@ work (each claims runs with a lock file); start one per free core, with
 
 The table reports, per method and test set, the mean success over seeds with a 95%
 t-interval over seeds (the seeds vary goal-example subsampling, initialisation and
-batches, not the play data), and the success pooled over all evaluation episodes.
+batches, not the play data); the JSON beside it also has each seed's success and the
+success pooled over all evaluation episodes with its Wilson interval.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import fcntl
 import importlib.util
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import time
@@ -116,28 +119,29 @@ def finished(example, output_dir: Path, settings: dict) -> dict | None:
         recorded = {**{k: defaults[k] for k in config if k not in summary["config"]}, **summary["config"]}
         # the ant's dataset ids carry the controller's hash: a run on data of older weights is redone
         dataset = dataset_id(config["maze"], config["robot"], config["data_kind"], config["data_size"])
-        how_it_ran = {k: config[k] for k in example.HOW_IT_RUNS}  # does not change the run
-        if {**recorded, **how_it_ran} == config and summary.get("dataset", dataset) == dataset:
+        # where a run is kept and how it computed do not change what it learned
+        ignored = {"output_dir", "logger", *example.HOW_IT_RUNS}
+        learned = lambda c: {k: v for k, v in c.items() if k not in ignored}  # noqa: E731
+        if learned(recorded) == learned(config) and summary.get("dataset", dataset) == dataset:
             return summary
     return None
 
 
-def claim(output_dir: Path) -> bool:
-    """Take a run for this process: a lock file holding our PID; a dead process's lock is stale."""
+def claim(output_dir: Path):
+    """Take a run for this process: the open ``.running`` file under an exclusive lock, or ``None``
+    if another process holds it. Close the file to let the run go.
+
+    The kernel drops a ``flock`` when its holder exits, however it exits, so no lock goes stale;
+    the file itself stays (removing it would let a process lock a file nobody else sees).
+    """
     output_dir.mkdir(parents=True, exist_ok=True)
-    lock = output_dir / ".running"
+    lock = open(output_dir / ".running", "a")
     try:
-        descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        try:
-            os.kill(int(lock.read_text() or 0), 0)
-            return False  # another benchmark process is on it
-        except (ProcessLookupError, ValueError):
-            lock.unlink(missing_ok=True)
-            return claim(output_dir)
-    os.write(descriptor, str(os.getpid()).encode())
-    os.close(descriptor)
-    return True
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        return None
+    return lock
 
 
 def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
@@ -153,12 +157,12 @@ def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
             if key in summaries:
                 continue
             summary = finished(example, directory, settings)
-            if summary is None and claim(directory):
-                print(f"== {' / '.join(map(str, key))}", flush=True)
-                try:
-                    summary = example.main(example.Config(output_dir=str(directory), logger="", **settings))
-                finally:
-                    (directory / ".running").unlink(missing_ok=True)
+            if summary is None and (lock := claim(directory)) is not None:
+                with lock:
+                    summary = finished(example, directory, settings)  # its trainer may have just let it go
+                    if summary is None:
+                        print(f"== {' / '.join(map(str, key))}", flush=True)
+                        summary = example.main(example.Config(output_dir=str(directory), logger="", **settings))
             if summary is None:
                 waiting = True
             else:
@@ -168,9 +172,33 @@ def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
     return {key: summaries[key] for key in runs}  # in the runs' order, not the order they finished
 
 
-def core_minutes(summaries: dict) -> float:
-    """Minutes the runs' training loops (evaluations included) took, summed over runs."""
-    return sum(s["train_seconds"] for s in summaries.values()) / 60
+def collect(example, runs: dict, finished_only: bool, command: str) -> dict:
+    """The runs' summaries: every run's, training those not finished, or only the finished ones."""
+    if not finished_only:
+        return run_all(example, runs)
+    summaries = {key: summary for key, (directory, settings) in runs.items()
+                 if (summary := finished(example, directory, settings)) is not None}
+    if not summaries:
+        where = os.path.commonpath([directory for directory, _ in runs.values()])
+        raise SystemExit(f"no run of `{command}` has finished yet under {where}")
+    return summaries
+
+
+def runs_done(summaries: dict, runs: dict) -> str:
+    """``"N runs"``, or for a partial report ``"N runs of M (...)"``."""
+    if len(summaries) == len(runs):
+        return counted(len(runs), "run")
+    return (f"{counted(len(summaries), 'run')} of {len(runs)} (a report of the runs finished so far, "
+            f"`--finished-only`; the same command without it trains the others)")
+
+
+def training_time(summaries: dict) -> str:
+    """How long the runs' training loops (evaluations included) took, summed over runs, and where."""
+    minutes = sum(s["train_seconds"] for s in summaries.values()) / 60
+    devices = sorted({s["config"].get("device", "cpu") for s in summaries.values()})  # older runs: cpu
+    if devices == ["cpu"]:
+        return f"{minutes:.0f} CPU-core minutes (one process per core, `OMP_NUM_THREADS=1`)"
+    return f"{minutes:.0f} minutes (networks on " + ", ".join(f"`{d}`" for d in devices) + ")"
 
 
 def seed_interval(values: list[float]) -> tuple[float, float, float]:
@@ -194,6 +222,9 @@ def aggregate(summaries: dict) -> dict:
     for key, methods in table.items():
         _, test_set = key
         rows[key] = {}
+        # the same play behaviour under every method: pooled over all of the row's runs
+        every_run = [s for runs in methods.values() for s in runs]
+        blind = sum(s["context_blind_success"][test_set] for s in every_run) / len(every_run)
         for method, runs in methods.items():
             values = [s["success"][test_set] for s in runs]
             episodes = sum(s["config"]["eval_episodes"] for s in runs)
@@ -201,7 +232,7 @@ def aggregate(summaries: dict) -> dict:
             successes = round(sum(s["success"][test_set] * s["config"]["eval_episodes"] for s in runs))
             rows[key][method] = dict(mean=mean, low=low, high=high, seeds=len(runs), values=values,
                                      pooled_episodes=episodes, pooled_ci95=wilson_interval(successes, episodes),
-                                     blind=sum(s["context_blind_success"][test_set] for s in runs) / len(runs),
+                                     blind=blind,
                                      history=[s["history"] for s in runs])
     return rows
 
@@ -262,6 +293,10 @@ def plot_curves(rows: dict, methods: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+def counted(count: int, noun: str) -> str:
+    return f"{count} {noun}" + ("s" if count != 1 else "")
+
+
 def markdown_table(rows: dict, methods: list[str], seeds: int) -> str:
     """Mean [t-interval over seeds] per method; a cell with fewer than ``seeds`` seeds says how many."""
     lines = ["| task / test set | " + " | ".join(methods) + " | context-blind |",
@@ -276,7 +311,7 @@ def markdown_table(rows: dict, methods: list[str], seeds: int) -> str:
                 continue
             text = f"{r['mean']:.2f}" + ("" if r["seeds"] < 2 else f" [{r['low']:.2f}, {r['high']:.2f}]")
             if r["seeds"] < seeds:
-                text += f" ({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})"
+                text += f" ({counted(r['seeds'], 'seed')})"
             # A row where every method scored 0 has no best.
             cells.append(f"**{text}**" if r["mean"] == best > 0 else text)
         blind = next(iter(by_method.values()))["blind"]
@@ -299,8 +334,10 @@ def main(argv=None) -> None:
     example = load_example()
     docs = Path(args.docs_dir)
     command = "python benchmarks/results.py" + ("" if args.mode == "quick" else f" --mode {args.mode}")
-    if args.seeds:
-        command += f" --seeds {args.seeds}"
+    for flag in ("seeds", "tasks", "methods", "device"):  # those that change what the page reports
+        value = getattr(args, flag)
+        if value and value != parser.get_default(flag):
+            command += f" --{flag} " + (" ".join(value) if isinstance(value, list) else str(value))
 
     if args.mode == "ablations":
         base = MODES["quick"]["config"]
@@ -308,17 +345,17 @@ def main(argv=None) -> None:
         runs = {("four_rooms", name, seed): (Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}",
                                              {**base, "task": "four_rooms", "seed": seed, "device": args.device, **change})
                 for name, change in ABLATIONS for seed in range(seeds)}
-        summaries = run_all(example, runs)
+        summaries = collect(example, runs, args.finished_only, command)
         rows = aggregate(summaries)
-        names = [name for name, _ in ABLATIONS]
-        text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}` ({seeds} seed(s), "
-                f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each; "
-                f"{core_minutes(summaries):.0f} CPU-core minutes). Success pooled over all seeds' "
+        text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}`: {runs_done(summaries, runs)}, "
+                f"{counted(seeds, 'seed')}, "
+                f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each, "
+                f"{training_time(summaries)}. Success pooled over all seeds' "
                 f"episodes [95% Wilson interval], and per seed in seed order; each row changes one setting of "
                 f"the default.\n\n")
         text += "| setting | success | per seed |\n|---|---|---|\n"
         (by_name,) = rows.values()
-        for name in names:
+        for name in by_name:
             r = by_name[name]
             low, high = r["pooled_ci95"]
             per_seed = ", ".join(f"{v:.2f}" for v in r["values"])
@@ -335,20 +372,16 @@ def main(argv=None) -> None:
                                    {**mode["config"], "task": task, "labels": method, "seed": seed,
                                     "device": args.device})
             for seed in range(seeds) for task in tasks for method in methods}
-    if args.finished_only:
-        summaries = {key: summary for key, (directory, settings) in runs.items()
-                     if (summary := finished(example, directory, settings)) is not None}
-        if not summaries:
-            raise SystemExit(f"no run of `{command}` has finished yet under {args.runs_dir}")
-    else:
-        summaries = run_all(example, runs)
+    summaries = collect(example, runs, args.finished_only, command)
     rows = aggregate(summaries)
     name = "results" if args.mode == "quick" else f"results_{args.mode}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
     plot_bars(rows, methods, bars)
     plot_curves(rows, methods, curves)
     (docs / f"{name}.json").write_text(json.dumps(
-        {f"{task}/{test_set}": {m: {k: v for k, v in r.items() if k != "history"} for m, r in by_method.items()}
+        {f"{task}/{test_set}": {m: {k: None if isinstance(v, float) and math.isnan(v) else v
+                                    for k, v in r.items() if k != "history"}
+                                for m, r in by_method.items()}
          for (task, test_set), by_method in rows.items()}, indent=1))
     value_maps = ""
     for task in tasks:  # seed 0's SDS values: the picture of value spreading from the goals
@@ -356,28 +389,23 @@ def main(argv=None) -> None:
         if key in summaries and (runs[key][0] / "value_maps.png").exists():
             shutil.copy(runs[key][0] / "value_maps.png", docs / f"{name}_values_{task}.png")
             value_maps += f"\n![SDS value maps, {task}]({name}_values_{task}.png)\n"
+    first = next(iter(summaries.values()))
     if value_maps:
-        first = next(iter(summaries.values()))
         posture = "at zero velocity" if first["config"].get("robot", "point") == "point" else "in the data's mean posture"
         value_maps = (f"\nV(s, c) learned by SDS + IQL (seed 0) over the maze {posture}, one "
                       "panel per context; the star is the start. Value spreads out from each "
                       "context's goal examples.\n" + value_maps)
-    first = next(iter(summaries.values()))
     cfg = first["config"]
-    where = ("CPU-core minutes in all (one process per core, `OMP_NUM_THREADS=1`" if args.device == "cpu"
-             else f"minutes in all (networks on `{args.device}`")
     title = mode.get("title", f"Results: SDS against the paper's baselines ({args.mode} mode)")
     text = (
         f"# {title}\n\n" + mode.get("intro", "") +
-        f"Produced by `{command}`: {len(summaries)} runs" + (
-            "" if len(summaries) == len(runs) else
-            f" of {len(runs)} (a report of the runs finished so far, `--finished-only`; the same command "
-            f"without it trains the others)") + f", whose training and evaluation loops took "
-        f"{core_minutes(summaries):.0f} {where}; data loading and reward-model fitting not "
-        f"counted). {cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
+        f"Produced by `{command}`: {runs_done(summaries, runs)}, whose training and evaluation loops took "
+        f"{training_time(summaries)} in all; data loading and reward-model fitting not counted. "
+        f"{cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
         f"(2x{cfg['hidden']} networks, batch {cfg['batch_size']}, {cfg['steps']:,} steps), "
-        f"{seeds} seeds" + ("" if len(summaries) == len(runs) else " planned (a cell with fewer finished says how many)")
+        f"{counted(seeds, 'seed')}"
+        + ("" if len(summaries) == len(runs) else " planned (a cell with fewer finished says how many)")
         + f", {cfg['eval_episodes']} evaluation episodes per seed and test set. "
         f"Each cell: mean success over seeds [95% t-interval over seeds, given from 2 seeds]; the best "
         f"mean in bold (none in a row of zeros). "
@@ -404,8 +432,10 @@ def append_sections(docs: Path) -> None:
     for header, mode in APPENDED:
         page = docs / f"results_{mode}.md"
         if page.exists():
-            table = "\n".join(line for line in page.read_text().splitlines() if line.startswith("|"))
-            text += (f"\n\n{header}\n\n`python benchmarks/results.py --mode {mode}`; details and plots in "
+            page_text = page.read_text()
+            table = "\n".join(line for line in page_text.splitlines() if line.startswith("|"))
+            done = re.search(r"Produced by `[^`]*`: (\d+ runs?(?: of \d+)?)", page_text).group(1)
+            text += (f"\n\n{header}\n\n`python benchmarks/results.py --mode {mode}`, {done}; details and plots in "
                      f"[{page.name}]({page.name}).\n\n{table}")
     quick.write_text(text + "\n")
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,8 +101,10 @@ PRESETS = {
 # Settings that change how a run computes, not what it learns (compiled steps differ from eager
 # ones by ~1e-8, docs/performance.md), so one run may switch them.
 HOW_IT_RUNS = {"device", "compile"}
-# Settings a resumed run may change: how long it goes on, how it reports, how it computes.
-_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger", *HOW_IT_RUNS}
+# Settings a resumed run may change: how long it goes on, how it reports, how it computes,
+# where it is kept (a runs directory may move).
+_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger", "output_dir",
+                   *HOW_IT_RUNS}
 ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": ANT_ACTION_SPEC}  # force, torques
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
@@ -293,11 +296,13 @@ def main(cfg: Config) -> dict:
         "goal_examples": len(goal_data),
         "config": dataclasses.asdict(cfg),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
     torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
     if cfg.loss == "iql":  # CQL has no state-value network
         plot_value_maps(out / "value_maps.png", task, on_cpu(loss_module), play["observation"], goal_module)
     plot_results(out / "sds_maze.png", task, results, history, blind, cfg)
+    # last and whole (a rename): a summary is what marks a run finished for benchmarks/results.py
+    (out / "summary.json.partial").write_text(json.dumps(summary, indent=2))
+    os.replace(out / "summary.json.partial", out / "summary.json")
     for name, r in results.items():
         low, high = r["ci95"]
         print(f"{cfg.task}/{name}: success {r['success']:.2f} [{low:.2f}, {high:.2f}] over "

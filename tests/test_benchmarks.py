@@ -50,9 +50,12 @@ def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, mo
     for picture in ("results.png", "results_curves.png", "results_values_four_rooms.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
     assert "(results_values_four_rooms.png)" in text
-    # a second call reuses every finished run
+    # a second call reuses every finished run, and so does one from a moved runs directory
     forbid_training(results, monkeypatch)
     results.main(argv)
+    assert row in (tmp_path / "results.md").read_text().splitlines()
+    (tmp_path / "runs").rename(tmp_path / "moved")
+    results.main(["--runs-dir", str(tmp_path / "moved"), "--docs-dir", str(tmp_path)])
     assert row in (tmp_path / "results.md").read_text().splitlines()
 
 
@@ -64,9 +67,35 @@ def test_finished_only_reports_the_finished_runs_and_trains_none(results, tmp_pa
     forbid_training(results, monkeypatch)
     results.main([*argv, "--finished-only"])
     text = (tmp_path / "results.md").read_text()
-    assert "2 runs of 4" in text
+    assert "2 runs of 4" in text and "2 seeds planned" in text
     (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
     assert row.count("(1 seed)") == 2 and "[" not in row  # no interval from one seed
+    assert "NaN" not in (tmp_path / "results.json").read_text()  # one seed's missing interval is null
+    # a subset of the methods is its own command, and says so
+    results.main([*argv, "--finished-only", "--methods", "sds"])
+    assert "`python benchmarks/results.py --methods sds`: 1 run of 2" in (tmp_path / "results.md").read_text()
+
+
+def test_finished_only_ablations_report_the_finished_runs_and_train_none(results, tmp_path, monkeypatch):
+    argv = ["--mode", "ablations", "--seeds", "1", "--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
+    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=1)
+    monkeypatch.setattr(results, "ABLATIONS", [("default", {})])
+    results.main(argv)
+    monkeypatch.setattr(results, "ABLATIONS", [("default", {}), ("loss=cql", {"loss": "cql"})])
+    forbid_training(results, monkeypatch)
+    results.main([*argv, "--finished-only"])
+    text = (tmp_path / "ablations.md").read_text()
+    assert "1 run of 2" in text and "| default |" in text and "loss=cql" not in text
+
+
+def test_a_claimed_run_is_refused_to_others_until_let_go(results, tmp_path):
+    (tmp_path / ".running").write_text("12345")  # left by a process that died: no lock on it
+    first = results.claim(tmp_path)
+    assert first is not None and results.claim(tmp_path) is None
+    first.close()
+    second = results.claim(tmp_path)
+    assert second is not None
+    second.close()
 
 
 @pytest.mark.parametrize("means, bold", [((0.4, 0.6), [False, True]), ((0.5, 0.5), [True, True]),
@@ -87,7 +116,7 @@ def test_runs_are_reported_in_their_order_whichever_finishes_first(results, tmp_
     runs = {("four_rooms", "sds", seed): (tmp_path / f"seed{seed}", {}) for seed in range(3)}
     finish_order = iter([None, None, "seed2", "seed0", None, "seed1"])  # polls of seeds 0-2, then of 1
     monkeypatch.setattr(results, "finished", lambda example, directory, settings: next(finish_order))
-    monkeypatch.setattr(results, "claim", lambda directory: False)  # another process trains them
+    monkeypatch.setattr(results, "claim", lambda directory: None)  # another process trains them
     summaries = results.run_all(None, runs, poll_seconds=0)
     assert list(summaries) == list(runs) and list(summaries.values()) == ["seed0", "seed1", "seed2"]
 
@@ -134,7 +163,8 @@ def test_a_run_on_other_data_is_not_reused(results, tmp_path, robot):
 def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, pages):
     (tmp_path / "results.md").write_text("# Results\n\n| a | b |\n|---|---|\n| x | 1 |\n")
     for mode in pages:
-        (tmp_path / f"results_{mode}.md").write_text(f"# {mode}\n\nintro\n\n| task | sds |\n|---|---|\n| {mode}-row | 0.5 |\n")
+        (tmp_path / f"results_{mode}.md").write_text(f"# {mode}\n\nProduced by `x`: 3 runs of 8 (so far)\n\n"
+                                                     f"| task | sds |\n|---|---|\n| {mode}-row | 0.5 |\n")
     for _ in range(2):  # rewriting replaces the sections instead of adding them again
         results.append_sections(tmp_path)
     text = (tmp_path / "results.md").read_text()
@@ -142,5 +172,6 @@ def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, p
     headers = {"language": "## Instructions as contexts", "antmaze": "## AntMaze"}
     for mode, header in headers.items():
         assert text.count(header) == (mode in pages) and text.count(f"| {mode}-row | 0.5 |") == (mode in pages)
+        assert text.count(f"--mode {mode}`, 3 runs of 8;") == (mode in pages)  # a partial page stays marked
     if len(pages) == 2:
         assert text.index("## Instructions as contexts") < text.index("## AntMaze")

@@ -39,8 +39,9 @@ def final_weights(output_dir):
 
 def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path / "straight"))
-    # "interrupted" after 20 steps (checkpoints at 10 and 20), then run again to 30
-    example.main(tiny_config(example, data_root, tmp_path / "resumed", steps=20))
+    # "interrupted" after 20 steps (checkpoints at 10 and 20), moved, then run again to 30
+    example.main(tiny_config(example, data_root, tmp_path / "interrupted", steps=20))
+    (tmp_path / "interrupted").rename(tmp_path / "resumed")
     example.main(tiny_config(example, data_root, tmp_path / "resumed"))
     straight, resumed = final_weights(tmp_path / "straight"), final_weights(tmp_path / "resumed")
     assert straight.keys() == resumed.keys()
@@ -97,6 +98,7 @@ def test_summary_and_plots(example, data_root, tmp_path):
     assert 0.0 <= summary["success"]["same"] <= 1.0 and summary["dataset_transitions"] == 2000
     for picture in ("sds_maze.png", "value_maps.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
+    assert not (tmp_path / "summary.json.partial").exists()  # written whole, then renamed
 
 
 def test_resume_refuses_another_configuration(example, data_root, tmp_path):
