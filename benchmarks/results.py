@@ -12,7 +12,7 @@ work (each claims runs with a lock file); start one per free core, with
     python benchmarks/results.py --mode full --device cuda  # ... with the networks on a GPU
     python benchmarks/results.py --mode ablations  # fictitious ratio, reward scheme, actor rows, CQL
     python benchmarks/results.py --mode language   # instructions as contexts (the language extra)
-    python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller: ~9 CPU-core hours
+    python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller: ~12 CPU-core hours
     python benchmarks/results.py --mode antmaze_full  # 10 seeds, 3 tasks, every baseline, 1M transitions: a GPU's job
     python benchmarks/results.py --mode antmaze --finished-only  # the pages from the runs finished so far
 
@@ -75,9 +75,9 @@ ANTMAZE_INTRO = ("The paper's domain, but not its data: D4RL's antmaze datasets 
                  "central junction. The paper's numbers (arXiv 2408.07753; success %, mean over 6 original and 4 "
                  "four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS 50.5, GP 31.2, oracle 66.6; "
                  "four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
-# steps: SDS's learned ant leaves its start only after ~50k updates (docs/mazes.md). compile: 92
-# updates/s against 56 eager, one process per core of two (tqdm); a run is then ~21 min on one
-# core, and the 24 runs span sessions (they resume)
+# steps: SDS's learned ant leaves its start only after ~50k updates (docs/mazes.md). compile: a
+# run is then 23-39 min on one core of two (evaluations included; ~56 updates/s eager), and the
+# 24 runs span sessions (they resume)
 MODES["antmaze"] = dict(tasks=["original", "four_rooms"], methods=["sds", "oracle", "pds", "goal_prediction"],
                         seeds=3, config=dict(robot="ant", steps=100_000, eval_every=25_000, eval_episodes=100,
                                              data_size="quick", compile=True),
