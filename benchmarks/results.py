@@ -120,8 +120,7 @@ def finished(example, output_dir: Path, settings: dict) -> dict | None:
         # the ant's dataset ids carry the controller's hash: a run on data of older weights is redone
         dataset = dataset_id(config["maze"], config["robot"], config["data_kind"], config["data_size"])
         # where a run is kept and how it computed do not change what it learned
-        ignored = {"output_dir", "logger", *example.HOW_IT_RUNS}
-        learned = lambda c: {k: v for k, v in c.items() if k not in ignored}  # noqa: E731
+        learned = lambda c: {k: v for k, v in c.items() if k not in example.NOT_LEARNED}  # noqa: E731
         if learned(recorded) == learned(config) and summary.get("dataset", dataset) == dataset:
             return summary
     return None

@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +41,7 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds import SDSTransform
-from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state
+from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state, write_text_atomically
 from torchrl_sds.baselines import (
     ContextEncoder, GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
     fit_goal_generator, fit_reward_model, hindsight_transitions,
@@ -101,10 +100,11 @@ PRESETS = {
 # Settings that change how a run computes, not what it learns (compiled steps differ from eager
 # ones by ~1e-8, docs/performance.md), so one run may switch them.
 HOW_IT_RUNS = {"device", "compile"}
-# Settings a resumed run may change: how long it goes on, how it reports, how it computes,
-# where it is kept (a runs directory may move).
-_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", "logger", "output_dir",
-                   *HOW_IT_RUNS}
+# Settings that do not change what a finished run learned: how it computes, where it is kept (a
+# runs directory may move), which logger it writes to. benchmarks/results.py reuses runs by them.
+NOT_LEARNED = {"output_dir", "logger", *HOW_IT_RUNS}
+# Settings a resumed run may change besides: how long it goes on and how often it reports.
+_FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", *NOT_LEARNED}
 ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": ANT_ACTION_SPEC}  # force, torques
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
@@ -301,8 +301,7 @@ def main(cfg: Config) -> dict:
         plot_value_maps(out / "value_maps.png", task, on_cpu(loss_module), play["observation"], goal_module)
     plot_results(out / "sds_maze.png", task, results, history, blind, cfg)
     # last and whole (a rename): a summary is what marks a run finished for benchmarks/results.py
-    (out / "summary.json.partial").write_text(json.dumps(summary, indent=2))
-    os.replace(out / "summary.json.partial", out / "summary.json")
+    write_text_atomically(out / "summary.json", json.dumps(summary, indent=2))
     for name, r in results.items():
         low, high = r["ci95"]
         print(f"{cfg.task}/{name}: success {r['success']:.2f} [{low:.2f}, {high:.2f}] over "

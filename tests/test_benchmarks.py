@@ -34,7 +34,7 @@ def tiny_quick_mode(results, tmp_path, monkeypatch, seeds):
 def forbid_training(results, monkeypatch):
     """Make ``results`` fail the test if it trains a run: what it reports must be reused."""
     example = results.load_example()
-    stub = SimpleNamespace(Config=example.Config, HOW_IT_RUNS=example.HOW_IT_RUNS,
+    stub = SimpleNamespace(Config=example.Config, NOT_LEARNED=example.NOT_LEARNED,
                            main=lambda cfg: pytest.fail(f"trained {cfg.output_dir}"))
     monkeypatch.setattr(results, "load_example", lambda: stub)
 

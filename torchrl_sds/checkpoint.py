@@ -3,10 +3,22 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import BinaryIO, Callable
 
 import torch
 
-__all__ = ["save_atomically", "cuda_rng_state", "set_cuda_rng_state"]
+__all__ = ["save_atomically", "write_text_atomically", "cuda_rng_state", "set_cuda_rng_state"]
+
+
+def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
+    """``write`` into a side file, made durable (fsync), then renamed over ``path`` (atomic)."""
+    path = Path(path)
+    partial = path.with_name(path.name + ".partial")
+    with open(partial, "wb") as file:
+        write(file)
+        file.flush()
+        os.fsync(file.fileno())
+    os.replace(partial, path)
 
 
 def save_atomically(path: str | Path, state) -> None:
@@ -22,13 +34,20 @@ def save_atomically(path: str | Path, state) -> None:
         >>> torch.load(path)["step"]
         3
     """
-    path = Path(path)
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "wb") as file:
-        torch.save(state, file)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(partial, path)
+    _replace_atomically(path, lambda file: torch.save(state, file))
+
+
+def write_text_atomically(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` as :func:`save_atomically` saves: whole or not at all.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "summary.json"
+        >>> write_text_atomically(path, '{"success": 0.5}')
+        >>> path.read_text()
+        '{"success": 0.5}'
+    """
+    _replace_atomically(path, lambda file: file.write(text.encode()))
 
 
 def cuda_rng_state() -> list[torch.Tensor] | None:
