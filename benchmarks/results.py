@@ -12,7 +12,7 @@ work (each claims runs with a lock file); start one per free core, with
     python benchmarks/results.py --mode full --device cuda  # ... with the networks on a GPU
     python benchmarks/results.py --mode ablations  # fictitious ratio, reward scheme, actor rows, CQL
     python benchmarks/results.py --mode language   # instructions as contexts (the language extra)
-    python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller: ~12 CPU-core hours
+    python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller: ~15 CPU-core hours
     python benchmarks/results.py --mode antmaze_full  # 10 seeds, 3 tasks, every baseline, 1M transitions: a GPU's job
     python benchmarks/results.py --mode antmaze --finished-only  # the pages from the runs finished so far
 
@@ -76,8 +76,8 @@ ANTMAZE_INTRO = ("The paper's domain, but not its data: D4RL's antmaze datasets 
                  "four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS 50.5, GP 31.2, oracle 66.6; "
                  "four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
 # steps: SDS's learned ant leaves its start only after ~50k updates (docs/mazes.md). compile: a
-# run is then 23-39 min on one core of two (evaluations included; ~56 updates/s eager), and the
-# 24 runs span sessions (they resume)
+# run is then 23-39 min on one core of two (evaluations included; ~56 updates/s eager), longer
+# when other work shares the cores, and the 24 runs span sessions (they resume)
 MODES["antmaze"] = dict(tasks=["original", "four_rooms"], methods=["sds", "oracle", "pds", "goal_prediction"],
                         seeds=3, config=dict(robot="ant", steps=100_000, eval_every=25_000, eval_episodes=100,
                                              data_size="quick", compile=True),
@@ -119,7 +119,6 @@ def finished(example, output_dir: Path, settings: dict) -> dict | None:
         recorded = {**{k: defaults[k] for k in config if k not in summary["config"]}, **summary["config"]}
         # the ant's dataset ids carry the controller's hash: a run on data of older weights is redone
         dataset = dataset_id(config["maze"], config["robot"], config["data_kind"], config["data_size"])
-        # where a run is kept and how it computed do not change what it learned
         learned = lambda c: {k: v for k, v in c.items() if k not in example.NOT_LEARNED}  # noqa: E731
         if learned(recorded) == learned(config) and summary.get("dataset", dataset) == dataset:
             return summary
