@@ -5,7 +5,9 @@ networks, IQL loss and evaluation; only the labelling of the replay buffer diffe
 are kept under ``--runs-dir`` (each one checkpoints and resumes), so an interrupted benchmark
 continues where it stopped when run again. Several copies of the same command can share the
 work (each claims runs with a lock file); start one per free core, with
-``OMP_NUM_THREADS=1``.
+``OMP_NUM_THREADS=1``. Each finished run's summary is also recorded under ``docs/records/``,
+beside the pages: a runs directory does not outlive its machine, committed records do, and a
+run with a record is reused without its directory.
 
     python benchmarks/results.py              # quick: ~1.5 h on 2 CPU cores
     python benchmarks/results.py --mode full  # 10 seeds, 3 tasks, 1M transitions: a bigger machine
@@ -39,6 +41,7 @@ from pathlib import Path
 import matplotlib
 from scipy import stats
 
+from torchrl_sds.checkpoint import write_text_atomically
 from torchrl_sds.data.maze_data import dataset_id
 from torchrl_sds.tasks.evaluation import wilson_interval
 
@@ -108,11 +111,13 @@ def load_example():
     return module
 
 
-def finished(example, output_dir: Path, settings: dict) -> dict | None:
-    """The summary of a finished run of this configuration, if there is one."""
+def finished(example, output_dir: Path, settings: dict, record: Path | None = None) -> dict | None:
+    """The summary of a finished run of this configuration, if there is one: the run's own
+    ``summary.json``, else its ``record`` (the copy kept with the pages)."""
     config = dataclasses.asdict(example.Config(output_dir=str(output_dir), logger="", **settings))
-    summary_path = output_dir / "summary.json"
-    if summary_path.exists():
+    for summary_path in (output_dir / "summary.json", record):
+        if summary_path is None or not summary_path.exists():
+            continue
         summary = json.loads(summary_path.read_text())
         # a setting added to Config after the run was recorded must be at its default
         defaults = dataclasses.asdict(example.Config())
@@ -123,6 +128,21 @@ def finished(example, output_dir: Path, settings: dict) -> dict | None:
         if learned(recorded) == learned(config) and summary.get("dataset", dataset) == dataset:
             return summary
     return None
+
+
+def record_paths(runs: dict, runs_dir: str, docs: Path) -> dict:
+    """``{key: path}``: each run's record, at its place under ``runs_dir`` mirrored in ``docs/records``."""
+    return {key: (docs / "records" / directory.relative_to(runs_dir)).with_suffix(".json")
+            for key, (directory, _) in runs.items()}
+
+
+def keep_records(summaries: dict, records: dict) -> None:
+    """Write each summary to its run's record in ``records = {key: path}``, where it differs."""
+    for key, summary in summaries.items():
+        text = json.dumps(summary, indent=1)
+        if not records[key].exists() or records[key].read_text() != text:
+            records[key].parent.mkdir(parents=True, exist_ok=True)
+            write_text_atomically(records[key], text)
 
 
 def claim(output_dir: Path):
@@ -142,8 +162,9 @@ def claim(output_dir: Path):
     return lock
 
 
-def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
-    """``{key: summary}`` for ``runs = {key: (output_dir, settings)}``.
+def run_all(example, runs: dict, records: dict, poll_seconds: float = 30.0) -> dict:
+    """``{key: summary}`` for ``runs = {key: (output_dir, settings)}``, reusing a run's record in
+    ``records = {key: path}`` when its directory has no summary.
 
     Several processes may share the same runs directory: each trains the runs nobody has
     claimed, then waits for the others' to finish.
@@ -154,10 +175,10 @@ def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
         for key, (directory, settings) in runs.items():
             if key in summaries:
                 continue
-            summary = finished(example, directory, settings)
+            summary = finished(example, directory, settings, records[key])
             if summary is None and (lock := claim(directory)) is not None:
                 with lock:
-                    summary = finished(example, directory, settings)  # its trainer may have just let it go
+                    summary = finished(example, directory, settings, records[key])  # its trainer may have just let it go
                     if summary is None:
                         print(f"== {' / '.join(map(str, key))}", flush=True)
                         summary = example.main(example.Config(output_dir=str(directory), logger="", **settings))
@@ -170,15 +191,18 @@ def run_all(example, runs: dict, poll_seconds: float = 30.0) -> dict:
     return {key: summaries[key] for key in runs}  # in the runs' order, not the order they finished
 
 
-def collect(example, runs: dict, finished_only: bool, command: str) -> dict:
-    """The runs' summaries: every run's, training those not finished, or only the finished ones."""
-    if not finished_only:
-        return run_all(example, runs)
-    summaries = {key: summary for key, (directory, settings) in runs.items()
-                 if (summary := finished(example, directory, settings)) is not None}
-    if not summaries:
-        where = os.path.commonpath([directory for directory, _ in runs.values()])
-        raise SystemExit(f"no run of `{command}` has finished yet under {where}")
+def collect(example, runs: dict, records: dict, finished_only: bool, command: str) -> dict:
+    """The runs' summaries: every run's, training those not finished, or only the finished ones;
+    each also written to its record."""
+    if finished_only:
+        summaries = {key: summary for key, (directory, settings) in runs.items()
+                     if (summary := finished(example, directory, settings, records[key])) is not None}
+        if not summaries:
+            where = os.path.commonpath([directory for directory, _ in runs.values()])
+            raise SystemExit(f"no run of `{command}` has finished yet under {where} or in its records")
+    else:
+        summaries = run_all(example, runs, records)
+    keep_records(summaries, records)
     return summaries
 
 
@@ -343,7 +367,7 @@ def main(argv=None) -> None:
         runs = {("four_rooms", name, seed): (Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}",
                                              {**base, "task": "four_rooms", "seed": seed, "device": args.device, **change})
                 for name, change in ABLATIONS for seed in range(seeds)}
-        summaries = collect(example, runs, args.finished_only, command)
+        summaries = collect(example, runs, record_paths(runs, args.runs_dir, docs), args.finished_only, command)
         rows = aggregate(summaries)
         text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}`: {runs_done(summaries, runs)}, "
                 f"{counted(seeds, 'seed')}, "
@@ -370,7 +394,7 @@ def main(argv=None) -> None:
                                    {**mode["config"], "task": task, "labels": method, "seed": seed,
                                     "device": args.device})
             for seed in range(seeds) for task in tasks for method in methods}
-    summaries = collect(example, runs, args.finished_only, command)
+    summaries = collect(example, runs, record_paths(runs, args.runs_dir, docs), args.finished_only, command)
     rows = aggregate(summaries)
     name = "results" if args.mode == "quick" else f"results_{args.mode}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
@@ -383,10 +407,11 @@ def main(argv=None) -> None:
          for (task, test_set), by_method in rows.items()}, indent=1))
     value_maps = ""
     for task in tasks:  # seed 0's SDS values: the picture of value spreading from the goals
-        key = (task, "sds", 0)
+        key, picture = (task, "sds", 0), docs / f"{name}_values_{task}.png"
         if key in summaries and (runs[key][0] / "value_maps.png").exists():
-            shutil.copy(runs[key][0] / "value_maps.png", docs / f"{name}_values_{task}.png")
-            value_maps += f"\n![SDS value maps, {task}]({name}_values_{task}.png)\n"
+            shutil.copy(runs[key][0] / "value_maps.png", picture)
+        if key in summaries and picture.exists():  # copied before, when the run came from its record
+            value_maps += f"\n![SDS value maps, {task}]({picture.name})\n"
     first = next(iter(summaries.values()))
     if value_maps:
         posture = "at zero velocity" if first["config"].get("robot", "point") == "point" else "in the data's mean posture"

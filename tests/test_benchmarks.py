@@ -1,6 +1,9 @@
 """benchmarks/results.py: the table, intervals and plots it writes, and reuse of finished runs."""
 from __future__ import annotations
 
+import dataclasses
+import json
+import shutil
 from types import SimpleNamespace
 
 import pytest
@@ -57,6 +60,27 @@ def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, mo
     (tmp_path / "runs").rename(tmp_path / "moved")
     results.main(["--runs-dir", str(tmp_path / "moved"), "--docs-dir", str(tmp_path)])
     assert row in (tmp_path / "results.md").read_text().splitlines()
+    # ... and one on a machine without the runs: the page comes back from the records beside it
+    assert sorted(p.name for p in (tmp_path / "records" / "quick" / "four_rooms" / "sds").iterdir()) == [
+        "seed0.json", "seed1.json"]
+    shutil.rmtree(tmp_path / "moved")
+    results.main(argv)
+    assert (tmp_path / "results.md").read_text() == text
+
+
+def test_a_record_of_other_settings_is_not_reused(results, tmp_path, monkeypatch):
+    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=1)
+    argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
+    results.main(argv)
+    shutil.rmtree(tmp_path / "runs")
+    monkeypatch.setitem(results.MODES["quick"]["config"], "steps", 20)  # the same runs, trained longer
+    example, trained = results.load_example(), []
+    monkeypatch.setattr(example, "main", lambda cfg, main=example.main: trained.append(cfg.labels) or main(cfg))
+    monkeypatch.setattr(results, "load_example", lambda: example)
+    results.main(argv)
+    assert trained == ["sds", "oracle"]
+    record = json.loads((tmp_path / "records" / "quick" / "four_rooms" / "sds" / "seed0.json").read_text())
+    assert record["config"]["steps"] == 20  # the new run's summary replaced the old record
 
 
 def test_finished_only_reports_the_finished_runs_and_trains_none(results, tmp_path, monkeypatch):
@@ -115,9 +139,9 @@ def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold)
 def test_runs_are_reported_in_their_order_whichever_finishes_first(results, tmp_path, monkeypatch):
     runs = {("four_rooms", "sds", seed): (tmp_path / f"seed{seed}", {}) for seed in range(3)}
     finish_order = iter([None, None, "seed2", "seed0", None, "seed1"])  # polls of seeds 0-2, then of 1
-    monkeypatch.setattr(results, "finished", lambda example, directory, settings: next(finish_order))
+    monkeypatch.setattr(results, "finished", lambda example, directory, settings, record: next(finish_order))
     monkeypatch.setattr(results, "claim", lambda directory: None)  # another process trains them
-    summaries = results.run_all(None, runs, poll_seconds=0)
+    summaries = results.run_all(None, runs, records=dict.fromkeys(runs), poll_seconds=0)
     assert list(summaries) == list(runs) and list(summaries.values()) == ["seed0", "seed1", "seed2"]
 
 
@@ -129,9 +153,6 @@ def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
 
 
 def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(results, tmp_path):
-    import dataclasses
-    import json
-
     example = results.load_example()
     settings = {"task": "four_rooms", "steps": 10}
     config = dataclasses.asdict(example.Config(output_dir=str(tmp_path), logger="", **settings))
@@ -146,9 +167,6 @@ def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(r
 
 @pytest.mark.parametrize("robot", ["point", "ant"])
 def test_a_run_on_other_data_is_not_reused(results, tmp_path, robot):
-    import dataclasses
-    import json
-
     example = results.load_example()
     settings = {"task": "four_rooms", "robot": robot}
     config = dataclasses.asdict(example.Config(output_dir=str(tmp_path), logger="", **settings))
