@@ -136,13 +136,12 @@ def record_paths(runs: dict, runs_dir: str, docs: Path) -> dict:
             for key, (directory, _) in runs.items()}
 
 
-def keep_records(summaries: dict, records: dict) -> None:
-    """Write each summary to its run's record in ``records = {key: path}``, where it differs."""
-    for key, summary in summaries.items():
-        text = json.dumps(summary, indent=1)
-        if not records[key].exists() or records[key].read_text() != text:
-            records[key].parent.mkdir(parents=True, exist_ok=True)
-            write_text_atomically(records[key], text)
+def keep_record(summary: dict, record: Path) -> None:
+    """Write a run's ``summary`` to its ``record``, unless the record already holds it."""
+    text = json.dumps(summary, indent=1)
+    if not record.exists() or record.read_text() != text:
+        record.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomically(record, text)
 
 
 def claim(output_dir: Path):
@@ -164,7 +163,7 @@ def claim(output_dir: Path):
 
 def run_all(example, runs: dict, records: dict, poll_seconds: float = 30.0) -> dict:
     """``{key: summary}`` for ``runs = {key: (output_dir, settings)}``, reusing a run's record in
-    ``records = {key: path}`` when its directory has no summary.
+    ``records = {key: path}`` when its directory has no summary, and writing it as the run finishes.
 
     Several processes may share the same runs directory: each trains the runs nobody has
     claimed, then waits for the others' to finish.
@@ -186,6 +185,7 @@ def run_all(example, runs: dict, records: dict, poll_seconds: float = 30.0) -> d
                 waiting = True
             else:
                 summaries[key] = summary
+                keep_record(summary, records[key])
         if waiting and len(summaries) < len(runs):
             time.sleep(poll_seconds)
     return {key: summaries[key] for key in runs}  # in the runs' order, not the order they finished
@@ -194,15 +194,15 @@ def run_all(example, runs: dict, records: dict, poll_seconds: float = 30.0) -> d
 def collect(example, runs: dict, records: dict, finished_only: bool, command: str) -> dict:
     """The runs' summaries: every run's, training those not finished, or only the finished ones;
     each also written to its record."""
-    if finished_only:
-        summaries = {key: summary for key, (directory, settings) in runs.items()
-                     if (summary := finished(example, directory, settings, records[key])) is not None}
-        if not summaries:
-            where = os.path.commonpath([directory for directory, _ in runs.values()])
-            raise SystemExit(f"no run of `{command}` has finished yet under {where} or in its records")
-    else:
-        summaries = run_all(example, runs, records)
-    keep_records(summaries, records)
+    if not finished_only:
+        return run_all(example, runs, records)
+    summaries = {key: summary for key, (directory, settings) in runs.items()
+                 if (summary := finished(example, directory, settings, records[key])) is not None}
+    if not summaries:
+        where = os.path.commonpath([directory for directory, _ in runs.values()])
+        raise SystemExit(f"no run of `{command}` has finished yet under {where} or in its records")
+    for key, summary in summaries.items():
+        keep_record(summary, records[key])
     return summaries
 
 

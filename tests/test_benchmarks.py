@@ -138,11 +138,24 @@ def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold)
 
 def test_runs_are_reported_in_their_order_whichever_finishes_first(results, tmp_path, monkeypatch):
     runs = {("four_rooms", "sds", seed): (tmp_path / f"seed{seed}", {}) for seed in range(3)}
-    finish_order = iter([None, None, "seed2", "seed0", None, "seed1"])  # polls of seeds 0-2, then of 1
-    monkeypatch.setattr(results, "finished", lambda example, directory, settings, record: next(finish_order))
+    records = {key: tmp_path / "records" / f"seed{key[-1]}.json" for key in runs}
+    polls = iter([None, None, {"run": 2}, {"run": 0}, None, {"run": 1}])  # of seeds 0-2, then of 1
+
+    def finished(example, directory, settings, record):
+        # a run's record is written in the poll that finds it finished, not when all are
+        assert sorted(p.name for p in (tmp_path / "records").glob("*")) == sorted(
+            f"seed{key[-1]}.json" for key in runs if key in found)
+        summary = next(polls)
+        if summary is not None:
+            found.add(("four_rooms", "sds", summary["run"]))
+        return summary
+
+    found = set()
+    monkeypatch.setattr(results, "finished", finished)
     monkeypatch.setattr(results, "claim", lambda directory: None)  # another process trains them
-    summaries = results.run_all(None, runs, records=dict.fromkeys(runs), poll_seconds=0)
-    assert list(summaries) == list(runs) and list(summaries.values()) == ["seed0", "seed1", "seed2"]
+    summaries = results.run_all(None, runs, records, poll_seconds=0)
+    assert list(summaries) == list(runs) and [s["run"] for s in summaries.values()] == [0, 1, 2]
+    assert all(json.loads(records[key].read_text()) == summaries[key] for key in runs)
 
 
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
