@@ -33,23 +33,22 @@ import matplotlib
 import torch
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
-from torchrl.data import Bounded, HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
+from torchrl.data import HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import CQLLoss, IQLLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from torchrl_sds import SDSTransform
+from torchrl_sds import ContextEncoder, SDSLoss, SDSTransform
 from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state, write_text_atomically
 from torchrl_sds.baselines import (
-    ContextEncoder, GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
+    GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
     fit_goal_generator, fit_reward_model, hindsight_transitions,
 )
-from torchrl_sds.data.maze_data import build_goal_examples, dataset_id, load_or_record
-from torchrl_sds.tasks.ant import ANT_ACTION_SPEC
+from torchrl_sds.data.maze_data import dataset_id
+from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate, on_cpu
-from torchrl_sds.tasks.maze_tasks import make_task
 from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
 
 matplotlib.use("Agg")
@@ -70,7 +69,9 @@ class Config:
     seed: int = 0
     fictitious_ratio: float = 0.5  # share of goal examples per batch (paper: 0.5)
     reward_scheme: str = "minus_one_zero"  # -1 per step: the paper's practice
-    actor_on_relabelled_only: bool = True  # the paper never trains the actor on a+
+    # which rows the actor trains on (SDS): "relabelled" rows of the critic's batch; a "separate" batch of
+    # batch_size relabelled rows (the authors' code); "all" rows, a+ included (a stock update: it collapses)
+    actor_rows: str = "relabelled"
     steps: int = 5_000  # quick: ~3 min here; success was the same at 5k, 10k, 15k, 20k (README)
     batch_size: int = 256
     lr: float = 3e-4
@@ -105,7 +106,6 @@ HOW_IT_RUNS = {"device", "compile"}
 NOT_LEARNED = {"output_dir", "logger", *HOW_IT_RUNS}
 # Settings a resumed run may change besides: how long it goes on and how often it reports.
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", *NOT_LEARNED}
-ACTION_SPECS = {"point": Bounded(-1.0, 1.0, shape=(2,)), "ant": ANT_ACTION_SPEC}  # force, torques
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
               "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha")}
@@ -124,9 +124,10 @@ def make_buffer(cfg, task, play, goal_data, real_action_spec):
     context = TensorDictModule(ContextEncoder(task.context_spec, blind=cfg.labels == "context_agnostic"),
                                in_keys=["context"], out_keys=["context_features"])
     if cfg.labels in ("sds", "context_agnostic"):
+        separate = cfg.actor_rows == "separate"  # then each sample is the critic's batch and the actor's
         sds = SDSTransform(goal_data, action_spec=real_action_spec, fictitious_ratio=cfg.fictitious_ratio,
-                           reward_scheme=cfg.reward_scheme)
-        buffer = TensorDictReplayBuffer(storage=storage, transform=sds, batch_size=cfg.batch_size)
+                           reward_scheme=cfg.reward_scheme, separate_actor_batch=separate)
+        buffer = TensorDictReplayBuffer(storage=storage, transform=sds, batch_size=cfg.batch_size * (1 + separate))
         buffer.extend(play.exclude("episode", "step"))
         return buffer, sds.action_space, context, None
     if cfg.labels == "goal_prediction":  # goals are positions; "reached" is within half a cell
@@ -188,41 +189,41 @@ def make_networks(conditioning, observation_dim, action_spec, hidden, depth):
 
 
 def main(cfg: Config) -> dict:
+    if cfg.actor_rows not in ("relabelled", "separate", "all"):
+        raise ValueError(f"--actor-rows must be relabelled, separate or all, got {cfg.actor_rows!r}")
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    task = make_task(cfg.task, cfg.maze, cfg.robot)
 
-    # 1. Data: play transitions from a local Minari dataset, goal examples of the task.
-    play = load_or_record(cfg.maze, robot=cfg.robot, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root,
-                          seed=cfg.seed)
+    # 1. Data: the task, its play transitions (a local Minari dataset) and its goal examples.
+    loaded = load_task(cfg.task, cfg.maze, cfg.robot, data_kind=cfg.data_kind, data_size=cfg.data_size,
+                       goal_source=cfg.goal_source, data_root=cfg.data_root, seed=cfg.seed)
+    task, play, goal_data = loaded.task, loaded.play, loaded.goal_data
     dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)  # the ant's carry the controller's hash
-    goal_data = build_goal_examples(task, play["observation"], source=cfg.goal_source, seed=cfg.seed)
     print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
 
     # 2. SDSTransform (or a baseline's labelling) labels every sample of the replay buffer.
-    buffer, action_space, conditioning, goal_module = make_buffer(cfg, task, play, goal_data, ACTION_SPECS[cfg.robot])
+    buffer, action_space, conditioning, goal_module = make_buffer(cfg, task, play, goal_data, loaded.action_spec)
     augmented = action_space is not None
-    action_spec = action_space.spec if augmented else ACTION_SPECS[cfg.robot]
+    action_spec = action_space.spec if augmented else loaded.action_spec
 
-    # 3. A stock TorchRL loss on the augmented action space; per-row losses ("none"), so the
-    # actor can skip the fictitious rows.
+    # 3. A stock TorchRL loss on the augmented action space; SDSLoss keeps its actor off a+.
     actor, qvalue, value = (net.to(cfg.device) for net in make_networks(
         conditioning, play["observation"].shape[-1], action_spec, cfg.hidden, cfg.depth))
     policy = actor if goal_module is None else TensorDictSequential(goal_module, actor)
     if cfg.loss == "iql":
-        loss_module = IQLLoss(actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature,
-                              reduction="none", scalar_output_mode="exclude")
+        loss_module = IQLLoss(actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature)
     elif cfg.loss == "cql":  # no state-value network; torchrl's defaults otherwise
-        loss_module = CQLLoss(actor, qvalue, reduction="none", scalar_output_mode="exclude")
+        loss_module = CQLLoss(actor, qvalue)
     else:
         raise ValueError(f"unknown --loss {cfg.loss!r}")
     loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
     if cfg.compile:  # a fresh cache: in a process training run after run (benchmarks/results.py),
         torch.compiler.reset()  # the old runs' graphs would reach the recompile limit and fall back to eager
-    losses_of = torch.compile(loss_module) if cfg.compile else loss_module
+    losses_of = torch.compile(losses_of) if cfg.compile else losses_of
 
     def evaluate_all(policy):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -256,9 +257,6 @@ def main(cfg: Config) -> dict:
     for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
         batch = buffer.sample().to(cfg.device)
         losses = losses_of(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
-        if augmented and cfg.actor_on_relabelled_only:
-            losses["loss_actor"] = losses["loss_actor"][~batch["is_fictitious"]]
-        losses = {key: value.mean() for key, value in losses.items()}
         optimizer.zero_grad()
         sum(losses.values()).backward()
         optimizer.step()

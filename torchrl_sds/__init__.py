@@ -5,19 +5,25 @@ action-augmented MDP, on which stock TorchRL losses learn context-conditioned po
 """
 from torchrl_sds.actions import FICTITIOUS_FLAG, AugmentedActionSpace
 from torchrl_sds.buffer import SDSReplayBuffer
-from torchrl_sds.env import AugmentedActionTransform, ContextTransform
+from torchrl_sds.context import CatContext, ContextEncoder
+from torchrl_sds.env import AugmentedActionTransform, ContextTransform, real_action_spec
 from torchrl_sds.goals import ContextGoalDataset
+from torchrl_sds.loss import SDSLoss
 from torchrl_sds.transform import REWARD_SCHEMES, SDSTransform
 
 __all__ = [
     "AugmentedActionSpace",
     "AugmentedActionTransform",
+    "CatContext",
+    "ContextEncoder",
     "ContextGoalDataset",
     "ContextTransform",
     "FICTITIOUS_FLAG",
     "REWARD_SCHEMES",
+    "SDSLoss",
     "SDSReplayBuffer",
     "SDSTransform",
+    "real_action_spec",
 ]
 
 __version__ = "0.1.0"

@@ -27,14 +27,13 @@ from collections.abc import Callable
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase, unravel_key
 from torch import nn
-from torchrl.data import Categorical, TensorSpec
 from torchrl.modules import MLP
 
+from torchrl_sds.context import ContextEncoder
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.transform import REWARD_SCHEMES, ReplayBufferTransform, _under_next, draw_training_contexts
 
 __all__ = [
-    "ContextEncoder",
     "GoalGenerator",
     "GoalReachedReward",
     "PredictedGoalSet",
@@ -44,39 +43,6 @@ __all__ = [
     "fit_reward_model",
     "hindsight_transitions",
 ]
-
-
-class ContextEncoder(nn.Module):
-    """Contexts as network inputs: one-hot vectors for ``Categorical`` contexts, flat floats otherwise.
-
-    With ``blind=True`` the features are zeros of the same size, so a network built on them
-    has the same shape and never sees the context (the context-agnostic baseline).
-
-    Examples:
-        >>> import torch
-        >>> from torchrl.data import Categorical
-        >>> encoder = ContextEncoder(Categorical(3, dtype=torch.int64))
-        >>> encoder(torch.tensor([2, 0]))
-        tensor([[0., 0., 1.],
-                [1., 0., 0.]])
-        >>> ContextEncoder(Categorical(3, dtype=torch.int64), blind=True)(torch.tensor([2])).sum()
-        tensor(0.)
-    """
-
-    def __init__(self, context_spec: TensorSpec, *, blind: bool = False):
-        super().__init__()
-        self.num_categories = context_spec.space.n if isinstance(context_spec, Categorical) else None
-        self.context_shape = context_spec.shape
-        self.out_features = self.num_categories or max(1, self.context_shape.numel())
-        self.blind = blind
-
-    def forward(self, context: torch.Tensor) -> torch.Tensor:
-        batch_shape = context.shape[: context.ndim - len(self.context_shape)]
-        if self.num_categories is not None:
-            features = nn.functional.one_hot(context.long(), self.num_categories).float()
-        else:
-            features = context.float().reshape(*batch_shape, self.out_features)
-        return torch.zeros_like(features) if self.blind else features
 
 
 class RewardLabelTransform(ReplayBufferTransform):

@@ -6,11 +6,12 @@ from collections.abc import Callable
 import torch
 from tensordict import NestedKey, TensorDictBase, unravel_key
 from torchrl.data import Composite, TensorSpec, Unbounded
-from torchrl.envs.transforms import Transform
+from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs.transforms import Compose, Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
 
-__all__ = ["ContextTransform", "AugmentedActionTransform"]
+__all__ = ["ContextTransform", "AugmentedActionTransform", "real_action_spec"]
 
 
 class ContextTransform(Transform):
@@ -194,3 +195,31 @@ class AugmentedActionTransform(Transform):
         self._action_space = AugmentedActionSpace(action_spec, action_key=self.action_key)
         action_spec[self.action_key] = self._action_space.spec
         return action_spec
+
+
+def real_action_spec(env: EnvBase, *, action_key: NestedKey = "action") -> TensorSpec:
+    """The spec of one real action of ``env``, without batch dimensions.
+
+    For an env with an :class:`AugmentedActionTransform` (at any depth of nested
+    :class:`~torchrl.envs.TransformedEnv` and :class:`~torchrl.envs.transforms.Compose`), the
+    spec the env had before the transform augmented it; for any other env, its own action
+    spec. So :class:`~torchrl_sds.SDSTransform` can be built from the env a policy runs in.
+
+    Examples:
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), AugmentedActionTransform())
+        >>> env.action_spec_unbatched.shape, real_action_spec(env).shape
+        (torch.Size([2]), torch.Size([1]))
+    """
+    if not isinstance(env, EnvBase):
+        raise TypeError(f"env must be a torchrl EnvBase, got {type(env).__name__}.")
+    current = env
+    while isinstance(current, TransformedEnv):
+        transform = current.transform
+        transforms = list(transform) if isinstance(transform, Compose) else [transform]
+        for candidate in transforms:
+            if isinstance(candidate, AugmentedActionTransform):
+                # the env up to, and without, the augmenting transform
+                return candidate.parent.full_action_spec_unbatched[unravel_key(action_key)]
+        current = current.base_env
+    return env.full_action_spec_unbatched[unravel_key(action_key)]

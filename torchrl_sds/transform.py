@@ -6,9 +6,11 @@ from collections.abc import Callable, Sequence
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase, unravel_key
 from torchrl.data import TensorSpec
+from torchrl.envs import EnvBase
 from torchrl.envs.transforms import Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
+from torchrl_sds.env import real_action_spec
 from torchrl_sds.goals import ContextGoalDataset
 
 __all__ = ["SDSTransform", "REWARD_SCHEMES", "ReplayBufferTransform", "draw_training_contexts"]
@@ -96,12 +98,28 @@ class SDSTransform(ReplayBufferTransform):
     mapped into the augmented action space (see :class:`~torchrl_sds.AugmentedActionSpace`);
     build networks from :attr:`augmented_action_spec`.
 
+    With ``separate_actor_batch=True`` (the authors' layout), a sample of ``2B`` elements holds
+    two batches of ``B``: the first ``B`` elements are the critic's batch, of which exactly
+    ``round(fictitious_ratio * B)`` (the first ones) are fictitious; the last ``B`` are
+    relabelled rows for the actor only, marked ``True`` at ``actor_batch_key``.
+
+    .. warning:: The actor must not train on the fictitious rows: there the data action is
+        ``a+``. A stock update that averages the actor term over every row of the batch
+        (TorchRL's ``iql_offline.py`` as it is) trains a policy that scored 0.00 success on
+        ``four_rooms`` where the same run with the actor on relabelled rows scored well
+        (``docs/drop_in.md``). Wrap the loss in :class:`~torchrl_sds.SDSLoss`, which
+        reduces each term over its own rows.
+
     Args:
         goal_data (ContextGoalDataset): the positive context-goal examples.
 
     Keyword Args:
-        action_spec (TensorSpec): the spec of one real action of the dynamics data, without
-            batch dimensions (e.g. ``env.action_spec_unbatched``).
+        action_spec (TensorSpec, optional): the spec of one real action of the dynamics data,
+            without batch dimensions (e.g. ``base_env.action_spec_unbatched``).
+        env (EnvBase, optional): instead of ``action_spec``, the env the policy will run in,
+            with or without :class:`~torchrl_sds.AugmentedActionTransform`: the real action
+            spec is read from it (:func:`~torchrl_sds.env.real_action_spec`). Pass exactly one
+            of ``action_spec`` and ``env``.
         fictitious_ratio (float, optional): share of fictitious elements per batch, in
             ``[0, 1]``. Defaults to ``0.5`` (the paper's choice).
         reward_scheme (str, optional): ``"zero_one"`` (default) or ``"minus_one_zero"``.
@@ -120,6 +138,11 @@ class SDSTransform(ReplayBufferTransform):
             draws training contexts for the relabelled elements, e.g. from a continuous
             distribution. It must return the dtype of ``goal_data.contexts``. Defaults to a
             uniform draw over ``goal_data``'s contexts.
+        separate_actor_batch (bool, optional): lay each sample out as a critic batch and a
+            separate actor batch of relabelled rows (see above); the sample's number of
+            elements must be even. Defaults to ``False``.
+        actor_batch_key (NestedKey, optional): where the mask of the actor's batch is written
+            when ``separate_actor_batch``. Defaults to ``"is_actor_batch"``.
 
     .. note:: Random draws use the global RNG of the batch's device, so results are
         reproducible under :func:`torch.manual_seed`. The transform keeps no copy of the
@@ -165,7 +188,8 @@ class SDSTransform(ReplayBufferTransform):
         self,
         goal_data: ContextGoalDataset,
         *,
-        action_spec: TensorSpec,
+        action_spec: TensorSpec | None = None,
+        env: EnvBase | None = None,
         fictitious_ratio: float = 0.5,
         reward_scheme: str = "zero_one",
         context_key: NestedKey = "context",
@@ -177,11 +201,17 @@ class SDSTransform(ReplayBufferTransform):
         truncated_key: NestedKey = "truncated",
         fictitious_key: NestedKey = "is_fictitious",
         context_sampler: Callable[[int], torch.Tensor] | None = None,
+        separate_actor_batch: bool = False,
+        actor_batch_key: NestedKey = "is_actor_batch",
     ):
         if not isinstance(goal_data, ContextGoalDataset):
             raise TypeError(
                 f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}."
             )
+        if (action_spec is None) == (env is None):
+            raise TypeError("Pass exactly one of action_spec (the real action spec) and env.")
+        if env is not None:
+            action_spec = real_action_spec(env)
         if reward_scheme not in REWARD_SCHEMES:
             raise ValueError(
                 f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}."
@@ -212,8 +242,11 @@ class SDSTransform(ReplayBufferTransform):
                 ("truncated", truncated_key),
             )
         }
+        self.separate_actor_batch = bool(separate_actor_batch)
+        self.actor_batch_key = unravel_key(actor_batch_key)
         in_keys = [*observation_keys, *map(_under_next, observation_keys), self.action_key]
         out_keys = [
+            *([self.actor_batch_key] if self.separate_actor_batch else []),
             *in_keys,
             self.context_key,
             _under_next(self.context_key),
@@ -251,7 +284,14 @@ class SDSTransform(ReplayBufferTransform):
 
     def num_fictitious(self, batch_numel: int) -> int:
         """How many of ``batch_numel`` sampled elements become fictitious."""
-        return round(self._fictitious_ratio * batch_numel)
+        if not self.separate_actor_batch:
+            return round(self._fictitious_ratio * batch_numel)
+        if batch_numel % 2:
+            raise ValueError(
+                f"With separate_actor_batch, a sample holds a critic batch and an actor batch of "
+                f"the same size: its number of elements must be even, got {batch_numel}."
+            )
+        return round(self._fictitious_ratio * (batch_numel // 2))
 
     def _goal_tensors_on(self, device: torch.device) -> tuple[torch.Tensor, dict]:
         """``(contexts, {observation key: goals})`` on ``device``, cached per device."""
@@ -338,6 +378,8 @@ class SDSTransform(ReplayBufferTransform):
 
         is_fictitious = torch.arange(num, device=device) < num_fictitious
         labelled[self.fictitious_key] = is_fictitious
+        if self.separate_actor_batch:
+            labelled[self.actor_batch_key] = torch.arange(num, device=device) >= num // 2
         goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
         reward = torch.full((num, 1), step_reward, device=device)
         reward[:num_fictitious] = goal_reward
@@ -380,5 +422,6 @@ class SDSTransform(ReplayBufferTransform):
         return (
             f"{type(self).__name__}(num_goal_examples={len(self.goal_data)}, "
             f"fictitious_ratio={self.fictitious_ratio}, reward_scheme={self.reward_scheme!r}, "
+            f"separate_actor_batch={self.separate_actor_batch}, "
             f"action_kind={self.action_space.kind!r}, context_key={self.context_key!r})"
         )

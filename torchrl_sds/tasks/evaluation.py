@@ -37,7 +37,8 @@ __all__ = [
 class GoalSetTermination(Transform):
     """Ends episodes on success (``terminated``) or at the context's time limit (``truncated``).
 
-    Writes ``("next", "success")``. Reads the position from the first two entries of the
+    Writes ``("next", "success")``, and the CGO reward at ``("next", "reward")``: ``1`` on
+    success, ``0`` otherwise (the base env's own reward is for its own goal, not the context's). Reads the position from the first two entries of the
     observation, the context from ``context_key`` and the step count from a
     :class:`~torchrl.envs.StepCounter` placed before it.
 
@@ -60,6 +61,8 @@ class GoalSetTermination(Transform):
         terminated = next_tensordict.get("terminated") | success
         truncated = next_tensordict.get("truncated", torch.zeros_like(terminated)) | (out_of_time & ~success)
         next_tensordict.set("success", success)
+        reward = next_tensordict.get("reward")
+        next_tensordict.set("reward", success.to(reward.dtype).reshape(reward.shape))
         next_tensordict.set("terminated", terminated)
         next_tensordict.set("truncated", truncated)
         next_tensordict.set("done", terminated | truncated)
@@ -92,25 +95,26 @@ def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymWrap
 
 
 def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, context_sampler=None,
-                  augmented_actions: bool = True, base_env=None) -> TransformedEnv:
+                  augmented_actions: bool = True, base_env=None, transforms=()) -> TransformedEnv:
     """A batch of ``num_envs`` mazes for ``task``, contexts drawn per episode by ``context_sampler``.
 
     ``context_sampler(n) -> Tensor[n, *context_shape]`` defaults to the task's training
     distribution. With ``augmented_actions`` the env takes SDS's augmented actions.
     ``base_env(num_envs)`` builds another batch of base envs starting at the task's start
     (e.g. a :class:`~torchrl_sds.tasks.gridworld.GridWorldEnv`); ``maze_name`` is then unused.
+    ``transforms`` are appended last (e.g. a :class:`~torchrl_sds.CatContext` the policy reads).
     """
     sampler = context_sampler or task.sample_train_contexts
     if base_env is None:
         base = SerialEnv(num_envs, lambda: _gym_maze(maze_name, task, 10**6))
     else:
         base = base_env(num_envs)
-    transforms = [DoubleToFloat()]  # MuJoCo observes in float64; the learner's data are float32
+    task_transforms = [DoubleToFloat()]  # MuJoCo observes in float64; the learner's data are float32
     if task.robot == "ant":  # D4RL's 29-dim layout: (x, y) first, then the ant's own state
-        transforms.append(
+        task_transforms.append(
             CatTensors(["achieved_goal", "observation"], out_key="observation", del_keys=False)
         )
-    transforms += [
+    task_transforms += [
         ContextTransform(
             sampler=lambda shape: sampler(shape.numel()).reshape(*shape, *task.context_spec.shape),
             context_spec=task.context_spec,
@@ -119,8 +123,8 @@ def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, 
         GoalSetTermination(task),
     ]
     if augmented_actions:
-        transforms.append(AugmentedActionTransform())
-    return TransformedEnv(base, Compose(*transforms))
+        task_transforms.append(AugmentedActionTransform())
+    return TransformedEnv(base, Compose(*task_transforms, *(t.clone() for t in transforms)))
 
 
 def on_cpu(module: torch.nn.Module) -> torch.nn.Module:
@@ -202,19 +206,22 @@ class WanderingPolicy(TensorDictModuleBase):
 @torch.no_grad()
 def evaluate(task: MazeTask, maze_name: str | None, policy, *, test_set: str | None = None,
              num_episodes: int = 100, num_envs: int = 25, seed: int = 0,
-             augmented_actions: bool = True, base_env=None) -> dict:
+             augmented_actions: bool = True, base_env=None, transforms=()) -> dict:
     """Success rate of ``policy`` over ``num_episodes`` episodes of ``task``.
 
     Each env's first episode counts; contexts come from ``task.test_sets[test_set]`` (the
     first test set by default). Returns the overall success rate with a 95% Wilson interval,
     the success per context (by ``task.context_label(context)`` where the task has one, else
-    by the context itself where it is discrete), and per-episode tensors (success, context, length, and the ``(x, y)`` path). ``base_env`` is as in :func:`make_eval_env`.
+    by the context itself where it is discrete), and per-episode tensors (success, context,
+    length, and the ``(x, y)`` path). ``base_env`` and ``transforms`` are as in
+    :func:`make_eval_env`.
     """
     test_set = test_set or next(iter(task.test_sets))
     sampler = task.test_sets[test_set]
     generator = torch.Generator().manual_seed(seed)
     env = make_eval_env(task, maze_name, num_envs=num_envs, augmented_actions=augmented_actions,
-                        context_sampler=lambda n: sampler(n, generator), base_env=base_env)
+                        context_sampler=lambda n: sampler(n, generator), base_env=base_env,
+                        transforms=transforms)
     env.set_seed(seed)
     horizon = task.max_time_limit()
     contexts, successes, lengths, paths = [], [], [], []

@@ -1,0 +1,173 @@
+"""SDSLoss: a stock TorchRL loss whose actor trains on relabelled rows only, as the paper's does."""
+from __future__ import annotations
+
+import torch
+from tensordict import NestedKey, NonTensorData, TensorDict, TensorDictBase, unravel_key
+from torchrl.objectives import LossModule
+
+__all__ = ["ACTOR_TERMS", "SDSLoss"]
+
+#: Output entries of TorchRL's losses that belong to the actor: they are averaged over the
+#: actor's rows. ``loss_alpha`` tunes the actor's entropy (CQL); ``loss_cql`` is the critic's.
+ACTOR_TERMS = ("loss_actor", "loss_actor_bc", "loss_alpha")
+
+
+class SDSLoss(LossModule):
+    """Wraps a stock TorchRL loss so that its actor never trains on the fictitious action ``a+``.
+
+    The paper trains the actor (IQL's advantage-weighted regression, CQL's policy term) on
+    relabelled dynamics transitions only: on a fictitious row the data action is ``a+``, so an
+    actor trained there learns to emit it, and a stock update that averages the actor term over
+    all rows of an :class:`~torchrl_sds.SDSTransform` batch trains a policy that does nothing
+    useful in the real env (docs/drop_in.md has the measured success). ``SDSLoss`` makes
+    that rule part of the loss, so a stock update (the sum of the ``loss_*`` entries, or a
+    script's own three terms) stays unchanged:
+
+    - the terms of :data:`ACTOR_TERMS` (``loss_actor``, CQL's ``loss_actor_bc`` and
+      ``loss_alpha``) are reduced over the *actor rows*;
+    - every other term (the Q and value regressions, ``loss_cql``, which spans the fictitious
+      and the relabelled rows alike) is reduced over the *critic rows*.
+
+    Which rows those are comes from the batch:
+
+    - by default (``SDSTransform(..., separate_actor_batch=False)``) the critic rows are the
+      whole batch and the actor rows its relabelled rows, ``~batch[fictitious_key]``;
+    - with ``SDSTransform(..., separate_actor_batch=True)``, as in the authors' code, a sample
+      of ``2B`` elements holds the critic's batch of ``B`` (fictitious and relabelled rows) and
+      a separate batch of ``B`` relabelled rows for the actor, marked at ``actor_batch_key``,
+      so the actor sees as many rows per step as a baseline's actor does.
+
+    The wrapped module computes per-row terms (its ``reduction`` is set to ``"none"``) and
+    the wrapper reduces them the way the wrapped module was asked to (``"mean"``, the
+    default, ``"sum"``, or ``"none"``: per-row terms that are zero outside their rows). Its
+    output has the same entries as the wrapped module's. Scalar diagnostics (``entropy``,
+    ``alpha``) are the wrapped module's own, over all rows.
+
+    Attributes of the wrapped module (``actor_network_params``, ``make_value_estimator``,
+    ``value_network``, ...) are read through the wrapper, and its parameters and state dict
+    are the wrapped module's under the prefix ``loss_module.``. Build target-network
+    updaters on the wrapped module: ``SoftUpdate(sds_loss.loss_module, tau=...)``.
+
+    Args:
+        loss_module (LossModule): e.g. TorchRL's ``IQLLoss``, ``CQLLoss``, ``DiscreteIQLLoss``
+            or ``DiscreteCQLLoss`` (which has no actor: nothing of it is masked), built on
+            networks that act in :attr:`SDSTransform.augmented_action_spec
+            <torchrl_sds.SDSTransform.augmented_action_spec>`.
+
+    Keyword Args:
+        fictitious_key (NestedKey, optional): the mask of fictitious rows. Defaults to
+            ``"is_fictitious"``, as :class:`~torchrl_sds.SDSTransform` writes it.
+        actor_batch_key (NestedKey, optional): the mask of the actor's separate batch, when
+            the batch has one. Defaults to ``"is_actor_batch"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+        >>> from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+        >>> from torchrl.objectives import IQLLoss, SoftUpdate
+        >>> from torchrl_sds import ContextGoalDataset, SDSLoss, SDSTransform
+        >>> _ = torch.manual_seed(0)
+        >>> sds = SDSTransform(ContextGoalDataset(torch.randn(4, 1), torch.randn(4, 3)),
+        ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), transform=sds, batch_size=32)
+        >>> _ = rb.extend(TensorDict(observation=torch.randn(100, 3), action=torch.rand(100, 2) * 2 - 1,
+        ...                          next=TensorDict(observation=torch.randn(100, 3), batch_size=[100]),
+        ...                          batch_size=[100]))
+        >>> spec, state = sds.augmented_action_spec, ["observation", "context"]
+        >>> actor = ProbabilisticActor(
+        ...     TensorDictSequential(TensorDictModule(MLP(out_features=6, num_cells=[16]), state, ["params"]),
+        ...                          TensorDictModule(NormalParamExtractor(), ["params"], ["loc", "scale"])),
+        ...     in_keys=["loc", "scale"], spec=spec, distribution_class=TanhNormal,
+        ...     distribution_kwargs={"low": spec.space.low, "high": spec.space.high})
+        >>> qvalue = ValueOperator(MLP(out_features=1, num_cells=[16]), in_keys=[*state, "action"])
+        >>> value = ValueOperator(MLP(out_features=1, num_cells=[16]), in_keys=state)
+        >>> loss_module = SDSLoss(IQLLoss(actor, qvalue, value))
+        >>> target_updater = SoftUpdate(loss_module.loss_module, tau=0.005)
+        >>> losses = loss_module(rb.sample())
+        >>> sorted(losses.keys())
+        ['entropy', 'loss_actor', 'loss_qvalue', 'loss_value']
+        >>> (losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_value"]).backward()
+    """
+
+    def __init__(
+        self,
+        loss_module: LossModule,
+        *,
+        fictitious_key: NestedKey = "is_fictitious",
+        actor_batch_key: NestedKey = "is_actor_batch",
+    ):
+        if not isinstance(loss_module, LossModule):
+            raise TypeError(f"loss_module must be a torchrl LossModule, got {type(loss_module).__name__}.")
+        if isinstance(loss_module, SDSLoss):
+            raise TypeError("loss_module is an SDSLoss already.")
+        reduction = getattr(loss_module, "reduction", "mean")
+        if reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"The wrapped module's reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
+        super().__init__()
+        self.loss_module = loss_module
+        self.fictitious_key = unravel_key(fictitious_key)
+        self.actor_batch_key = unravel_key(actor_batch_key)
+        self.reduction = reduction
+        self._scalar_output_mode = getattr(loss_module, "scalar_output_mode", None)
+        loss_module.reduction = "none"
+        if hasattr(loss_module, "scalar_output_mode"):  # keep its scalar diagnostics
+            loss_module.scalar_output_mode = "non_tensor"
+
+    def __getattr__(self, name: str):
+        try:
+            return super().__getattr__(name)
+        except AttributeError:
+            if name == "loss_module":
+                raise
+            return getattr(self._modules["loss_module"], name)
+
+    def rows(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(actor_rows, critic_rows)``: boolean masks of the batch's shape (``None``: every row)."""
+        fictitious = tensordict.get(self.fictitious_key, None)
+        if fictitious is None:
+            raise KeyError(
+                f"SDSLoss: the batch has no mask of fictitious rows at {self.fictitious_key!r}; "
+                f"it holds {sorted(tensordict.keys(True, True), key=str)}. Sample it from a buffer "
+                "with an SDSTransform (or an SDSReplayBuffer)."
+            )
+        actor_batch = tensordict.get(self.actor_batch_key, None)
+        if actor_batch is None:
+            return ~fictitious, None
+        return actor_batch, ~actor_batch
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        actor_rows, critic_rows = self.rows(tensordict)
+        per_row = self.loss_module(tensordict)
+        reduced, scalars = {}, {}
+        for key, value in per_row.items():
+            if isinstance(value, NonTensorData):
+                scalars[key] = value.data
+            elif value.shape[: tensordict.batch_dims] == tensordict.batch_size and value.ndim:
+                reduced[key] = self._reduce(value, actor_rows if key in ACTOR_TERMS else critic_rows)
+            else:
+                reduced[key] = value
+        if self.reduction != "none":
+            return TensorDict({**reduced, **scalars})
+        out = TensorDict(reduced, batch_size=tensordict.batch_size)
+        if self._scalar_output_mode == "non_tensor":
+            for key, value in scalars.items():
+                out.set_non_tensor(key, value)
+        return out
+
+    def _reduce(self, value: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+        if rows is not None:
+            rows = rows.reshape(*rows.shape, *([1] * (value.ndim - rows.ndim)))
+            # select rather than multiply: a term may be non-finite on rows it does not cover
+            value = torch.where(rows, value, torch.zeros((), dtype=value.dtype, device=value.device))
+        if self.reduction == "none":
+            return value
+        if self.reduction == "sum":
+            return value.sum()
+        if rows is None:
+            return value.mean()
+        return value.sum() / rows.expand_as(value).sum().clamp_min(1)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({type(self.loss_module).__name__}, reduction={self.reduction!r})"
