@@ -7,8 +7,8 @@ over all parameters and a soft target update, at the same batch size:
 - ``plain``: TorchRL's ``IQLLoss`` on a replay buffer whose storage already holds contexts,
   rewards, done flags and 9-dimensional actions, so its batches look exactly like SDS's.
 - ``sds``: the same loss on a buffer of unlabeled transitions (observation, 8-dim action, next
-  observation) sampled through ``SDSTransform``, with the actor loss on relabelled rows only,
-  as ``examples/sds_maze.py`` does. ``sds / plain`` is the whole cost SDS adds to a step.
+  observation) sampled through ``SDSTransform``, the loss wrapped in ``SDSLoss`` (the actor
+  on relabelled rows only), as ``examples/sds_maze.py`` does. ``sds / plain`` is the whole cost SDS adds to a step.
 - ``handwritten``: IQL in plain PyTorch, in one function (in the manner of CORL), on batches of
   the plain buffer. ``plain / handwritten`` is TorchRL's framework overhead.
 
@@ -33,7 +33,7 @@ from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import IQLLoss, SoftUpdate
 
-from torchrl_sds import SDSTransform
+from torchrl_sds import SDSLoss, SDSTransform
 
 CONTEXT_DIM = 2
 GAMMA, TAU, EXPECTILE, TEMPERATURE, LR = 0.99, 0.005, 0.7, 10.0, 3e-4
@@ -44,8 +44,10 @@ def mlp(in_features, out_features, hidden, depth) -> nn.Module:
     return MLP(in_features=in_features, out_features=out_features, num_cells=[hidden] * depth)
 
 
-def make_torchrl_step(buffer, hidden, depth, actor_on_relabelled_only, deactivate_vmap, compile_loss):
-    """One TorchRL IQL update (sample, loss, backward, Adam, soft update), as a closure."""
+def make_torchrl_step(buffer, hidden, depth, sds, deactivate_vmap, compile_loss):
+    """One TorchRL IQL update (sample, loss, backward, Adam, soft update), as a closure.
+
+    With ``sds`` the loss is wrapped in SDSLoss (the actor on relabelled rows only)."""
     action_spec = Bounded(-1.0, 1.0, shape=(ACTION_DIM + 1,))
     state_dim, action_dim = OBS_DIM + CONTEXT_DIM, ACTION_DIM + 1
     actor = ProbabilisticActor(
@@ -59,19 +61,17 @@ def make_torchrl_step(buffer, hidden, depth, actor_on_relabelled_only, deactivat
     qvalue = ValueOperator(mlp(state_dim + action_dim, 1, hidden, depth), in_keys=[*STATE_KEYS, "action"])
     value = ValueOperator(mlp(state_dim, 1, hidden, depth), in_keys=STATE_KEYS)
     loss_module = IQLLoss(actor, qvalue, value, expectile=EXPECTILE, temperature=TEMPERATURE,
-                          reduction="none", scalar_output_mode="exclude", deactivate_vmap=deactivate_vmap)
+                          deactivate_vmap=deactivate_vmap)
     loss_module.make_value_estimator(gamma=GAMMA)
     target_updater = SoftUpdate(loss_module, tau=TAU)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=LR)
-    losses_of = torch.compile(loss_module) if compile_loss else loss_module
+    losses_of = SDSLoss(loss_module) if sds else loss_module
+    losses_of = torch.compile(losses_of) if compile_loss else losses_of
 
     def step():
-        batch = buffer.sample()
-        losses = losses_of(batch).select("loss_actor", "loss_qvalue", "loss_value").to_dict()
-        if actor_on_relabelled_only:
-            losses["loss_actor"] = losses["loss_actor"][~batch["is_fictitious"]]
+        losses = losses_of(buffer.sample())
         optimizer.zero_grad()
-        sum(value.mean() for value in losses.values()).backward()
+        (losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_value"]).backward()
         optimizer.step()
         target_updater.step()
 

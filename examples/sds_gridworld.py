@@ -21,13 +21,13 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import LazyTensorStorage, OneHot, TensorDictReplayBuffer
+from torchrl.envs import Compose
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor, QValueActor, ValueOperator
 from torchrl.objectives import DiscreteCQLLoss, DiscreteIQLLoss, SoftUpdate
 from tqdm import tqdm
 
-from torchrl_sds import SDSTransform
-from torchrl_sds.baselines import ContextEncoder
+from torchrl_sds import CatContext, SDSLoss, SDSTransform
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import GridFourRoomsTask, random_walks
 from torchrl_sds.tasks.pictures import _pyplot, _save
@@ -40,7 +40,8 @@ class Config:
     seed: int = 0
     fictitious_ratio: float = 0.5
     reward_scheme: str = "minus_one_zero"
-    actor_on_relabelled_only: bool = True  # IQL: the paper never trains the actor on a+
+    # IQL's actor trains on "relabelled" rows, on a "separate" batch of them, or on "all" rows (a+ too: it collapses)
+    actor_rows: str = "relabelled"
     steps: int = 5000
     batch_size: int = 256
     lr: float = 1e-3
@@ -56,11 +57,10 @@ class Config:
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"), "cql": ("loss_qvalue", "loss_cql")}
 
 
-def make_loss(cfg, task, action_spec):
-    """The stock discrete loss, and the policy to deploy."""
-    encoder = TensorDictModule(ContextEncoder(task.context_spec), in_keys=["context"], out_keys=["context_features"])
-    state_keys = ["observation", "context_features"]
-    state_dim = task.env.observation_spec["observation"].shape[-1] + encoder.module.out_features
+def make_loss(cfg, task, action_spec, join):
+    """The stock discrete loss on one-input networks reading ``join``'s output, and the policy to deploy."""
+    state_keys = [join.out_key]
+    state_dim = task.env.observation_spec["observation"].shape[-1] + join.encoder.out_features
     num_actions = action_spec.space.n
 
     def mlp(out_features):
@@ -68,32 +68,32 @@ def make_loss(cfg, task, action_spec):
 
     if cfg.loss == "iql":
         actor = ProbabilisticActor(
-            TensorDictSequential(encoder, TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["logits"])),
+            TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["logits"]),
             in_keys=["logits"], spec=action_spec, distribution_class=OneHotCategorical,
         )
-        qvalue = TensorDictSequential(
-            encoder, TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["state_action_value"])
-        )
-        value = TensorDictSequential(encoder, ValueOperator(mlp(1), in_keys=state_keys))
+        qvalue = TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["state_action_value"])
+        value = ValueOperator(mlp(1), in_keys=state_keys)
         loss_module = DiscreteIQLLoss(actor, qvalue, value, action_space=action_spec, expectile=cfg.expectile,
-                                      temperature=cfg.temperature, reduction="none", scalar_output_mode="exclude")
+                                      temperature=cfg.temperature)
         return loss_module, actor
     if cfg.loss == "cql":
         q_values = mlp(num_actions)
-        q_net = TensorDictSequential(encoder, QValueActor(q_values, in_keys=state_keys, spec=action_spec))
+        q_net = QValueActor(q_values, in_keys=state_keys, spec=action_spec)
         # Deployed greedily over the real actions only: a+ occurs in the data only in goal
         # states, so its Q-value elsewhere is an extrapolation (often as high as at the
         # goals), and an argmax that includes it can stop the agent anywhere.
         real_actions = torch.arange(num_actions) < num_actions - 1
         mask = TensorDictModule(lambda o: real_actions.expand(*o.shape[:-1], num_actions),
                                 in_keys=["observation"], out_keys=["action_mask"])
-        greedy = TensorDictSequential(encoder, mask, QValueActor(q_values, in_keys=state_keys, spec=action_spec,
-                                                                 action_mask_key="action_mask"))
-        return DiscreteCQLLoss(q_net, action_space=action_spec, reduction="none"), greedy
+        greedy = TensorDictSequential(mask, QValueActor(q_values, in_keys=state_keys, spec=action_spec,
+                                                        action_mask_key="action_mask"))
+        return DiscreteCQLLoss(q_net, action_space=action_spec), greedy
     raise ValueError(f"unknown --loss {cfg.loss!r}")
 
 
 def main(cfg: Config) -> dict:
+    if cfg.actor_rows not in ("relabelled", "separate", "all"):
+        raise ValueError(f"--actor-rows must be relabelled, separate or all, got {cfg.actor_rows!r}")
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -104,24 +104,26 @@ def main(cfg: Config) -> dict:
     goal_data = task.goal_examples(play["observation"], generator=torch.Generator().manual_seed(cfg.seed))
     print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
 
-    # 2. SDSTransform: the fictitious action is a fifth one-hot entry.
+    # 2. SDSTransform: the fictitious action is a fifth one-hot entry. CatContext then joins the
+    # observation and the one-hot room id under one key, for one-input networks.
+    separate = cfg.actor_rows == "separate"  # each sample: the critic's batch, then the actor's
     sds = SDSTransform(goal_data, action_spec=OneHot(4, dtype=torch.long), fictitious_ratio=cfg.fictitious_ratio,
-                       reward_scheme=cfg.reward_scheme)
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(play.numel()), transform=sds, batch_size=cfg.batch_size)
+                       reward_scheme=cfg.reward_scheme, separate_actor_batch=separate)
+    join = CatContext(task.context_spec)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(play.numel()), transform=Compose(sds, join),
+                                    batch_size=cfg.batch_size * (1 + separate))
     buffer.extend(play.exclude("episode"))
 
-    # 3. A stock discrete loss; per-row losses so IQL's actor can skip the fictitious rows.
-    loss_module, policy = make_loss(cfg, task, sds.augmented_action_spec)
+    # 3. A stock discrete loss; SDSLoss keeps IQL's actor off the fictitious rows.
+    loss_module, policy = make_loss(cfg, task, sds.augmented_action_spec, join)
     loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    losses_of = loss_module if cfg.actor_rows == "all" else SDSLoss(loss_module)
     for _ in tqdm(range(cfg.steps), desc=f"SDS + discrete {cfg.loss}", mininterval=5):
-        batch = buffer.sample()
-        losses = loss_module(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
-        if "loss_actor" in losses and cfg.actor_on_relabelled_only:
-            losses["loss_actor"] = losses["loss_actor"][~batch["is_fictitious"]]
+        losses = losses_of(buffer.sample())
         optimizer.zero_grad()
-        sum(value.mean() for value in losses.values()).backward()
+        sum(losses[key] for key in LOSS_TERMS[cfg.loss]).backward()
         optimizer.step()
         target_updater.step()
 
@@ -129,7 +131,8 @@ def main(cfg: Config) -> dict:
     def success(policy_module, augmented=True):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return evaluate(task, None, policy_module, base_env=task.base_env, num_episodes=cfg.eval_episodes,
-                            num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1, augmented_actions=augmented)
+                            num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1, augmented_actions=augmented,
+                            transforms=[join])
 
     result = success(policy)
     random_moves = TensorDictModule(lambda o: OneHot(4, dtype=torch.long).rand(o.shape[:-1]),
@@ -141,7 +144,7 @@ def main(cfg: Config) -> dict:
         "dataset_transitions": play.numel(), "goal_examples": len(goal_data), "config": dataclasses.asdict(cfg),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    plot_values(out / "values.png", task, loss_module, cfg)
+    plot_values(out / "values.png", task, loss_module, join, cfg)
     low, high = result["ci95"]
     print(f"SDS + discrete {cfg.loss}: success {result['success']:.2f} [{low:.2f}, {high:.2f}] over "
           f"{result['num_episodes']} episodes (random walk {walk['success']:.2f}); per room "
@@ -151,14 +154,14 @@ def main(cfg: Config) -> dict:
 
 
 @torch.no_grad()
-def plot_values(path, task, loss_module, cfg):
+def plot_values(path, task, loss_module, join, cfg):
     """max over real actions of Q(s, c, a) on every free cell, one panel per room context."""
     cells = task.env.free_cells
     plt = _pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.4))
     for context, ax in enumerate(axes):
-        td = TensorDict(observation=task.env.observe(cells), context=torch.full((len(cells),), context),
-                        batch_size=[len(cells)])
+        td = join(TensorDict(observation=task.env.observe(cells), context=torch.full((len(cells),), context),
+                             batch_size=[len(cells)]))
         if cfg.loss == "iql":  # the first of IQL's twin Q-networks
             network, params, key = loss_module.qvalue_network, loss_module.qvalue_network_params[0], "state_action_value"
         else:

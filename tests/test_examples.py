@@ -179,12 +179,18 @@ def test_unknown_labels_are_refused(example, data_root, tmp_path):
         example.main(tiny_config(example, data_root, tmp_path, labels="sdss"))
 
 
+def test_unknown_actor_rows_are_refused_before_any_work(example, data_root, tmp_path):
+    with pytest.raises(ValueError, match="--actor-rows must be"):
+        example.main(tiny_config(example, data_root, tmp_path / "run", actor_rows="fictitious"))
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.parametrize(
     "argv, expected",
     [([], {"steps": 5000, "batch_size": 256, "depth": 2}),
      (["--preset", "paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
-     (["--preset", "paper", "--steps", "10", "--actor-on-relabelled-only", "false"],
-      {"steps": 10, "batch_size": 1024, "actor_on_relabelled_only": False})],
+     (["--preset", "paper", "--steps", "10", "--actor-rows", "separate"],
+      {"steps": 10, "batch_size": 1024, "actor_rows": "separate"})],
     ids=["quick", "paper", "paper+override"],
 )
 def test_presets_and_overrides(example, argv, expected):

@@ -104,18 +104,19 @@ def test_example_trains_evaluates_and_plots(example, tmp_path, loss):
 
 
 def test_cql_deploys_greedy_over_real_actions_only(example):
-    from torchrl_sds import SDSTransform
+    from torchrl_sds import CatContext, SDSTransform
     from torchrl_sds.goals import ContextGoalDataset
     from torchrl.data import OneHot
 
     task = GridFourRoomsTask()
     observation = task.env.observe(task.env.free_cells)
     sds = SDSTransform(ContextGoalDataset(torch.tensor([0]), observation[:1]), action_spec=OneHot(4, dtype=torch.long))
-    loss_module, greedy = example.make_loss(example.Config(loss="cql", hidden=8), task, sds.augmented_action_spec)
+    join = CatContext(task.context_spec)
+    loss_module, greedy = example.make_loss(example.Config(loss="cql", hidden=8), task, sds.augmented_action_spec, join)
     output_layer = [m for m in loss_module.value_network.modules() if isinstance(m, torch.nn.Linear)][-1]
     with torch.no_grad():
         output_layer.bias[-1] = 100.0  # a+ looks best everywhere
-    td = TensorDict(observation=observation, context=torch.zeros(len(observation), dtype=torch.long),
-                    batch_size=[len(observation)])
+    td = join(TensorDict(observation=observation, context=torch.zeros(len(observation), dtype=torch.long),
+                         batch_size=[len(observation)]))
     assert (loss_module.value_network(td.clone())["action"].argmax(-1) == 4).all()
     assert (greedy(td.clone())["action"].argmax(-1) < 4).all()

@@ -75,14 +75,14 @@ class SDSLoss(LossModule):
         >>> _ = rb.extend(TensorDict(observation=torch.randn(100, 3), action=torch.rand(100, 2) * 2 - 1,
         ...                          next=TensorDict(observation=torch.randn(100, 3), batch_size=[100]),
         ...                          batch_size=[100]))
-        >>> spec, state = sds.augmented_action_spec, ["observation", "context"]
+        >>> spec, state = sds.augmented_action_spec, ["observation", "context"]  # 3 + 1 features
         >>> actor = ProbabilisticActor(
-        ...     TensorDictSequential(TensorDictModule(MLP(out_features=6, num_cells=[16]), state, ["params"]),
+        ...     TensorDictSequential(TensorDictModule(MLP(4, 6, num_cells=[16]), state, ["params"]),
         ...                          TensorDictModule(NormalParamExtractor(), ["params"], ["loc", "scale"])),
         ...     in_keys=["loc", "scale"], spec=spec, distribution_class=TanhNormal,
         ...     distribution_kwargs={"low": spec.space.low, "high": spec.space.high})
-        >>> qvalue = ValueOperator(MLP(out_features=1, num_cells=[16]), in_keys=[*state, "action"])
-        >>> value = ValueOperator(MLP(out_features=1, num_cells=[16]), in_keys=state)
+        >>> qvalue = ValueOperator(MLP(7, 1, num_cells=[16]), in_keys=[*state, "action"])
+        >>> value = ValueOperator(MLP(4, 1, num_cells=[16]), in_keys=state)
         >>> loss_module = SDSLoss(IQLLoss(actor, qvalue, value))
         >>> target_updater = SoftUpdate(loss_module.loss_module, tau=0.005)
         >>> losses = loss_module(rb.sample())
