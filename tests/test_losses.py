@@ -20,7 +20,7 @@ def mlp(out_features, in_features=STATE_DIM):
     return MLP(in_features=in_features, out_features=out_features, num_cells=[HIDDEN])
 
 
-def sds_buffer(action_spec, n=256, batch_size=64):
+def sds_buffer(action_spec, n=256, batch_size=64, **transform_kwargs):
     data = TensorDict(
         observation=torch.randn(n, OBS_DIM),
         action=action_spec.rand((n,)),
@@ -28,7 +28,7 @@ def sds_buffer(action_spec, n=256, batch_size=64):
         batch_size=[n],
     )
     goal_data = ContextGoalDataset(torch.rand(8, CONTEXT_DIM), torch.randn(8, OBS_DIM))
-    transform = SDSTransform(goal_data, action_spec=action_spec)
+    transform = SDSTransform(goal_data, action_spec=action_spec, **transform_kwargs)
     rb = TensorDictReplayBuffer(
         storage=LazyTensorStorage(n), transform=transform, batch_size=batch_size
     )

@@ -49,9 +49,9 @@ class SDSLoss(LossModule):
     updaters on the wrapped module: ``SoftUpdate(sds_loss.loss_module, tau=...)``.
 
     Args:
-        loss_module (LossModule): e.g. TorchRL's ``IQLLoss``, ``CQLLoss``, ``DiscreteIQLLoss``
-            or ``DiscreteCQLLoss`` (which has no actor: nothing of it is masked), built on
-            networks that act in :attr:`SDSTransform.augmented_action_spec
+        loss_module (LossModule): e.g. TorchRL's ``IQLLoss``, ``CQLLoss`` (with
+            ``with_lagrange=False``), ``DiscreteIQLLoss`` or ``DiscreteCQLLoss`` (which has no
+            actor: nothing of it is masked), built on networks that act in :attr:`SDSTransform.augmented_action_spec
             <torchrl_sds.SDSTransform.augmented_action_spec>`.
 
     Keyword Args:
@@ -105,6 +105,12 @@ class SDSLoss(LossModule):
         reduction = getattr(loss_module, "reduction", "mean")
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"The wrapped module's reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
+        if getattr(loss_module, "with_lagrange", False):
+            raise ValueError(
+                "SDSLoss reduces per-row terms (the wrapped module's reduction='none'), which TorchRL's "
+                "CQLLoss cannot return with with_lagrange=True: its loss_alpha_prime is one scalar in a "
+                "batch-shaped output. Build CQLLoss with with_lagrange=False."
+            )
         super().__init__()
         self.loss_module = loss_module
         self.fictitious_key = unravel_key(fictitious_key)
