@@ -88,9 +88,14 @@ def assert_sds_semantics(batch, transform, kind, expected_shape):
     flat = batch.reshape(-1)
     num = flat.numel()
     fict = flat["is_fictitious"]
-    num_fict = round(transform.fictitious_ratio * num)
+    critic_rows = num // 2 if transform.separate_actor_batch else num
+    num_fict = round(transform.fictitious_ratio * critic_rows)
     assert fict.dtype == torch.bool and int(fict.sum()) == num_fict
     assert fict[:num_fict].all()
+    if transform.separate_actor_batch:  # the actor's batch: the last half, all relabelled
+        assert (flat["is_actor_batch"] == (torch.arange(num) >= critic_rows)).all()
+    else:
+        assert "is_actor_batch" not in flat.keys()
     space = AugmentedActionSpace(ACTION_SPECS[kind]())
     goal_reward, step_reward = REWARD_SCHEMES[transform.reward_scheme]
     goal_data = transform.goal_data
@@ -281,6 +286,38 @@ def test_goal_data_follows_batch_device(device):
     batch = transform(make_dynamics(16, "bounded").to(device))
     assert batch["observation"].device == device and batch["context"].device == device
     assert_sds_semantics(batch.cpu(), transform, "bounded", (16,))
+
+
+@pytest.mark.parametrize("kind", list(ACTION_SPECS))
+@pytest.mark.parametrize("ratio", [0.0, 0.3, 0.5, 1.0])
+@pytest.mark.parametrize("batch_size", [2, 10, 64])
+@pytest.mark.parametrize("fast_path", [False, True], ids=["transform", "sds_replay_buffer"])
+def test_separate_actor_batch_is_an_exact_split(kind, ratio, batch_size, fast_path):
+    transform = make_transform(kind, fictitious_ratio=ratio, separate_actor_batch=True)
+    if fast_path:
+        buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(64))
+        buffer.extend(make_dynamics(64, kind))
+    else:
+        buffer, _ = make_buffer(transform, kind)
+    assert_sds_semantics(buffer.sample(batch_size), transform, kind, (batch_size,))
+    with pytest.raises(ValueError, match="must be even, got 7"):
+        buffer.sample(7)
+
+
+@pytest.mark.parametrize("augmented_env", [False, True], ids=["real_env", "augmented_env"])
+def test_built_from_the_env_the_policy_runs_in(augmented_env):
+    from torchrl_sds import AugmentedActionTransform
+
+    env = GymEnv("Pendulum-v1")
+    if augmented_env:
+        env = TransformedEnv(env, AugmentedActionTransform())
+    from_env = SDSTransform(make_goal_data(), env=env)
+    from_spec = SDSTransform(make_goal_data(), action_spec=Bounded(-2.0, 2.0, shape=(1,)))
+    assert from_env.augmented_action_spec == from_spec.augmented_action_spec
+    with pytest.raises(TypeError, match="exactly one of action_spec"):
+        SDSTransform(make_goal_data(), env=env, action_spec=Bounded(-2.0, 2.0, shape=(1,)))
+    with pytest.raises(TypeError, match="exactly one of action_spec"):
+        SDSTransform(make_goal_data())
 
 
 def test_augmented_action_spec_is_exposed():
