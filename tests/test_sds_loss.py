@@ -77,17 +77,26 @@ def test_row_i_of_the_actor_term_depends_on_row_i_only(name):
 
 
 @pytest.mark.parametrize("name", LOSSES)
-def test_a_separate_actor_batch_splits_the_terms_by_halves(name):
+def test_a_separate_actor_batch_gives_each_term_its_own_batch(name):
     batch, loss_module = batch_and_losses(name, separate_actor_batch=True)
     half = len(batch) // 2
     assert batch["is_actor_batch"][half:].all() and not batch["is_actor_batch"][:half].any()
     assert not batch["is_fictitious"][half:].any()
+    stock = set(seeded(loss_module, batch).keys())
     wrapped = seeded(SDSLoss(loss_module), batch)
-    loss_module.reduction = "none"
-    rows = seeded(loss_module, batch)
-    for key in (k for k in wrapped.keys() if k.startswith("loss_") and rows[k].ndim):
-        part = rows[key][half:] if key in ACTOR_TERMS else rows[key][:half]
-        torch.testing.assert_close(wrapped[key], part.mean(), msg=key)
+    assert set(wrapped.keys()) == stock
+    # each batch alone through the stock module, in the wrapper's order and with its draws
+    loss_module.reduction = "mean"  # SDSLoss set it to "none"
+    torch.manual_seed(1)
+    critic, actor = loss_module(batch[:half].clone()), loss_module(batch[half:].clone())
+    for key in (k for k in wrapped.keys() if k.startswith("loss_")):
+        expected = actor[key] if key in ACTOR_TERMS else critic[key]
+        torch.testing.assert_close(wrapped[key], expected, msg=key)
+    loss_module.reduction = "none"  # per-row terms: each is zero outside its own batch
+    per_row = seeded(SDSLoss(loss_module), batch)
+    assert per_row.batch_size == batch.batch_size and (per_row["loss_qvalue"][half:] == 0).all()
+    if "loss_actor" in per_row.keys():
+        assert (per_row["loss_actor"][:half] == 0).all() and (per_row["loss_actor"][half:] != 0).all()
 
 
 @pytest.mark.parametrize("reduction", ["mean", "sum"])

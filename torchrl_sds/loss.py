@@ -34,8 +34,11 @@ class SDSLoss(LossModule):
       whole batch and the actor rows its relabelled rows, ``~batch[fictitious_key]``;
     - with ``SDSTransform(..., separate_actor_batch=True)``, as in the authors' code, a sample
       of ``2B`` elements holds the critic's batch of ``B`` (fictitious and relabelled rows) and
-      a separate batch of ``B`` relabelled rows for the actor, marked at ``actor_batch_key``,
-      so the actor sees as many rows per step as a baseline's actor does.
+      a separate batch of ``B`` relabelled rows for the actor (the last ``B`` of the flattened
+      batch, marked at ``actor_batch_key``), so the actor sees as many rows per step as a
+      baseline's actor does. The wrapped module is then called on each batch alone (some
+      terms, such as CQL's ``loss_cql``, mix the rows of the batch they are computed on), and
+      its other entries (diagnostics) are the critic batch's.
 
     The wrapped module computes per-row terms (its ``reduction`` is set to ``"none"``) and
     the wrapper reduces them the way the wrapped module was asked to (``"mean"``, the
@@ -129,8 +132,7 @@ class SDSLoss(LossModule):
                 raise
             return getattr(self._modules["loss_module"], name)
 
-    def rows(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """``(actor_rows, critic_rows)``: boolean masks of the batch's shape (``None``: every row)."""
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         fictitious = tensordict.get(self.fictitious_key, None)
         if fictitious is None:
             raise KeyError(
@@ -138,22 +140,28 @@ class SDSLoss(LossModule):
                 f"it holds {sorted(tensordict.keys(True, True), key=str)}. Sample it from a buffer "
                 "with an SDSTransform (or an SDSReplayBuffer)."
             )
-        actor_batch = tensordict.get(self.actor_batch_key, None)
-        if actor_batch is None:
-            return ~fictitious, None
-        return actor_batch, ~actor_batch
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actor_rows, critic_rows = self.rows(tensordict)
-        per_row = self.loss_module(tensordict)
-        reduced, scalars = {}, {}
-        for key, value in per_row.items():
-            if isinstance(value, NonTensorData):
-                scalars[key] = value.data
-            elif value.shape[: tensordict.batch_dims] == tensordict.batch_size and value.ndim:
-                reduced[key] = self._reduce(value, actor_rows if key in ACTOR_TERMS else critic_rows)
-            else:
-                reduced[key] = value
+        if tensordict.get(self.actor_batch_key, None) is None:
+            terms, scalars = self._split(self.loss_module(tensordict), tensordict.batch_size)
+            actor_rows, critic_rows = ~fictitious, None
+        else:
+            # The wrapped module sees each batch alone: some terms (CQL's loss_cql) mix the rows
+            # of the batch they are computed on, so rows of the other batch must not enter them.
+            flat = tensordict.reshape(-1)
+            half = flat.batch_size[0] // 2
+            critic, scalars = self._split(self.loss_module(flat[:half]), flat[:half].batch_size)
+            actor, _ = self._split(self.loss_module(flat[half:]), flat[half:].batch_size)
+            terms = {
+                key: torch.cat([torch.zeros_like(actor[key]), actor[key]]) if key in ACTOR_TERMS
+                else torch.cat([value, torch.zeros_like(value)])
+                for key, value in critic.items()
+            }
+            actor_rows = torch.arange(2 * half, device=fictitious.device) >= half
+            critic_rows = ~actor_rows
+            if self.reduction == "none":
+                terms = {key: value.reshape(*tensordict.batch_size, *value.shape[1:]) for key, value in terms.items()}
+                actor_rows, critic_rows = actor_rows.reshape(tensordict.batch_size), critic_rows.reshape(tensordict.batch_size)
+        reduced = {key: self._reduce(value, actor_rows if key in ACTOR_TERMS else critic_rows)
+                   for key, value in terms.items()}
         if self.reduction != "none":
             return TensorDict({**reduced, **scalars})
         out = TensorDict(reduced, batch_size=tensordict.batch_size)
@@ -161,6 +169,19 @@ class SDSLoss(LossModule):
             for key, value in scalars.items():
                 out.set_non_tensor(key, value)
         return out
+
+    @staticmethod
+    def _split(output: TensorDictBase, batch_size: torch.Size) -> tuple[dict, dict]:
+        """The wrapped module's output: (per-row entries, other entries as they are)."""
+        terms, scalars = {}, {}
+        for key, value in output.items():
+            if isinstance(value, NonTensorData):
+                scalars[key] = value.data
+            elif value.ndim and value.shape[: len(batch_size)] == batch_size:
+                terms[key] = value
+            else:
+                scalars[key] = value
+        return terms, scalars
 
     def _reduce(self, value: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
         if rows is not None:
