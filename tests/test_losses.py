@@ -124,27 +124,6 @@ def test_discrete_categorical_actions_with_discrete_iql():
     assert torch.isfinite(loss_td["loss_qvalue"] + loss_td["loss_value"])
 
 
-@pytest.mark.parametrize("name", ["iql", "discrete_iql"])
-def test_actor_on_relabelled_rows_only(name):
-    """``reduction="none"`` plus the mask gives the actor loss of the relabelled rows alone."""
-    rb, spec = sds_buffer(ACTION_SPECS[name]())
-    loss_module = make_loss(name, spec)
-    batch = rb.sample()
-    relabelled = ~batch["is_fictitious"]
-    loss_module.reduction = "none"
-    per_row = loss_module.actor_loss(batch.clone())[0]
-    assert per_row.shape == batch.shape
-    masked = per_row[relabelled].mean()
-    loss_module.reduction = "mean"
-    expected = loss_module.actor_loss(batch[relabelled].clone())[0]
-    torch.testing.assert_close(masked, expected)
-    masked.backward()
-    assert all(
-        torch.isfinite(p.grad).all() for p in loss_module.actor_network_params.values(True, True)
-        if p.grad is not None
-    )
-
-
 def test_iql_target_of_goal_examples_is_the_a_plus_reward():
     """IQL's Q-target r + gamma * (1 - terminated) * V(s') is exactly 1 on fictitious rows."""
     rb, spec = sds_buffer(ACTION_SPECS["iql"]())

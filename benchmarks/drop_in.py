@@ -1,0 +1,103 @@
+"""Seed statistics of the drop-in runs (docs/drop_in.md): which rows SDS's actor should train on.
+
+Reads the run records under ``docs/records/drop_in/<arm>/seed<k>.json`` (each holds the run's
+final success on ``four_rooms``) and prints, per arm, the per-seed values, the mean and the
+interquartile mean (IQM) with 95% stratified-bootstrap intervals over seeds, and the
+probability of improvement of each arm over the first one, with rliable (Agarwal et al.,
+2021). Seeds are the unit: evaluation episodes are never pooled across seeds.
+
+The records come from ``record`` (example runs, their ``summary.json``) or are written by hand
+for runs of another script; each holds at least ``{"success": float, "command": str}``.
+
+    python benchmarks/drop_in.py                      # the table of docs/drop_in.md
+    python benchmarks/drop_in.py record RUN_DIR ARM   # copy a finished example run's record in
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+RECORDS = Path(__file__).resolve().parents[1] / "docs" / "records" / "drop_in"
+# the arms in the order the table shows them; improvements are measured over the first
+ARMS = ["relabelled", "separate", "all", "torchrl_iql_sds_loss", "torchrl_iql_stock"]
+TEST_SET = "other_rooms"
+
+
+def load(records: Path = RECORDS) -> dict[str, dict[int, float]]:
+    """``{arm: {seed: success}}`` of every record there."""
+    runs = {}
+    for path in sorted(records.glob("*/seed*.json")):
+        seed = int(path.stem.removeprefix("seed"))
+        runs.setdefault(path.parent.name, {})[seed] = json.loads(path.read_text())["success"]
+    return dict(sorted(runs.items(), key=lambda item: ARMS.index(item[0]) if item[0] in ARMS else len(ARMS)))
+
+
+def record(run_dir: Path, arm: str, records: Path = RECORDS) -> Path:
+    """Writes a finished example run's record: its final success, curve, settings and time."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    config = summary["config"]
+    out = records / arm / f"seed{config['seed']}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "success": summary["success"][TEST_SET],
+        "success_per_context": summary["success_per_context"][TEST_SET],
+        "history": summary["history"],
+        "context_blind_success": summary["context_blind_success"][TEST_SET],
+        "train_seconds": summary["train_seconds"],
+        "command": f"python examples/sds_maze.py --actor-rows {config['actor_rows']} --seed {config['seed']}",
+        "config": config,
+    }, indent=2))
+    return out
+
+
+def table(runs: dict[str, dict[int, float]], reps: int = 5_000, seed: int = 0) -> str:
+    """A markdown table: per-seed values, mean and IQM [95% stratified-bootstrap CI]."""
+    from rliable import library, metrics
+
+    np.random.seed(seed)  # rliable's bootstrap draws from NumPy's global generator
+    scores = {arm: np.array([[value] for _, value in sorted(by_seed.items())]) for arm, by_seed in runs.items()}
+    aggregates = library.get_interval_estimates(
+        scores, lambda x: np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]), reps=reps
+    )[1]
+    first = next(iter(scores))
+    pairs = {arm: (scores[arm], scores[first]) for arm in scores if arm != first}
+    improvement, improvement_ci = library.get_interval_estimates(pairs, metrics.probability_of_improvement,
+                                                                 reps=reps) if pairs else ({}, {})
+    lines = [f"| arm | seeds | per seed | mean [95% CI] | IQM [95% CI] | P(arm > {first}) [95% CI] |",
+             "|---|---|---|---|---|---|"]
+    for arm, by_seed in runs.items():
+        (mean_low, iqm_low), (mean_high, iqm_high) = np.asarray(aggregates[arm]).reshape(2, 2)
+        mean, iqm = scores[arm].mean(), metrics.aggregate_iqm(scores[arm])
+        per_seed = ", ".join(f"{value:.2f}" for _, value in sorted(by_seed.items()))
+        if arm == first:
+            p = ""
+        else:
+            low, high = np.ravel(improvement_ci[arm])
+            p = f"{float(np.ravel(improvement[arm])[0]):.2f} [{low:.2f}, {high:.2f}]"
+        lines.append(f"| {arm} | {len(by_seed)} | {per_seed} | {mean:.2f} [{mean_low:.2f}, {mean_high:.2f}] | "
+                     f"{iqm:.2f} [{iqm_low:.2f}, {iqm_high:.2f}] | {p} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command")
+    add = sub.add_parser("record", help="copy a finished example run's record in")
+    add.add_argument("run_dir", type=Path)
+    add.add_argument("arm")
+    parser.add_argument("--records", type=Path, default=RECORDS)
+    args = parser.parse_args(argv)
+    if args.command == "record":
+        print(record(args.run_dir, args.arm, args.records))
+        return
+    runs = load(args.records)
+    if not runs:
+        raise SystemExit(f"no records under {args.records}")
+    print(table(runs))
+
+
+if __name__ == "__main__":
+    main()
