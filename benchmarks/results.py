@@ -97,7 +97,7 @@ ABLATIONS = [
     ("default", {}),
     *((f"fictitious_ratio={r}", {"fictitious_ratio": r}) for r in (0.1, 0.3, 0.7, 0.9)),
     ("reward_scheme=zero_one", {"reward_scheme": "zero_one"}),
-    ("actor on a separate batch", {"actor_rows": "separate"}),
+    ("actor on the critic batch's relabelled rows", {"actor_rows": "relabelled"}),
     ("actor on all rows", {"actor_rows": "all"}),
     ("loss=cql", {"loss": "cql"}),
 ]

@@ -69,9 +69,9 @@ class Config:
     seed: int = 0
     fictitious_ratio: float = 0.5  # share of goal examples per batch (paper: 0.5)
     reward_scheme: str = "minus_one_zero"  # -1 per step: the paper's practice
-    # which rows the actor trains on (SDS): "relabelled" rows of the critic's batch; a "separate" batch of
-    # batch_size relabelled rows (the authors' code); "all" rows, a+ included (a stock update: it collapses)
-    actor_rows: str = "relabelled"
+    # which rows the actor trains on (SDS): a "separate" batch of batch_size relabelled rows (the authors'
+    # code); the "relabelled" rows of the critic's batch; "all" rows, a+ included (a stock update: it collapses)
+    actor_rows: str = "separate"
     steps: int = 5_000  # quick: ~3 min here; success was the same at 5k, 10k, 15k, 20k (README)
     batch_size: int = 256
     lr: float = 3e-4

@@ -187,10 +187,10 @@ def test_unknown_actor_rows_are_refused_before_any_work(example, data_root, tmp_
 
 @pytest.mark.parametrize(
     "argv, expected",
-    [([], {"steps": 5000, "batch_size": 256, "depth": 2}),
+    [([], {"steps": 5000, "batch_size": 256, "depth": 2, "actor_rows": "separate"}),
      (["--preset", "paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
-     (["--preset", "paper", "--steps", "10", "--actor-rows", "separate"],
-      {"steps": 10, "batch_size": 1024, "actor_rows": "separate"})],
+     (["--preset", "paper", "--steps", "10", "--actor-rows", "relabelled"],
+      {"steps": 10, "batch_size": 1024, "actor_rows": "relabelled"})],
     ids=["quick", "paper", "paper+override"],
 )
 def test_presets_and_overrides(example, argv, expected):
