@@ -8,7 +8,11 @@ over all parameters and a soft target update, at the same batch size:
   rewards, done flags and 9-dimensional actions, so its batches look exactly like SDS's.
 - ``sds``: the same loss on a buffer of unlabeled transitions (observation, 8-dim action, next
   observation) sampled through ``SDSTransform``, the loss wrapped in ``SDSLoss`` (the actor
-  on relabelled rows only), as ``examples/sds_maze.py`` does. ``sds / plain`` is the whole cost SDS adds to a step.
+  on the batch's relabelled rows), as ``examples/sds_maze.py --actor-rows relabelled`` does.
+  ``sds / plain`` is the whole cost SDS adds to a step.
+- ``sds_separate``: ``sds`` with the authors' separate actor batch (``SDSTransform(...,
+  separate_actor_batch=True)``: the critic's batch and as many relabelled rows for the actor),
+  the example's default. The loss runs on twice the rows.
 - ``handwritten``: IQL in plain PyTorch, in one function (in the manner of CORL), on batches of
   the plain buffer. ``plain / handwritten`` is TorchRL's framework overhead.
 
@@ -126,7 +130,8 @@ def make_handwritten_step(buffer, hidden, depth):
 
 
 def make_buffers(size, batch_size, goal_data):
-    """Plain: a labeled storage shaped like SDS's output. SDS: unlabeled transitions."""
+    """Plain: a labeled storage shaped like SDS's output. SDS: unlabeled transitions, labelled with
+    a shared batch, and with a separate actor batch (samples of twice the batch size)."""
     observation, next_observation = torch.randn(size, OBS_DIM), torch.randn(size, OBS_DIM)
     real_action = torch.rand(size, ACTION_DIM) * 2 - 1
     context = torch.randn(size, CONTEXT_DIM)
@@ -141,12 +146,14 @@ def make_buffers(size, batch_size, goal_data):
                            next=TensorDict(observation=next_observation, batch_size=[size]), batch_size=[size])
     plain = TensorDictReplayBuffer(storage=LazyTensorStorage(size), batch_size=batch_size)
     plain.extend(labeled)
-    sds = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(size), batch_size=batch_size,
-        transform=SDSTransform(goal_data, action_spec=ACTION_SPEC),
+    sds, sds_separate = (
+        TensorDictReplayBuffer(storage=LazyTensorStorage(size), batch_size=batch_size * (1 + separate),
+                               transform=SDSTransform(goal_data, action_spec=ACTION_SPEC, separate_actor_batch=separate))
+        for separate in (False, True)
     )
     sds.extend(unlabeled)
-    return plain, sds
+    sds_separate.extend(unlabeled)
+    return plain, sds, sds_separate
 
 
 def time_steps(step, steps) -> float:
@@ -170,15 +177,17 @@ def main():
     goal_data = random_goal_data(torch.randn(NUM_GOALS, CONTEXT_DIM))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.size:,} transitions, "
           f"networks {args.depth}x{args.hidden}")
-    names = ["plain", "sds", "plain_no_vmap", "handwritten"] + (["plain_compiled"] if args.compile else [])
-    print("| batch | " + " | ".join(f"{n} (ms)" for n in names) + " | sds / plain | plain / handwritten "
-          "| plain_no_vmap / plain |" + (" plain_compiled / plain |" if args.compile else ""))
-    print("|---|" + "---|" * (len(names) + 3 + args.compile))
+    names = ["plain", "sds", "sds_separate", "plain_no_vmap", "handwritten"] + (
+        ["plain_compiled"] if args.compile else [])
+    print("| batch | " + " | ".join(f"{n} (ms)" for n in names) + " | sds / plain | sds_separate / plain "
+          "| plain / handwritten | plain_no_vmap / plain |" + (" plain_compiled / plain |" if args.compile else ""))
+    print("|---|" + "---|" * (len(names) + 4 + args.compile))
     for batch_size in args.batch_sizes:
-        plain_buffer, sds_buffer = make_buffers(args.size, batch_size, goal_data)
+        plain_buffer, sds_buffer, separate_buffer = make_buffers(args.size, batch_size, goal_data)
         steps = {
             "plain": make_torchrl_step(plain_buffer, args.hidden, args.depth, False, False, False),
             "sds": make_torchrl_step(sds_buffer, args.hidden, args.depth, True, False, False),
+            "sds_separate": make_torchrl_step(separate_buffer, args.hidden, args.depth, True, False, False),
             "plain_no_vmap": make_torchrl_step(plain_buffer, args.hidden, args.depth, False, True, False),
             "handwritten": make_handwritten_step(plain_buffer, args.hidden, args.depth),
         }
@@ -194,7 +203,8 @@ def main():
         def ratio(a, b):
             return statistics.median(x / y for x, y in zip(runs[a], runs[b]))
 
-        ratios = [ratio("sds", "plain"), ratio("plain", "handwritten"), ratio("plain_no_vmap", "plain")]
+        ratios = [ratio("sds", "plain"), ratio("sds_separate", "plain"), ratio("plain", "handwritten"),
+                  ratio("plain_no_vmap", "plain")]
         if args.compile:
             ratios.append(ratio("plain_compiled", "plain"))
         times = " | ".join(f"{statistics.median(runs[n]) * 1e3:.1f}" for n in names)

@@ -19,7 +19,7 @@ class SDSLoss(LossModule):
     relabelled dynamics transitions only: on a fictitious row the data action is ``a+``, so an
     actor trained there learns to emit it, and a stock update that averages the actor term over
     all rows of an :class:`~torchrl_sds.SDSTransform` batch trains a policy that does nothing
-    useful in the real env (docs/drop_in.md has the measured success). ``SDSLoss`` makes
+    useful in the real env (``docs/drop_in.md`` has the measured collapse). ``SDSLoss`` makes
     that rule part of the loss, so a stock update (the sum of the ``loss_*`` entries, or a
     script's own three terms) stays unchanged:
 
@@ -46,6 +46,11 @@ class SDSLoss(LossModule):
     output has the same entries as the wrapped module's. Scalar diagnostics (``entropy``,
     ``alpha``) are the wrapped module's own, over all rows.
 
+    .. note:: The reductions are masked sums (no boolean indexing, no host-device sync), so
+        the wrapper compiles with ``torch.compile`` like the wrapped module. With a separate
+        actor batch the wrapped module runs on both batches, each of ``B`` rows: the cost of
+        one call on ``2B`` rows.
+
     Attributes of the wrapped module (``actor_network_params``, ``make_value_estimator``,
     ``value_network``, ...) are read through the wrapper, and its parameters and state dict
     are the wrapped module's under the prefix ``loss_module.``. Build target-network
@@ -54,8 +59,8 @@ class SDSLoss(LossModule):
     Args:
         loss_module (LossModule): e.g. TorchRL's ``IQLLoss``, ``CQLLoss`` (with
             ``with_lagrange=False``), ``DiscreteIQLLoss`` or ``DiscreteCQLLoss`` (which has no
-            actor: nothing of it is masked), built on networks that act in :attr:`SDSTransform.augmented_action_spec
-            <torchrl_sds.SDSTransform.augmented_action_spec>`.
+            actor: nothing of it is masked), built on networks that act in
+            :attr:`SDSTransform.augmented_action_spec <torchrl_sds.SDSTransform.augmented_action_spec>`.
 
     Keyword Args:
         fictitious_key (NestedKey, optional): the mask of fictitious rows. Defaults to
