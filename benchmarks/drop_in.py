@@ -6,16 +6,19 @@ interquartile mean (IQM) with 95% stratified-bootstrap intervals over seeds, and
 probability of improvement of each arm over the first one, with rliable (Agarwal et al.,
 2021). Seeds are the unit: evaluation episodes are never pooled across seeds.
 
-The records come from ``record`` (example runs, their ``summary.json``) or are written by hand
-for runs of another script; each holds at least ``{"success": float, "command": str}``.
+The records come from ``record`` (example runs, their ``summary.json``) or ``record-log`` (the
+last ``success X over N episodes`` line another script printed, with the command that ran it);
+each holds at least ``{"success": float, "command": str}``.
 
     python benchmarks/drop_in.py                      # the table of docs/drop_in.md
     python benchmarks/drop_in.py record RUN_DIR ARM   # copy a finished example run's record in
+    python benchmarks/drop_in.py record-log LOG ARM SEED --command "..."
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +53,19 @@ def record(run_dir: Path, arm: str, records: Path = RECORDS) -> Path:
         "command": f"python examples/sds_maze.py --actor-rows {config['actor_rows']} --seed {config['seed']}",
         "config": config,
     }, indent=2))
+    return out
+
+
+def record_log(log: Path, arm: str, seed: int, command: str, records: Path = RECORDS) -> Path:
+    """Writes the record of a run of another script from the success line it printed last."""
+    found = re.findall(r"^success ([0-9.]+) over (\d+) episodes$", log.read_text(), flags=re.MULTILINE)
+    if not found:
+        raise ValueError(f"{log} has no line 'success X over N episodes': the run did not finish.")
+    success, episodes = found[-1]
+    out = records / arm / f"seed{seed}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"success": float(success), "num_episodes": int(episodes), "command": command},
+                              indent=2))
     return out
 
 
@@ -88,10 +104,18 @@ def main(argv=None) -> None:
     add = sub.add_parser("record", help="copy a finished example run's record in")
     add.add_argument("run_dir", type=Path)
     add.add_argument("arm")
+    from_log = sub.add_parser("record-log", help="record a run of another script from its log")
+    from_log.add_argument("log", type=Path)
+    from_log.add_argument("arm")
+    from_log.add_argument("seed", type=int)
+    from_log.add_argument("--command", dest="command_line", required=True, help="the command that made the log")
     parser.add_argument("--records", type=Path, default=RECORDS)
     args = parser.parse_args(argv)
     if args.command == "record":
         print(record(args.run_dir, args.arm, args.records))
+        return
+    if args.command == "record-log":
+        print(record_log(args.log, args.arm, args.seed, args.command_line, args.records))
         return
     runs = load(args.records)
     if not runs:
