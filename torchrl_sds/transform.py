@@ -105,10 +105,10 @@ class SDSTransform(ReplayBufferTransform):
 
     .. warning:: The actor must not train on the fictitious rows: there the data action is
         ``a+``. A stock update that averages the actor term over every row of the batch
-        (TorchRL's ``iql_offline.py`` as it is) trains a policy that scored 0.00 success on
-        ``four_rooms`` where the same run with the actor on relabelled rows scored well
-        (``docs/drop_in.md``). Wrap the loss in :class:`~torchrl_sds.SDSLoss`, which
-        reduces each term over its own rows.
+        (TorchRL's ``iql_offline.py`` as it is) trains an actor that emits ``a+``, and a
+        policy that scored 0.00 success on ``four_rooms`` in every seed tried, where the
+        same runs through :class:`~torchrl_sds.SDSLoss` did well (``docs/drop_in.md``).
+        Wrap the loss in ``SDSLoss``, which reduces each term over its own rows.
 
     Args:
         goal_data (ContextGoalDataset): the positive context-goal examples.
