@@ -457,6 +457,16 @@ class TestSDSReplayBuffer:
         buffer.storage._storage["episode"] = torch.arange(64) // 16
         assert_sds_semantics(buffer.sample(16), transform, "bounded", (16,))
 
+    @pytest.mark.parametrize("slices", [{"slice_len": 5}, {"num_slices": 4}], ids=["slice_len", "num_slices"])
+    @pytest.mark.parametrize("batch_size, ratio", [(20, 0.3), (20, 0.5), (7, 0.0), (12, 0.9)])
+    def test_slice_samplers_take_any_batch_size_with_the_exact_split(self, slices, batch_size, ratio):
+        """The relabelled count need not divide the slice length: the surplus rows are dropped."""
+        from torchrl.data import SliceSampler
+
+        buffer, transform = self.make(sampler=SliceSampler(traj_key="episode", **slices), n=64, fictitious_ratio=ratio)
+        buffer.storage._storage["episode"] = torch.arange(64) // 16
+        assert_sds_semantics(buffer.sample(batch_size), transform, "bounded", (batch_size,))
+
     def test_bad_input(self):
         with pytest.raises(TypeError, match="sds must be an SDSTransform"):
             SDSReplayBuffer(Compose(), storage=LazyTensorStorage(8))

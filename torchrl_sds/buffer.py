@@ -30,7 +30,9 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
     the buffer with ``~batch["is_fictitious"]``. Prioritized samplers are refused, since their
     weights would be zero on the goal rows. Per-row information that a sampler returns
     besides the index (e.g. :class:`~torchrl.data.SliceSampler`'s trajectory ends) is dropped:
-    SDS sets the done flags.
+    SDS sets the done flags. A slice sampler is asked for the relabelled rows rounded up to a
+    multiple of its slice length (or slice count), and the surplus rows are dropped, so any
+    batch size keeps the exact split.
 
     Args:
         sds (SDSTransform): the labelling.
@@ -69,8 +71,7 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
     def _sample(self, batch_size: int) -> tuple[TensorDictBase, dict]:
         num_fictitious = self.sds.num_fictitious(batch_size)
         num_relabelled = batch_size - num_fictitious
-        # With no relabelled row, one row is still drawn for the batch's structure.
-        num_drawn = max(num_relabelled, 1)
+        num_drawn = self._rows_to_draw(num_relabelled)
         storage_rows = self._gatherable_storage_rows()
         if storage_rows is None:
             rows, info = super()._sample(num_drawn)
@@ -89,6 +90,12 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
 
         index = tuple(map(with_fictitious_rows, index)) if isinstance(index, tuple) else with_fictitious_rows(index)
         return batch, {"index": index}
+
+    def _rows_to_draw(self, num_relabelled: int) -> int:
+        """How many rows to ask the sampler for: at least one (for the batch's structure), and a
+        multiple of a slice sampler's slice length or slice count; the surplus is dropped."""
+        multiple = getattr(self._sampler, "slice_len", None) or getattr(self._sampler, "num_slices", None) or 1
+        return -(-max(num_relabelled, 1) // multiple) * multiple
 
     def _gatherable_storage_rows(self) -> TensorDictBase | None:
         """The storage's data when drawn rows can be gathered from it directly, else None."""
