@@ -69,8 +69,8 @@ def test_to_device(device):
     [
         (torch.zeros(0), torch.zeros(0, 3), ValueError, "at least one example"),
         (torch.zeros(3), torch.zeros(4, 3), ValueError, "3 contexts but goals of batch size"),
-        (torch.tensor([0.0, float("nan")]), torch.zeros(2, 3), ValueError, "contexts holds non-finite"),
-        (torch.zeros(2), torch.tensor([[0.0], [float("inf")]]), ValueError, "observation.*non-finite.*\\[1\\]"),
+        (torch.tensor([0.0, float("nan")]), torch.zeros(2, 3), ValueError, "contexts: 1 of 2 rows hold non-finite.*\\[1\\]"),
+        (torch.zeros(2), torch.tensor([[0.0], [float("inf")]]), ValueError, "goals\\['observation'\\]: 1 of 2 rows hold non-finite.*\\[1\\]"),
         (torch.zeros(2, dtype=torch.bool), torch.zeros(2, 3), TypeError, "floating point or integer"),
         ([0, 1], torch.zeros(2, 3), TypeError, "torch.Tensor"),
         (torch.tensor(1), torch.zeros(1, 3), ValueError, "scalar"),

@@ -384,6 +384,49 @@ class TestBadInput:
             transform(make_dynamics(8, "bounded"))
 
 
+def corrupt(kind, entry):
+    """Dynamics data with rows 3 and 5 of ``entry`` broken the way users' data break."""
+    data = make_dynamics(16, kind)
+    if entry == "action":
+        action = data["action"]
+        if kind in ("bounded", "unbounded"):
+            action[3] = float("inf") if kind == "unbounded" else 5.0  # five times outside the bounds
+            action[5, 0] = float("nan")
+        elif kind == "categorical":
+            action[3] = action[5] = NUM_ACTIONS  # would pass for a+
+        else:
+            action[3] = True  # every entry hot
+            action[5] = False  # none
+    else:
+        data[entry][3, 1] = float("nan")
+        data[entry][5, 0] = float("inf")
+    return data
+
+
+@pytest.mark.parametrize("path", ["transform", "sds_replay_buffer"])
+@pytest.mark.parametrize(
+    "kind, entry, message",
+    [("bounded", "observation", "'observation': 2 of 16 rows hold non-finite values"),
+     ("bounded", ("next", "observation"), "\\('next', 'observation'\\): 2 of 16 rows hold non-finite"),
+     ("bounded", "action", "'action': 2 of 16 rows hold no real action.*within the bounds \\[-1, 1\\]"),
+     ("unbounded", "action", "'action': 2 of 16 rows hold no real action.*finite"),
+     ("categorical", "action", "'action': 2 of 16 rows.*indices in \\[0, 4\\) \\(index 4 is a\\+\\)"),
+     ("one_hot", "action", "'action': 2 of 16 rows.*one-hot vectors of 4 entries")],
+)
+def test_bad_data_is_refused_when_it_enters_the_buffer(path, kind, entry, message):
+    """Nothing trains on NaN states, infinite actions, or actions outside the spec."""
+    transform = make_transform(kind)
+    if path == "transform":
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(16), transform=transform)
+    else:
+        buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(16))
+    with pytest.raises(ValueError, match=message + ".*the first: \\[3, 5\\]"):
+        buffer.extend(corrupt(kind, entry))
+    assert len(buffer) == 0
+    with pytest.raises(ValueError, match=message.split(":")[0]):
+        buffer.add(corrupt(kind, entry)[3])
+
+
 class TestSDSReplayBuffer:
     """The buffer that draws only the relabelled rows from storage gives SDS batches."""
 

@@ -157,6 +157,34 @@ class AugmentedActionSpace:
                 "floating point."
             )
 
+    def invalid_rows(self, action: torch.Tensor) -> torch.Tensor:
+        """A flat mask of the rows of ``action`` (a batch of real actions, any batch shape) that
+        are not actions of :attr:`base_spec`: non-finite or outside a ``Bounded`` spec's bounds,
+        indices outside ``[0, n)`` (index ``n`` would be read as ``a+``), or not one-hot."""
+        event_dims = len(self.base_spec.shape)
+        rows = action.shape[: action.ndim - event_dims].numel()
+        if self.kind == "continuous":
+            bad = ~torch.isfinite(action)
+            if isinstance(self.base_spec, Bounded):
+                space = self.base_spec.space
+                bad |= (action < space.low.to(action.device)) | (action > space.high.to(action.device))
+        elif self.kind == "categorical":
+            bad = (action < 0) | (action >= self.n)
+        else:
+            bad = ~(((action == 0) | (action == 1)).all(-1) & (action.long().sum(-1) == 1))
+        return bad.reshape(rows, -1).any(-1)
+
+    def describe_valid(self) -> str:
+        """What :meth:`invalid_rows` accepts, for error messages."""
+        if self.kind == "continuous":
+            if isinstance(self.base_spec, Bounded):
+                space = self.base_spec.space
+                return f"finite and within the bounds [{space.low.min().item():g}, {space.high.max().item():g}]"
+            return "finite"
+        if self.kind == "categorical":
+            return f"indices in [0, {self.n}) (index {self.n} is a+)"
+        return f"one-hot vectors of {self.n} entries"
+
     def embed(self, action: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
         """Maps real actions into the augmented space (never onto ``a+``), into ``out`` if given."""
         if out is None:

@@ -68,6 +68,14 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         super().__init__(**kwargs)
         self.sds = sds
 
+    def extend(self, data: TensorDictBase, *args, **kwargs):
+        self.sds.validate(data)  # as a buffer with transform=sds does, through the transform's inv
+        return super().extend(data, *args, **kwargs)
+
+    def add(self, data: TensorDictBase):
+        self.sds.validate(data)
+        return super().add(data)
+
     def _sample(self, batch_size: int) -> tuple[TensorDictBase, dict]:
         num_fictitious = self.sds.num_fictitious(batch_size)
         num_relabelled = batch_size - num_fictitious

@@ -7,6 +7,8 @@ from pathlib import Path
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 
+from torchrl_sds.validation import check_rows, non_finite_rows
+
 __all__ = ["ContextGoalDataset"]
 
 
@@ -66,9 +68,9 @@ class ContextGoalDataset:
             goals.batch_size = [num_examples]
         if not list(goals.keys(True, True)):
             raise ValueError("goals hold no entries.")
-        _check_finite(contexts, "contexts")
+        check_rows(non_finite_rows(contexts), "contexts", "hold non-finite values (NaN or inf)")
         for key, value in goals.items(True, True):
-            _check_finite(value, f"goals[{key!r}]")
+            check_rows(non_finite_rows(value), f"goals[{key!r}]", "hold non-finite values (NaN or inf)")
         if contexts.device != goals.device and goals.device is not None:
             contexts = contexts.to(goals.device)
         self._data = TensorDict(
@@ -167,12 +169,3 @@ class ContextGoalDataset:
                 f"'goal' entries, found {list(data.keys())})."
             )
         return cls(data["context"], data["goal"])
-
-
-def _check_finite(value: torch.Tensor, name: str) -> None:
-    if value.is_floating_point() and not bool(torch.isfinite(value).all()):
-        bad = (~torch.isfinite(value)).reshape(value.shape[0], -1).any(-1).nonzero()
-        raise ValueError(
-            f"{name} holds non-finite values (NaN or inf) in example(s) "
-            f"{bad.flatten()[:10].tolist()}."
-        )

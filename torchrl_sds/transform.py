@@ -12,6 +12,7 @@ from torchrl.envs.transforms import Transform
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import real_action_spec
 from torchrl_sds.goals import ContextGoalDataset
+from torchrl_sds.validation import check_rows, non_finite_rows
 
 __all__ = ["SDSTransform", "REWARD_SCHEMES", "ReplayBufferTransform", "draw_training_contexts"]
 
@@ -301,6 +302,30 @@ class SDSTransform(ReplayBufferTransform):
             goals = {key: goal_data.goals.get(key) for key in self.observation_keys}
             cached = self._goal_tensors[device] = (goal_data.contexts, goals)
         return cached
+
+    def validate(self, dynamics: TensorDictBase) -> None:
+        """Raises ``ValueError`` unless every entry SDS reads of ``dynamics`` is valid.
+
+        The observation keys (at the root and under ``"next"``) must be finite, and every action
+        a real action of the action spec: finite and within its bounds, or an index below its
+        ``n`` (index ``n`` would pass for ``a+``), or one-hot. The error names the entry, how
+        many rows fail and the first ones (rows of the flattened batch). A replay buffer calls
+        this on every ``extend`` and ``add`` (through :meth:`inv`), so bad data are refused
+        before anything trains on them; sampling does not repeat the checks.
+        """
+        batch_dims = dynamics.batch_dims
+        for key in self.observation_keys:
+            for where in (key, _under_next(key)):
+                value = self._get(dynamics, where)
+                check_rows(non_finite_rows(value, batch_dims), repr(where), "hold non-finite values (NaN or inf)")
+        action = self._get(dynamics, self.action_key)
+        self.action_space.check(action, self.action_key)
+        check_rows(self.action_space.invalid_rows(action), repr(self.action_key),
+                   f"hold no real action of the spec (actions must be {self.action_space.describe_valid()})")
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.validate(tensordict)
+        return tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         batch_shape = tensordict.batch_size
