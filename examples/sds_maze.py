@@ -46,10 +46,14 @@ from torchrl_sds.baselines import (
     GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
     fit_goal_generator, fit_reward_model, hindsight_transitions,
 )
-from torchrl_sds.data.maze_data import dataset_id
+from torchrl_sds.data.maze_data import SIZES, dataset_id
+from torchrl_sds.data.play import KINDS
 from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate, on_cpu
+from torchrl_sds.tasks.maze import MAZE_LAYOUTS
+from torchrl_sds.tasks.maze_tasks import LANGUAGE_TASK_NAMES, TASKS
 from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
+from torchrl_sds.transform import REWARD_SCHEMES
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -111,6 +115,35 @@ LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
               "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha")}
 # Goal tests of the reward-model baselines: (ensemble size, pessimism k, percentile), as in arXiv 2408.07753
 REWARD_MODELS = {"rp": (1, 0.0, 5.0), "uds_rp": (1, 0.0, 5.0), "pds": (10, 15.0, 15.0)}
+# What each setting may be; check_config refuses anything else before any work.
+CHOICES = {
+    "task": (*TASKS, *LANGUAGE_TASK_NAMES), "labels": ("sds", "oracle", "context_agnostic", *REWARD_MODELS,
+                                                      "goal_prediction"),
+    "loss": ("iql", "cql"), "maze": tuple(MAZE_LAYOUTS), "robot": ("point", "ant"), "data_kind": KINDS,
+    "data_size": tuple(SIZES), "goal_source": ("dataset", "oracle"), "reward_scheme": tuple(REWARD_SCHEMES),
+    "actor_rows": ("separate", "relabelled", "all"), "logger": ("csv", "tensorboard", "wandb", ""),
+}
+POSITIVE = ("steps", "batch_size", "lr", "hidden", "depth", "temperature", "reward_model_steps", "eval_every",
+            "eval_episodes", "checkpoint_every", "log_every")
+IN_UNIT_INTERVAL = ("fictitious_ratio", "gamma", "expectile", "tau")  # [0, 1]
+
+
+def check_config(cfg: Config) -> None:
+    """Raises ``ValueError`` naming the first setting of ``cfg`` that is out of its range or choices."""
+    for f in dataclasses.fields(cfg):
+        value, flag = getattr(cfg, f.name), "--" + f.name.replace("_", "-")
+        kind = type(f.default)
+        accepted = (int, float) if kind is float else kind  # an int is a float setting's value too
+        if not isinstance(value, accepted) or (kind is not bool and isinstance(value, bool)):
+            raise ValueError(f"{flag} must be a {kind.__name__}, got {value!r}.")
+        if f.name in CHOICES and value not in CHOICES[f.name]:
+            raise ValueError(f"{flag} must be one of {list(CHOICES[f.name])}, got {value!r}.")
+        if f.name in POSITIVE and not value > 0:
+            raise ValueError(f"{flag} must be positive, got {value!r}.")
+        if f.name in IN_UNIT_INTERVAL and not 0.0 <= value <= 1.0:
+            raise ValueError(f"{flag} must be in [0, 1], got {value!r}.")
+    if cfg.seed < 0:
+        raise ValueError(f"--seed must be non-negative, got {cfg.seed}.")
 
 
 def make_buffer(cfg, task, play, goal_data, real_action_spec):
@@ -189,8 +222,7 @@ def make_networks(conditioning, observation_dim, action_spec, hidden, depth):
 
 
 def main(cfg: Config) -> dict:
-    if cfg.actor_rows not in ("relabelled", "separate", "all"):
-        raise ValueError(f"--actor-rows must be relabelled, separate or all, got {cfg.actor_rows!r}")
+    check_config(cfg)
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -357,6 +389,14 @@ def plot_value_maps(path, task, loss_module, states, goal_module=None):
     draw_value_maps(task, value_fn, contexts, path)
 
 
+def parse_bool(text: str) -> bool:
+    """``true``/``false`` (or ``1``/``0``, ``yes``/``no``); anything else is refused, not read as False."""
+    value = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}.get(text.lower())
+    if value is None:
+        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+    return value
+
+
 def parse_args(argv=None) -> Config:
     """``--preset`` sets the defaults (``quick``: Config's own); any other flag overrides one."""
     presets = argparse.ArgumentParser(add_help=False)
@@ -367,7 +407,7 @@ def parse_args(argv=None) -> Config:
     parser = argparse.ArgumentParser(description=__doc__, parents=[presets],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(Config):
-        kind = (lambda s: s.lower() in ("1", "true", "yes")) if f.type in ("bool", bool) else type(f.default)
+        kind = parse_bool if f.type in ("bool", bool) else type(f.default)
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=defaults[f.name])
     settings = vars(parser.parse_args(rest))
     settings.pop("preset")

@@ -174,15 +174,33 @@ def test_antmaze_runs_on_the_ant_state_and_torques(example, data_root, tmp_path,
     assert (tmp_path / "value_maps.png").exists()
 
 
-def test_unknown_labels_are_refused(example, data_root, tmp_path):
-    with pytest.raises(ValueError, match="unknown --labels 'sdss'"):
-        example.main(tiny_config(example, data_root, tmp_path, labels="sdss"))
-
-
-def test_unknown_actor_rows_are_refused_before_any_work(example, data_root, tmp_path):
-    with pytest.raises(ValueError, match="--actor-rows must be"):
-        example.main(tiny_config(example, data_root, tmp_path / "run", actor_rows="fictitious"))
+@pytest.mark.parametrize(
+    "setting, value, message",
+    [("labels", "sdss", "--labels must be one of \\['sds', "),
+     ("actor_rows", "fictitious", "--actor-rows must be one of"),
+     ("data_size", "huge", "--data-size must be one of"),
+     ("steps", 0, "--steps must be positive, got 0"),
+     ("steps", -5, "--steps must be positive, got -5"),
+     ("batch_size", 0, "--batch-size must be positive"),
+     ("checkpoint_every", 0, "--checkpoint-every must be positive"),
+     ("eval_episodes", 0, "--eval-episodes must be positive"),
+     ("hidden", 0, "--hidden must be positive"),
+     ("fictitious_ratio", 1.5, "--fictitious-ratio must be in \\[0, 1\\]"),
+     ("seed", -1, "--seed must be non-negative"),
+     ("compile", "on", "--compile must be a bool")],
+)
+def test_a_wrong_setting_is_refused_before_any_work(example, data_root, tmp_path, setting, value, message):
+    """Nothing is loaded, trained or written, and no summary marks the run finished."""
+    with pytest.raises(ValueError, match=message):
+        example.main(tiny_config(example, data_root, tmp_path / "run", **{setting: value}))
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("flag", ["on", "off", "maybe"])
+def test_a_bool_flag_is_true_or_false_not_anything_else(example, flag):
+    with pytest.raises(SystemExit):
+        example.parse_args(["--compile", flag])
+    assert example.parse_args(["--compile", "true"]).compile and not example.parse_args(["--compile", "0"]).compile
 
 
 @pytest.mark.parametrize(
