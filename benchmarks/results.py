@@ -342,10 +342,21 @@ def markdown_table(rows: dict, methods: list[str], seeds: int) -> str:
     return "\n".join(lines)
 
 
+def positive_int(text: str) -> int:
+    """An integer above 0 (``--seeds 0`` would otherwise mean the mode's default)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mode", choices=[*MODES, "ablations"], default="quick")
-    parser.add_argument("--seeds", type=int, help="number of seeds (default: the mode's)")
+    parser.add_argument("--seeds", type=positive_int, help="number of seeds (default: the mode's)")
     parser.add_argument("--methods", nargs="+", choices=METHODS, help="a subset of the mode's methods")
     parser.add_argument("--tasks", nargs="+", help="a subset of the mode's tasks")
     parser.add_argument("--finished-only", action="store_true",

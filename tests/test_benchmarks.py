@@ -206,3 +206,10 @@ def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, p
         assert text.count(f"--mode {mode}`, 3 runs of 8;") == (mode in pages)  # a partial page stays marked
     if len(pages) == 2:
         assert text.index("## Instructions as contexts") < text.index("## AntMaze")
+
+
+@pytest.mark.parametrize("seeds", ["0", "-2", "three"])
+def test_a_seed_count_below_one_is_refused(results, seeds, tmp_path):
+    with pytest.raises(SystemExit):
+        results.main(["--seeds", seeds, "--runs-dir", str(tmp_path), "--docs-dir", str(tmp_path)])
+    assert not any(tmp_path.iterdir())
