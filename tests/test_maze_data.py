@@ -5,7 +5,7 @@ import minari
 import pytest
 import torch
 
-from torchrl_sds.data.maze_data import build_goal_examples, learner_transitions
+from torchrl_sds.data.maze_data import build_goal_examples, learner_transitions, load_or_record
 from torchrl_sds.data.minari_io import load_minari_transitions
 from torchrl_sds.data.play import play_cells, record_maze_dataset
 from torchrl_sds.tasks.evaluation import make_eval_env
@@ -84,6 +84,23 @@ def test_existing_dataset_is_never_overwritten(tmp_path):
     with pytest.raises(FileExistsError, match="never overwritten"):
         record_maze_dataset("sds/keep-v0", maze="UMaze", num_steps=50, root=tmp_path, progress=False, seed=1)
     assert (load_minari_transitions("sds/keep-v0", root=tmp_path) == before).all()
+
+
+def test_a_read_only_data_folder_is_read_without_a_lock(tmp_path, monkeypatch):
+    """Root may write anywhere, so read-only is simulated: the lock file cannot be made."""
+    import builtins
+
+    from torchrl_sds.data import maze_data
+
+    recorded = load_or_record("UMaze", size="tiny", root=tmp_path, progress=False)
+
+    def no_writing(path, mode="r", *args, **kwargs):
+        if "w" in mode:
+            raise PermissionError(13, "Read-only file system", str(path))
+        return builtins.open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(maze_data, "open", no_writing, raising=False)
+    assert (load_or_record("UMaze", size="tiny", root=tmp_path) == recorded).all()
 
 
 def test_bad_arguments():

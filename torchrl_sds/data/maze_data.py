@@ -71,11 +71,16 @@ def load_or_record(maze: str, *, robot="point", kind="diverse", size="quick", ro
     """The learner transitions of our dataset, recorded first if it is not on disk.
 
     Processes asking for the same dataset (e.g. benchmark workers) take turns: one records,
-    the others wait and then load its data. Different datasets record in parallel.
+    the others wait and then load its data. Different datasets record in parallel. A data
+    folder where no lock file can be made (read-only) is read without one.
     """
     name = dataset_id(maze, robot, kind, size)
     Path(root).mkdir(parents=True, exist_ok=True)
-    with open(Path(root) / f".recording-{name.replace('/', '_')}.lock", "w") as lock:
+    try:
+        lock = open(Path(root) / f".recording-{name.replace('/', '_')}.lock", "w")
+    except OSError:  # a read-only data folder: nothing records into it, so it is read as it is
+        return learner_transitions(load_minari_transitions(name, root=root), robot)
+    with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or its process dies
         try:
             raw = load_minari_transitions(name, root=root)
