@@ -41,7 +41,9 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds import ContextEncoder, SDSLoss, SDSTransform
-from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state, write_text_atomically
+from torchrl_sds.checkpoint import (
+    cuda_rng_state, drop_logged_after, save_atomically, set_cuda_rng_state, write_text_atomically,
+)
 from torchrl_sds.baselines import (
     GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
     fit_goal_generator, fit_reward_model, hindsight_transitions,
@@ -283,6 +285,7 @@ def main(cfg: Config) -> dict:
         torch.set_rng_state(state["rng"].cpu())
         set_cuda_rng_state(state.get("cuda_rng"))
         first_step, history = state["step"] + 1, state["history"]
+        drop_logged_after(out / "logs" / "scalars", state["step"])  # they are logged again from here
         earlier_seconds = state.get("train_seconds", 0.0)  # the loop's time before this resume
         print(f"resumed from {checkpoint} at step {state['step']}")
     start = time.perf_counter()

@@ -53,6 +53,19 @@ def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
     assert any(not torch.equal(final_weights(tmp_path / "short")[k], straight[k]) for k in straight)
 
 
+def test_logs_after_a_resume_hold_each_step_once(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path, steps=20, logger="csv", log_every=5))
+    scalars = tmp_path / "logs" / "scalars"
+    with open(scalars / "loss_qvalue.csv", "a") as log:  # logged by a run killed after step 20's checkpoint
+        log.write("25,0.123\n")
+    example.main(tiny_config(example, data_root, tmp_path, steps=30, logger="csv", log_every=5))
+    for path in scalars.glob("*.csv"):
+        steps = [int(float(row.split(",")[0])) for row in path.read_text().splitlines()]
+        assert steps == sorted(set(steps)), path.name
+    assert [row.split(",")[0] for row in (scalars / "loss_qvalue.csv").read_text().splitlines()] == [
+        "5", "10", "15", "20", "25", "30"]
+
+
 # Makes torch.save write half of its bytes and then SIGKILL its own process, and saves a
 # checkpoint as the examples do: a writer killed in the middle of a write.
 _KILLED_WRITER = """

@@ -7,7 +7,7 @@ from typing import BinaryIO, Callable
 
 import torch
 
-__all__ = ["save_atomically", "write_text_atomically", "cuda_rng_state", "set_cuda_rng_state"]
+__all__ = ["save_atomically", "write_text_atomically", "cuda_rng_state", "set_cuda_rng_state", "drop_logged_after"]
 
 
 def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
@@ -63,3 +63,27 @@ def set_cuda_rng_state(state: list[torch.Tensor] | None) -> None:
     """Restores :func:`cuda_rng_state`'s result; ``None`` (a checkpoint without one) leaves it."""
     if state is not None and torch.cuda.is_available():
         torch.cuda.set_rng_state_all([s.cpu() for s in state])
+
+
+def drop_logged_after(scalars_dir: str | Path, step: int) -> int:
+    r"""Removes from each ``step,value`` CSV file under ``scalars_dir`` (TorchRL's CSV logger's
+    ``scalars/``) the rows of steps after ``step``; returns how many went.
+
+    A run killed after its last checkpoint had logged steps that its resumed run, starting
+    from that checkpoint, logs again: without this the logs hold those rows twice.
+
+    Examples:
+        >>> import tempfile
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> _ = (folder / "loss.csv").write_text("10,0.5\n20,0.4\n30,0.3\n")
+        >>> drop_logged_after(folder, 20), (folder / "loss.csv").read_text()
+        (1, '10,0.5\n20,0.4\n')
+    """
+    dropped = 0
+    for path in sorted(Path(scalars_dir).rglob("*.csv")):
+        rows = path.read_text().splitlines()
+        kept = [row for row in rows if float(row.split(",", 1)[0]) <= step]
+        if len(kept) < len(rows):
+            write_text_atomically(path, "".join(row + "\n" for row in kept))
+            dropped += len(rows) - len(kept)
+    return dropped
