@@ -42,7 +42,7 @@ from tqdm import tqdm
 
 from torchrl_sds import ContextEncoder, SDSLoss, SDSTransform
 from torchrl_sds.checkpoint import (
-    cuda_rng_state, drop_logged_after, save_atomically, set_cuda_rng_state, write_text_atomically,
+    cuda_rng_state, drop_logged_after, load_checkpoint, save_atomically, set_cuda_rng_state, write_text_atomically,
 )
 from torchrl_sds.baselines import (
     GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
@@ -227,13 +227,16 @@ def main(cfg: Config) -> dict:
     check_config(cfg)
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
+    checkpoint = out / "checkpoint.pt"
+    dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)  # the ant's carry the controller's hash
+    # a checkpoint to resume from is read and checked before any work: a damaged or foreign one stops here
+    state = resumable_state(checkpoint, cfg, dataset) if checkpoint.exists() else None
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. Data: the task, its play transitions (a local Minari dataset) and its goal examples.
     loaded = load_task(cfg.task, cfg.maze, cfg.robot, data_kind=cfg.data_kind, data_size=cfg.data_size,
                        goal_source=cfg.goal_source, data_root=cfg.data_root, seed=cfg.seed)
     task, play, goal_data = loaded.task, loaded.play, loaded.goal_data
-    dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)  # the ant's carry the controller's hash
     print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
 
     # 2. SDSTransform (or a baseline's labelling) labels every sample of the replay buffer.
@@ -268,18 +271,8 @@ def main(cfg: Config) -> dict:
 
     blind = evaluate_all(WanderingPolicy(task, action_space, seed=cfg.seed))
     logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs")
-    checkpoint = out / "checkpoint.pt"
     first_step, history, earlier_seconds = 1, [], 0.0
-    if checkpoint.exists():  # resume exactly: weights, optimizer, RNG, curve so far
-        state = torch.load(checkpoint, weights_only=False, map_location=cfg.device)
-        # a setting added to Config after the checkpoint was written must be at its default
-        recorded = {**dataclasses.asdict(Config()), **state["config"]}
-        resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
-        start_over = f"pass another --output-dir or delete {out} to start over."
-        if resumable(recorded) != resumable(dataclasses.asdict(cfg)):
-            raise RuntimeError(f"{checkpoint} comes from a run with another configuration; {start_over}")
-        if state.get("dataset", dataset) != dataset:
-            raise RuntimeError(f"{checkpoint} was trained on {state['dataset']}, not {dataset}; {start_over}")
+    if state is not None:  # resume exactly: weights, optimizer, RNG, curve so far
         loss_module.load_state_dict(state["loss_module"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"].cpu())
@@ -343,6 +336,21 @@ def main(cfg: Config) -> dict:
             print(f"    context {context}: {value:.2f}")
     print(f"plots: {out / 'sds_maze.png'}" + (f", {out / 'value_maps.png'}" if cfg.loss == "iql" else ""))
     return summary
+
+
+def resumable_state(checkpoint: Path, cfg: Config, dataset: str) -> dict:
+    """The checkpoint's state, if it is whole and was written by a run of this configuration and dataset."""
+    state = load_checkpoint(checkpoint, map_location=cfg.device,
+                            required=("step", "loss_module", "optimizer", "rng", "history", "config"))
+    # a setting added to Config after the checkpoint was written must be at its default
+    recorded = {**dataclasses.asdict(Config()), **state["config"]}
+    resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
+    start_over = f"pass another --output-dir or delete {checkpoint.parent} to start over."
+    if resumable(recorded) != resumable(dataclasses.asdict(cfg)):
+        raise RuntimeError(f"{checkpoint} comes from a run with another configuration; {start_over}")
+    if state.get("dataset", dataset) != dataset:
+        raise RuntimeError(f"{checkpoint} was trained on {state['dataset']}, not {dataset}; {start_over}")
+    return state
 
 
 def plot_results(path, task, results, history, blind, cfg):

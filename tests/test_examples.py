@@ -114,6 +114,21 @@ def test_summary_and_plots(example, data_root, tmp_path):
     assert not (tmp_path / "summary.json.partial").exists()  # written whole, then renamed
 
 
+@pytest.mark.parametrize("damage", ["empty", "truncated", "garbage", "foreign"])
+def test_a_damaged_checkpoint_is_refused_before_any_work(example, data_root, tmp_path, monkeypatch, damage):
+    example.main(tiny_config(example, data_root, tmp_path, steps=10))
+    checkpoint = tmp_path / "checkpoint.pt"
+    data = checkpoint.read_bytes()
+    checkpoint.write_bytes({"empty": b"", "truncated": data[: len(data) // 2], "garbage": b"not a checkpoint" * 9,
+                            "foreign": b""}[damage])
+    if damage == "foreign":
+        torch.save({"weights": torch.zeros(2)}, checkpoint)
+    monkeypatch.setattr(example, "load_task", lambda *a, **k: pytest.fail("data loaded before the check"))
+    message = "lacks \\['step'" if damage == "foreign" else "is not a readable checkpoint"
+    with pytest.raises(RuntimeError, match=f"checkpoint.pt.*{message}.*delete .* to start over"):
+        example.main(tiny_config(example, data_root, tmp_path, steps=20))
+
+
 def test_resume_refuses_another_configuration(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
     with pytest.raises(RuntimeError, match="another configuration"):

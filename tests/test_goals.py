@@ -80,3 +80,20 @@ def test_to_device(device):
 def test_bad_input_is_named(contexts, goals, error, match):
     with pytest.raises(error, match=match):
         ContextGoalDataset(contexts, goals)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "one_byte_changed", "deleted"])
+def test_a_damaged_saved_folder_is_refused_naming_the_file(tmp_path, damage):
+    ContextGoalDataset(torch.arange(100), torch.randn(100, 4)).save(tmp_path / "goals")
+    file = next((tmp_path / "goals").rglob("observation.memmap"))
+    data = file.read_bytes()
+    if damage == "truncated":
+        file.write_bytes(data[: len(data) // 2])
+    elif damage == "one_byte_changed":
+        file.write_bytes(data[:10] + bytes([data[10] ^ 1]) + data[11:])
+    else:
+        file.unlink()
+    message = {"truncated": "truncated or corrupt \\(800 bytes where 1600", "one_byte_changed": "bytes changed",
+               "deleted": "is missing"}[damage]
+    with pytest.raises(ValueError, match=f"observation.memmap.*{message}.*save the goal examples again"):
+        ContextGoalDataset.load(tmp_path / "goals")

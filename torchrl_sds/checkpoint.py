@@ -1,13 +1,21 @@
 """Checkpoints: writes that an interruption cannot corrupt, and the random states to resume exactly."""
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from pathlib import Path
 from typing import BinaryIO, Callable
 
 import torch
 
-__all__ = ["save_atomically", "write_text_atomically", "cuda_rng_state", "set_cuda_rng_state", "drop_logged_after"]
+__all__ = [
+    "MANIFEST", "cuda_rng_state", "drop_logged_after", "load_checkpoint", "save_atomically", "set_cuda_rng_state",
+    "verify_manifest", "write_manifest", "write_text_atomically",
+]
+
+#: The file, in a saved folder, that lists its other files' sizes and SHA-256 digests.
+MANIFEST = "manifest.json"
 
 
 def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
@@ -87,3 +95,53 @@ def drop_logged_after(scalars_dir: str | Path, step: int) -> int:
             write_text_atomically(path, "".join(row + "\n" for row in kept))
             dropped += len(rows) - len(kept)
     return dropped
+
+
+def _digest(path: Path) -> str:
+    sha = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            sha.update(block)
+    return sha.hexdigest()
+
+
+def write_manifest(folder: str | Path) -> None:
+    """Lists every file of ``folder`` with its size and SHA-256 digest in ``folder/manifest.json``."""
+    folder = Path(folder)
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != MANIFEST)
+    manifest = {str(p.relative_to(folder)): {"bytes": p.stat().st_size, "sha256": _digest(p)} for p in files}
+    write_text_atomically(folder / MANIFEST, json.dumps(manifest, indent=1))
+
+
+def verify_manifest(folder: str | Path, remedy: str) -> bool:
+    """Raises ``ValueError``, naming the file and ``remedy``, if a file of ``folder`` is missing,
+    truncated or changed since :func:`write_manifest`. Returns False if there is no manifest."""
+    folder = Path(folder)
+    if not (folder / MANIFEST).exists():
+        return False
+    for name, expected in json.loads((folder / MANIFEST).read_text()).items():
+        path = folder / name
+        if not path.exists():
+            raise ValueError(f"{str(path)!r} is missing from the saved folder {str(folder)!r}; {remedy}")
+        size = path.stat().st_size
+        if size != expected["bytes"] or _digest(path) != expected["sha256"]:
+            change = (f"{size} bytes where {expected['bytes']} were saved" if size != expected["bytes"]
+                      else "its bytes changed since it was saved")
+            raise ValueError(f"{str(path)!r} is truncated or corrupt ({change}); {remedy}")
+    return True
+
+
+def load_checkpoint(path: str | Path, *, required: tuple[str, ...] = (), map_location=None) -> dict:
+    """A checkpoint written by :func:`save_atomically`, or a ``RuntimeError`` that names the file
+    and the remedy when it is empty, truncated, corrupt or lacks one of the ``required`` entries."""
+    path = Path(path)
+    remedy = f"delete {str(path)!r} to start over (or restore it from a copy)"
+    try:
+        state = torch.load(path, weights_only=False, map_location=map_location)
+    except Exception as error:  # torch.load raises several kinds on damaged files
+        raise RuntimeError(f"{str(path)!r} is not a readable checkpoint ({type(error).__name__}: "
+                           f"{str(error)[:200]}); {remedy}.") from error
+    missing = [key for key in required if not isinstance(state, dict) or key not in state]
+    if missing:
+        raise RuntimeError(f"{str(path)!r} is not a checkpoint of this script (it lacks {missing}); {remedy}.")
+    return state

@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 
+from torchrl_sds.checkpoint import verify_manifest, write_manifest
 from torchrl_sds.validation import check_rows, non_finite_rows
 
 __all__ = ["ContextGoalDataset"]
@@ -155,13 +156,16 @@ class ContextGoalDataset:
             else:
                 path.unlink()
         self._data.memmap(path, copy_existing=True)
+        write_manifest(path)  # so that load detects a truncated or altered copy
 
     @classmethod
     def load(cls, path: str | Path) -> ContextGoalDataset:
-        """Reads examples written by :meth:`save`, into memory."""
+        """Reads examples written by :meth:`save`, into memory, after checking that no file of
+        the folder was truncated or changed since (its ``manifest.json``)."""
         path = Path(path)
         if not path.is_dir():
             raise FileNotFoundError(f"No saved ContextGoalDataset at {str(path)!r}.")
+        verify_manifest(path, remedy="save the goal examples again (ContextGoalDataset.save)")
         data = TensorDict.load_memmap(path).to_tensordict()
         if "context" not in data.keys() or "goal" not in data.keys():
             raise ValueError(
