@@ -25,7 +25,7 @@ import numpy as np
 
 RECORDS = Path(__file__).resolve().parents[1] / "docs" / "records" / "drop_in"
 # the arms in the order the table shows them; improvements are measured over the first
-ARMS = ["relabelled", "separate", "all", "torchrl_iql_sds_loss", "torchrl_iql_stock"]
+ARMS = ["relabelled", "separate", "all", "torchrl_iql_sds_loss", "torchrl_iql_stock", "torchrl_cql_sds_loss"]
 TEST_SET = "other_rooms"
 
 
