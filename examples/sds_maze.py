@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -289,9 +290,14 @@ def main(cfg: Config) -> dict:
         sum(losses.values()).backward()
         optimizer.step()
         target_updater.step()
-        if logger is not None and step % cfg.log_every == 0:
-            for key, value in losses.items():
-                logger.log_scalar(key, value.item(), step=step)
+        if step % cfg.log_every == 0 or step == cfg.steps:  # one host sync per log_every steps
+            values = {key: value.item() for key, value in losses.items()}
+            if not all(math.isfinite(value) for value in values.values()):
+                raise FloatingPointError(f"non-finite losses at step {step}: {values}; the run stops, unfinished "
+                                         f"(its last checkpoint is kept in {out}).")
+            for key, value in values.items():
+                if logger is not None:
+                    logger.log_scalar(key, value, step=step)
         if step % cfg.eval_every == 0 or step == cfg.steps:
             results = evaluate_all(policy)
             history.append((step, {name: r["success"] for name, r in results.items()}))

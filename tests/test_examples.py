@@ -129,6 +129,12 @@ def test_a_damaged_checkpoint_is_refused_before_any_work(example, data_root, tmp
         example.main(tiny_config(example, data_root, tmp_path, steps=20))
 
 
+def test_a_run_whose_losses_diverge_stops_unfinished(example, data_root, tmp_path):
+    with pytest.raises(FloatingPointError, match="non-finite losses at step"):
+        example.main(tiny_config(example, data_root, tmp_path, steps=10, log_every=5, lr=1e30))
+    assert not (tmp_path / "summary.json").exists()
+
+
 def test_resume_refuses_another_configuration(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
     with pytest.raises(RuntimeError, match="another configuration"):
