@@ -19,9 +19,8 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
     drawn from storage: the fictitious rows come from the goal examples, so sampling them from
     the dynamics data first, as a transform must, would be wasted work. On a one-dimensional
     :class:`~torchrl.data.LazyTensorStorage` or :class:`~torchrl.data.LazyMemmapStorage` with
-    no other transform, the drawn rows are gathered straight into the batch: the fast path,
-    at 0.75-1.04x the time of sampling the same buffer without SDS at batch 1024 (1.4-1.6x at
-    256; docs/performance.md). Other storages, and other
+    no other transform, the drawn rows are gathered straight into the batch: the fast path
+    (``docs/performance.md`` times it against sampling without SDS). Other storages, and other
     transforms (applied to the drawn dynamics rows before labelling), go through the storage's
     ``get``.
 
