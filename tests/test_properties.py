@@ -11,7 +11,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_transform import ACTION_SPECS, GOAL_CONTEXTS, assert_sds_semantics, make_dynamics, make_goal_data
 
-from torchrl_sds import REWARD_SCHEMES, ContextGoalDataset, SDSTransform
+from torchrl.data import (
+    LazyTensorStorage, RandomSampler, SamplerWithoutReplacement, SliceSampler, TensorDictReplayBuffer,
+)
+
+from torchrl_sds import REWARD_SCHEMES, ContextGoalDataset, SDSReplayBuffer, SDSTransform
 
 PROPERTY_SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
                              suppress_health_check=[HealthCheck.too_slow])
@@ -72,3 +76,58 @@ def test_bad_batch_raises_our_error(kind, batch_shape, ratio, corruption):
 def test_ratio_outside_unit_interval_is_refused(ratio):
     with pytest.raises(ValueError, match=r"fictitious_ratio must be in \[0, 1\]"):
         SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS["bounded"](), fictitious_ratio=ratio)
+
+
+@PROPERTY_SETTINGS
+@given(kind=st.sampled_from(sorted(ACTION_SPECS)), n=st.integers(2, 40), data=st.data(),
+       entry=st.sampled_from(["observation", "next_observation", "action"]),
+       path=st.sampled_from(["transform", "sds_replay_buffer"]))
+def test_extend_refuses_any_corrupt_rows_naming_them(kind, n, data, entry, path):
+    """NaN or inf states, and actions outside the spec, at any rows: our error, with their count and rows."""
+    rows = sorted(data.draw(st.sets(st.integers(0, n - 1), min_size=1, max_size=n)))
+    dynamics = make_dynamics(n, kind)
+    if entry == "action":
+        action = dynamics["action"]
+        if kind == "bounded":
+            action[rows] = data.draw(st.sampled_from([float("nan"), 1.5, -7.0]))
+        elif kind == "unbounded":
+            action[rows] = data.draw(st.sampled_from([float("nan"), float("inf")]))
+        elif kind == "categorical":
+            action[rows] = data.draw(st.sampled_from([-1, 4, 9]))
+        else:
+            action[rows] = data.draw(st.booleans())  # all hot or none
+        key = "'action'"
+    else:
+        where = "observation" if entry == "observation" else ("next", "observation")
+        dynamics[where][rows, data.draw(st.integers(0, 2))] = data.draw(st.sampled_from([float("nan"), float("inf")]))
+        key = "'observation'" if entry == "observation" else r"\('next', 'observation'\)"
+    transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS[kind]())
+    storage = LazyTensorStorage(n)
+    buffer = (TensorDictReplayBuffer(storage=storage, transform=transform) if path == "transform"
+              else SDSReplayBuffer(transform, storage=storage))
+    with pytest.raises(ValueError, match=rf"{key}: {len(rows)} of {n} rows .*the first: \[{rows[0]}") as error:
+        buffer.extend(dynamics)
+    assert "torchrl_sds" in str(error.traceback[-1].path)
+    assert len(buffer) == 0
+
+
+@PROPERTY_SETTINGS
+@given(kind=st.sampled_from(sorted(ACTION_SPECS)), ratio=st.floats(0.0, 1.0), batch_size=st.integers(1, 40),
+       separate=st.booleans(), sampler=st.sampled_from(["random", "without_replacement", "slices"]),
+       slice_len=st.integers(1, 8), seed=st.integers(0, 2**16))
+def test_sds_replay_buffer_takes_any_batch_size(kind, ratio, batch_size, separate, sampler, slice_len, seed):
+    """Any sampler TorchRL ships that the fast path accepts, any batch size: the exact split, or our error."""
+    torch.manual_seed(seed)
+    samplers = {"random": lambda: RandomSampler(), "without_replacement": lambda: SamplerWithoutReplacement(),
+                "slices": lambda: SliceSampler(slice_len=slice_len, traj_key="episode")}
+    transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS[kind](),
+                             fictitious_ratio=ratio, separate_actor_batch=separate)
+    buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(128), sampler=samplers[sampler]())
+    dynamics = make_dynamics(128, kind)
+    dynamics["episode"] = torch.arange(128) // 16
+    buffer.extend(dynamics)
+    if separate and batch_size % 2:
+        with pytest.raises(ValueError, match=f"must be even, got {batch_size}"):
+            buffer.sample(batch_size)
+        return
+    assert_sds_semantics(buffer.sample(batch_size).exclude("episode"), transform, kind, (batch_size,))
