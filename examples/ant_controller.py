@@ -54,7 +54,9 @@ from tqdm import tqdm
 from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
+from torchrl_sds.tasks.maze import MAZE_LAYOUTS
 from torchrl_sds.tasks.maze_tasks import make_task
+from torchrl_sds.validation import check_settings, parse_bool
 
 
 @dataclass
@@ -155,7 +157,17 @@ def evaluate_traversal(cfg: Config, actor, trials: int, seed: int) -> dict:
             "steps_per_cell": steps.float().median().item() / cells if len(steps) else None}
 
 
+# What each setting may be; main refuses anything else before any work.
+CHOICES = {"training_maze": ("open", *MAZE_LAYOUTS), "traversal_maze": tuple(MAZE_LAYOUTS),
+           "logger": ("csv", "tensorboard", "wandb", "")}
+POSITIVE = ("frames", "frames_per_batch", "updates_per_frame", "batch_size", "buffer_size", "lr", "hidden",
+            "episode_steps", "max_speed", "max_tilt", "eval_every", "eval_trials", "final_trials", "trial_steps",
+            "traversal_steps_per_cell", "checkpoint_every")
+NON_NEGATIVE = ("init_random_frames", "alive_bonus", "ctrl_cost", "overspeed_cost", "seed")
+
+
 def main(cfg: Config) -> dict:
+    check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=NON_NEGATIVE, unit_interval=["gamma", "tau"])
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
@@ -249,7 +261,7 @@ def command_line(cfg: Config) -> str:
 def parse_args(argv=None) -> Config:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(Config):
-        kind = (lambda s: s.lower() in ("1", "true", "yes")) if isinstance(f.default, bool) else type(f.default)
+        kind = parse_bool if isinstance(f.default, bool) else type(f.default)
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
     return Config(**vars(parser.parse_args(argv)))
 

@@ -27,10 +27,11 @@ from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor, QValueAc
 from torchrl.objectives import DiscreteCQLLoss, DiscreteIQLLoss, SoftUpdate
 from tqdm import tqdm
 
-from torchrl_sds import CatContext, SDSLoss, SDSTransform
+from torchrl_sds import REWARD_SCHEMES, CatContext, SDSLoss, SDSTransform
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import GridFourRoomsTask, random_walks
 from torchrl_sds.tasks.pictures import _pyplot, _save
+from torchrl_sds.validation import check_settings, parse_bool
 
 
 @dataclass
@@ -55,6 +56,9 @@ class Config:
 
 
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"), "cql": ("loss_qvalue", "loss_cql")}
+# What each setting may be; main refuses anything else before any work.
+CHOICES = {"loss": tuple(LOSS_TERMS), "reward_scheme": tuple(REWARD_SCHEMES), "actor_rows": ("relabelled", "separate", "all")}
+POSITIVE = ("play_transitions", "steps", "batch_size", "lr", "hidden", "temperature", "eval_episodes")
 
 
 def make_loss(cfg, task, action_spec, join):
@@ -92,8 +96,8 @@ def make_loss(cfg, task, action_spec, join):
 
 
 def main(cfg: Config) -> dict:
-    if cfg.actor_rows not in ("relabelled", "separate", "all"):
-        raise ValueError(f"--actor-rows must be relabelled, separate or all, got {cfg.actor_rows!r}")
+    check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=["seed"],
+                   unit_interval=["fictitious_ratio", "gamma", "expectile", "tau"])
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -182,7 +186,7 @@ def plot_values(path, task, loss_module, join, cfg):
 def parse_args() -> Config:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(Config):
-        kind = (lambda s: s.lower() in ("1", "true", "yes")) if f.type in ("bool", bool) else type(f.default)
+        kind = parse_bool if f.type in ("bool", bool) else type(f.default)
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
     return Config(**vars(parser.parse_args()))
 

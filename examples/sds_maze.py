@@ -57,6 +57,7 @@ from torchrl_sds.tasks.maze import MAZE_LAYOUTS
 from torchrl_sds.tasks.maze_tasks import LANGUAGE_TASK_NAMES, TASKS
 from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
 from torchrl_sds.transform import REWARD_SCHEMES
+from torchrl_sds.validation import check_settings, parse_bool
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -133,20 +134,7 @@ IN_UNIT_INTERVAL = ("fictitious_ratio", "gamma", "expectile", "tau")  # [0, 1]
 
 def check_config(cfg: Config) -> None:
     """Raises ``ValueError`` naming the first setting of ``cfg`` that is out of its range or choices."""
-    for f in dataclasses.fields(cfg):
-        value, flag = getattr(cfg, f.name), "--" + f.name.replace("_", "-")
-        kind = type(f.default)
-        accepted = (int, float) if kind is float else kind  # an int is a float setting's value too
-        if not isinstance(value, accepted) or (kind is not bool and isinstance(value, bool)):
-            raise ValueError(f"{flag} must be a {kind.__name__}, got {value!r}.")
-        if f.name in CHOICES and value not in CHOICES[f.name]:
-            raise ValueError(f"{flag} must be one of {list(CHOICES[f.name])}, got {value!r}.")
-        if f.name in POSITIVE and not value > 0:
-            raise ValueError(f"{flag} must be positive, got {value!r}.")
-        if f.name in IN_UNIT_INTERVAL and not 0.0 <= value <= 1.0:
-            raise ValueError(f"{flag} must be in [0, 1], got {value!r}.")
-    if cfg.seed < 0:
-        raise ValueError(f"--seed must be non-negative, got {cfg.seed}.")
+    check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=["seed"], unit_interval=IN_UNIT_INTERVAL)
 
 
 def make_buffer(cfg, task, play, goal_data, real_action_spec):
@@ -404,14 +392,6 @@ def plot_value_maps(path, task, loss_module, states, goal_module=None):
             return loss_module.value_network(td)["state_value"].squeeze(-1)
 
     draw_value_maps(task, value_fn, contexts, path)
-
-
-def parse_bool(text: str) -> bool:
-    """``true``/``false`` (or ``1``/``0``, ``yes``/``no``); anything else is refused, not read as False."""
-    value = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}.get(text.lower())
-    if value is None:
-        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-    return value
 
 
 def parse_args(argv=None) -> Config:

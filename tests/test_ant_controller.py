@@ -256,3 +256,14 @@ def test_the_record_names_the_command_that_reproduces_the_run(ant):
     command = ant.command_line(ant.Config(device="cuda", frames=1000))
     assert command == "python examples/ant_controller.py --frames 1000 --device cuda"
     assert ant.parse_args(command.split()[2:]) == ant.Config(device="cuda", frames=1000)
+
+
+@pytest.mark.parametrize("setting, value, message", [
+    ("frames", 0, "--frames must be positive"), ("training_maze", "Huge", "--training-maze must be one of"),
+    ("gamma", 1.5, "--gamma must be in"), ("init_random_frames", -1, "--init-random-frames must be non-negative"),
+    ("compile", "on", "--compile must be a bool"),
+])
+def test_a_wrong_setting_is_refused_before_any_work(ant, tmp_path, setting, value, message):
+    with pytest.raises(ValueError, match=message):
+        ant.main(ant.Config(output_dir=str(tmp_path / "run"), **{setting: value}))
+    assert not (tmp_path / "run").exists()

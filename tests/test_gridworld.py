@@ -120,3 +120,13 @@ def test_cql_deploys_greedy_over_real_actions_only(example):
                          batch_size=[len(observation)]))
     assert (loss_module.value_network(td.clone())["action"].argmax(-1) == 4).all()
     assert (greedy(td.clone())["action"].argmax(-1) < 4).all()
+
+
+@pytest.mark.parametrize("setting, value, message", [
+    ("steps", 0, "--steps must be positive"), ("loss", "dqn", "--loss must be one of"),
+    ("fictitious_ratio", -0.1, "--fictitious-ratio must be in"), ("actor_rows", "fictitious", "--actor-rows must be"),
+])
+def test_a_wrong_setting_is_refused_before_any_work(example, tmp_path, setting, value, message):
+    with pytest.raises(ValueError, match=message):
+        example.main(example.Config(output_dir=str(tmp_path / "run"), **{setting: value}))
+    assert not (tmp_path / "run").exists()

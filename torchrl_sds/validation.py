@@ -1,9 +1,13 @@
-"""Checks of data as it enters: errors that name the entry, the count and the first bad rows."""
+"""Checks of data and settings as they enter: errors that name the entry (the count and the first
+bad rows) or the setting."""
 from __future__ import annotations
+
+import argparse
+import dataclasses
 
 import torch
 
-__all__ = ["check_rows", "non_finite_rows"]
+__all__ = ["check_rows", "check_settings", "non_finite_rows", "parse_bool"]
 
 #: How many offending rows an error lists.
 SHOWN_ROWS = 10
@@ -27,3 +31,44 @@ def check_rows(bad: torch.Tensor | None, name: str, problem: str) -> None:
     raise ValueError(
         f"{name}: {len(rows)} of {bad.numel()} rows {problem}; the first: {rows[:SHOWN_ROWS].tolist()}."
     )
+
+
+def check_settings(cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=()) -> None:
+    """Raises ``ValueError`` naming (as its ``--flag``) the first setting of the dataclass ``cfg``
+    whose value has another type than its default, is not one of its ``choices``, or is out of
+    its range: ``positive`` (> 0), ``non_negative`` (>= 0) or ``unit_interval`` ([0, 1]).
+
+    Examples:
+        >>> from dataclasses import dataclass
+        >>> @dataclass
+        ... class Settings:
+        ...     steps: int = 10
+        ...     loss: str = "iql"
+        >>> check_settings(Settings(steps=0), positive=["steps"])
+        Traceback (most recent call last):
+        ...
+        ValueError: --steps must be positive, got 0.
+    """
+    for f in dataclasses.fields(cfg):
+        value, flag = getattr(cfg, f.name), "--" + f.name.replace("_", "-")
+        kind = type(f.default)
+        accepted = (int, float) if kind is float else kind  # an int is a float setting's value too
+        if not isinstance(value, accepted) or (kind is not bool and isinstance(value, bool)):
+            raise ValueError(f"{flag} must be a {kind.__name__}, got {value!r}.")
+        if choices and f.name in choices and value not in choices[f.name]:
+            raise ValueError(f"{flag} must be one of {list(choices[f.name])}, got {value!r}.")
+        if f.name in positive and not value > 0:
+            raise ValueError(f"{flag} must be positive, got {value!r}.")
+        if f.name in non_negative and not value >= 0:
+            raise ValueError(f"{flag} must be non-negative, got {value!r}.")
+        if f.name in unit_interval and not 0.0 <= value <= 1.0:
+            raise ValueError(f"{flag} must be in [0, 1], got {value!r}.")
+
+
+def parse_bool(text: str) -> bool:
+    """An argparse ``type`` for flags: ``true``/``false``, ``1``/``0``, ``yes``/``no``; anything
+    else is refused, not read as False."""
+    value = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}.get(text.lower())
+    if value is None:
+        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+    return value
