@@ -112,6 +112,18 @@ def load_example():
     return module
 
 
+def read_summary(path: Path) -> dict:
+    """A run's summary or record, or a ``ValueError`` naming the file when it is truncated or not a summary."""
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is truncated or corrupt ({error}); delete it to train the run again.") from error
+    if not isinstance(summary, dict) or not {"config", "success", "history"} <= summary.keys():
+        raise ValueError(f"{path} is not a run's summary (it lacks config, success or history); "
+                         "delete it to train the run again.")
+    return summary
+
+
 def finished(example, output_dir: Path, settings: dict, record: Path | None = None) -> dict | None:
     """The summary of a finished run of this configuration, if there is one: the run's own
     ``summary.json``, else its ``record`` (the copy kept with the pages)."""
@@ -119,7 +131,7 @@ def finished(example, output_dir: Path, settings: dict, record: Path | None = No
     for summary_path in (output_dir / "summary.json", record):
         if summary_path is None or not summary_path.exists():
             continue
-        summary = json.loads(summary_path.read_text())
+        summary = read_summary(summary_path)
         # a setting added to Config after the run was recorded must be at its default
         defaults = dataclasses.asdict(example.Config())
         recorded = {**{k: defaults[k] for k in config if k not in summary["config"]}, **summary["config"]}

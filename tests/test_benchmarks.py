@@ -213,3 +213,11 @@ def test_a_seed_count_below_one_is_refused(results, seeds, tmp_path):
     with pytest.raises(SystemExit):
         results.main(["--seeds", seeds, "--runs-dir", str(tmp_path), "--docs-dir", str(tmp_path)])
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("damage", ["truncated", "not_a_summary"])
+def test_a_damaged_record_is_refused_naming_the_file(results, tmp_path, damage):
+    record = tmp_path / "seed0.json"
+    record.write_text('{"config": {"seed": 0}, "succ' if damage == "truncated" else '{"config": {}}')
+    with pytest.raises(ValueError, match="seed0.json .*delete it to train the run again"):
+        results.read_summary(record)

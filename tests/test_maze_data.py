@@ -86,6 +86,14 @@ def test_existing_dataset_is_never_overwritten(tmp_path):
     assert (load_minari_transitions("sds/keep-v0", root=tmp_path) == before).all()
 
 
+def test_a_damaged_recorded_dataset_is_refused_naming_the_file(tmp_path):
+    load_or_record("UMaze", size="tiny", root=tmp_path, progress=False)
+    (data,) = tmp_path.rglob("main_data.hdf5")
+    data.write_bytes(data.read_bytes()[:-100])
+    with pytest.raises(ValueError, match="main_data.hdf5.*truncated or corrupt.*delete .* to record the dataset again"):
+        load_or_record("UMaze", size="tiny", root=tmp_path, progress=False)
+
+
 def test_a_read_only_data_folder_is_read_without_a_lock(tmp_path, monkeypatch):
     """Root may write anywhere, so read-only is simulated: the lock file cannot be made."""
     import builtins

@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
+from torchrl_sds.checkpoint import verify_manifest, write_manifest
 from torchrl_sds.data.minari_io import load_minari_transitions
 from torchrl_sds.data.play import record_maze_dataset
 from torchrl_sds.goals import ContextGoalDataset
@@ -72,23 +73,31 @@ def load_or_record(maze: str, *, robot="point", kind="diverse", size="quick", ro
 
     Processes asking for the same dataset (e.g. benchmark workers) take turns: one records,
     the others wait and then load its data. Different datasets record in parallel. A data
-    folder where no lock file can be made (read-only) is read without one.
+    folder where no lock file can be made (read-only) is read without one. The files of a
+    dataset recorded here are checked against the sizes and digests of its ``manifest.json``
+    before they are read.
     """
     name = dataset_id(maze, robot, kind, size)
+    folder = Path(root) / name
+
+    def load():
+        verify_manifest(folder, remedy=f"delete {str(folder)!r} to record the dataset again")
+        return learner_transitions(load_minari_transitions(name, root=root), robot)
+
     Path(root).mkdir(parents=True, exist_ok=True)
     try:
         lock = open(Path(root) / f".recording-{name.replace('/', '_')}.lock", "w")
     except OSError:  # a read-only data folder: nothing records into it, so it is read as it is
-        return learner_transitions(load_minari_transitions(name, root=root), robot)
+        return load()
     with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or its process dies
         try:
-            raw = load_minari_transitions(name, root=root)
+            return load()
         except FileNotFoundError:
             record_maze_dataset(name, maze=maze, robot=robot, kind=kind, num_steps=SIZES[size],
                                 seed=seed, root=root, progress=progress)
-            raw = load_minari_transitions(name, root=root)
-    return learner_transitions(raw, robot)
+            write_manifest(folder)  # so that a later load detects a truncated or altered copy
+            return load()
 
 
 def build_goal_examples(task: MazeTask, states: torch.Tensor, *, source: str = "dataset",
