@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import torch
+from torchrl_sds.validation import non_negative_int, positive_int
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,9 +65,9 @@ def logs_hold_each_step_once(output_dir: Path) -> bool:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--trials", type=int, default=5)
-    parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--seed", type=int, default=0, help="seeds the kill delays")
+    parser.add_argument("--trials", type=positive_int, default=5)
+    parser.add_argument("--steps", type=positive_int, default=300)
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds the kill delays")
     args = parser.parse_args(argv)
     delays = random.Random(args.seed)
     with tempfile.TemporaryDirectory() as scratch:

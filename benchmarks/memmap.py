@@ -27,6 +27,7 @@ from torchrl.data import SliceSampler, TensorDictReplayBuffer, TensorStorage
 from tqdm import tqdm
 
 from torchrl_sds import SDSReplayBuffer, SDSTransform
+from torchrl_sds.validation import positive_int
 
 BYTES_PER_TRANSITION = 4 * (2 * OBS_DIM + ACTION_DIM + 1)  # the floats and an int32 episode id
 
@@ -78,14 +79,14 @@ def memory_mapped_transitions(path: Path, size: int, chunk: int, episode_len: in
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--size", type=int, default=100_000_000)
+    parser.add_argument("--size", type=positive_int, default=100_000_000)
     parser.add_argument("--scratch-dir", default="outputs/memmap")
-    parser.add_argument("--chunk", type=int, default=1_000_000)
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024, 4096])
-    parser.add_argument("--iterations", type=int, default=200)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--episode-len", type=int, default=1000)
-    parser.add_argument("--slice-len", type=int, default=32)
+    parser.add_argument("--chunk", type=positive_int, default=1_000_000)
+    parser.add_argument("--batch-sizes", type=positive_int, nargs="+", default=[256, 1024, 4096])
+    parser.add_argument("--iterations", type=positive_int, default=200)
+    parser.add_argument("--repeats", type=positive_int, default=5)
+    parser.add_argument("--episode-len", type=positive_int, default=1000)
+    parser.add_argument("--slice-len", type=positive_int, default=32)
     parser.add_argument("--keep", action="store_true", help="keep the files: a rerun of the same size reuses them")
     parser.add_argument("--write-only", action="store_true", help="write (or find) the files, then stop")
     args = parser.parse_args()

@@ -19,6 +19,7 @@ from antmaze_sized import ACTION_SPEC, random_goal_data, random_transitions
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_sds import SDSTransform
+from torchrl_sds.validation import positive_int
 
 CONTEXT_DIM = 2
 
@@ -30,10 +31,10 @@ def peak_rss_mb() -> float:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--transitions", type=int, default=1_000_000)
-    parser.add_argument("--goal-examples", type=int, default=20_000)
-    parser.add_argument("--batch-size", type=int, default=1024)
-    parser.add_argument("--batches", type=int, default=2000)
+    parser.add_argument("--transitions", type=positive_int, default=1_000_000)
+    parser.add_argument("--goal-examples", type=positive_int, default=20_000)
+    parser.add_argument("--batch-size", type=positive_int, default=1024)
+    parser.add_argument("--batches", type=positive_int, default=2000)
     args = parser.parse_args()
     torch.manual_seed(0)
     n = args.transitions

@@ -24,6 +24,7 @@ from antmaze_sized import ACTION_SPEC, random_goal_data, random_transitions
 from torchrl.data import LazyTensorStorage, RayReplayBuffer, TensorDictReplayBuffer
 
 from torchrl_sds import SDSTransform
+from torchrl_sds.validation import positive_int
 
 
 def make_sds(seed: int = 0) -> SDSTransform:
@@ -53,10 +54,10 @@ class Trainer:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--size", type=int, default=100_000)
-    parser.add_argument("--batch-size", type=int, default=1024)
-    parser.add_argument("--samples", type=int, default=200, help="batches per trainer")
-    parser.add_argument("--trainers", type=int, nargs="+", default=[1, 2, 4])
+    parser.add_argument("--size", type=positive_int, default=100_000)
+    parser.add_argument("--batch-size", type=positive_int, default=1024)
+    parser.add_argument("--samples", type=positive_int, default=200, help="batches per trainer")
+    parser.add_argument("--trainers", type=positive_int, nargs="+", default=[1, 2, 4])
     parser.add_argument("--address", default=None, help="an existing Ray cluster ('auto'); default: a local one")
     args = parser.parse_args()
     torch.manual_seed(0)

@@ -44,6 +44,8 @@ from scipy import stats
 from torchrl_sds.checkpoint import write_text_atomically
 from torchrl_sds.data.maze_data import dataset_id
 from torchrl_sds.tasks.evaluation import wilson_interval
+from torchrl_sds.tasks.maze_tasks import LANGUAGE_TASK_NAMES, TASKS
+from torchrl_sds.validation import positive_int
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -354,23 +356,12 @@ def markdown_table(rows: dict, methods: list[str], seeds: int) -> str:
     return "\n".join(lines)
 
 
-def positive_int(text: str) -> int:
-    """An integer above 0 (``--seeds 0`` would otherwise mean the mode's default)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mode", choices=[*MODES, "ablations"], default="quick")
     parser.add_argument("--seeds", type=positive_int, help="number of seeds (default: the mode's)")
     parser.add_argument("--methods", nargs="+", choices=METHODS, help="a subset of the mode's methods")
-    parser.add_argument("--tasks", nargs="+", help="a subset of the mode's tasks")
+    parser.add_argument("--tasks", nargs="+", choices=[*TASKS, *LANGUAGE_TASK_NAMES], help="a subset of the mode's tasks")
     parser.add_argument("--finished-only", action="store_true",
                         help="write the pages from the runs finished so far, training none (a long benchmark's progress)")
     parser.add_argument("--device", default="cpu", help="where the networks learn, e.g. cuda")

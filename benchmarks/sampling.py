@@ -18,6 +18,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose
 
 from torchrl_sds import SDSReplayBuffer, SDSTransform
+from torchrl_sds.validation import positive_int
 
 
 def make_storage(size: int, device) -> LazyTensorStorage:
@@ -39,10 +40,10 @@ def time_samples(buffer, batch_size, iterations, device) -> float:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024, 4096])
-    parser.add_argument("--iterations", type=int, default=200)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--sizes", type=positive_int, nargs="+", default=[100_000, 1_000_000])
+    parser.add_argument("--batch-sizes", type=positive_int, nargs="+", default=[256, 1024, 4096])
+    parser.add_argument("--iterations", type=positive_int, default=200)
+    parser.add_argument("--repeats", type=positive_int, default=5)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     args = parser.parse_args()
     device = torch.device(args.device)

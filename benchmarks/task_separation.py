@@ -17,13 +17,14 @@ from torchrl.data import Bounded
 from torchrl_sds import AugmentedActionSpace
 from torchrl_sds.tasks.evaluation import OraclePolicy, WanderingPolicy, evaluate
 from torchrl_sds.tasks.maze_tasks import TASKS, make_task
+from torchrl_sds.validation import non_negative_int, positive_int
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--episodes", type=positive_int, default=100)
     parser.add_argument("--mazes", nargs="+", default=["Medium", "Large"])
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=non_negative_int, default=1)
     args = parser.parse_args()
     space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
 

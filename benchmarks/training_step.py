@@ -38,6 +38,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import IQLLoss, SoftUpdate
 
 from torchrl_sds import SDSLoss, SDSTransform
+from torchrl_sds.validation import positive_int
 
 CONTEXT_DIM = 2
 GAMMA, TAU, EXPECTILE, TEMPERATURE, LR = 0.99, 0.005, 0.7, 10.0, 3e-4
@@ -165,12 +166,12 @@ def time_steps(step, steps) -> float:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--size", type=int, default=100_000, help="transitions in each buffer")
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024])
-    parser.add_argument("--hidden", type=int, default=256)
-    parser.add_argument("--depth", type=int, default=2)
-    parser.add_argument("--steps", type=int, default=50, help="steps per repeat and method")
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--size", type=positive_int, default=100_000, help="transitions in each buffer")
+    parser.add_argument("--batch-sizes", type=positive_int, nargs="+", default=[256, 1024])
+    parser.add_argument("--hidden", type=positive_int, default=256)
+    parser.add_argument("--depth", type=positive_int, default=2)
+    parser.add_argument("--steps", type=positive_int, default=50, help="steps per repeat and method")
+    parser.add_argument("--repeats", type=positive_int, default=5)
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(IQLLoss)")
     args = parser.parse_args()
     torch.manual_seed(0)

@@ -208,11 +208,24 @@ def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, p
         assert text.index("## Instructions as contexts") < text.index("## AntMaze")
 
 
-@pytest.mark.parametrize("seeds", ["0", "-2", "three"])
-def test_a_seed_count_below_one_is_refused(results, seeds, tmp_path):
+@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--seeds", "-2"], ["--seeds", "three"], ["--tasks", "five_rooms"]],
+                         ids=["seeds_0", "seeds_negative", "seeds_word", "unknown_task"])
+def test_a_wrong_argument_is_refused_before_any_work(results, argv, tmp_path):
     with pytest.raises(SystemExit):
-        results.main(["--seeds", seeds, "--runs-dir", str(tmp_path), "--docs-dir", str(tmp_path)])
+        results.main([*argv, "--runs-dir", str(tmp_path), "--docs-dir", str(tmp_path)])
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("script, argv", [("sampling", ["--repeats", "0"]), ("training_step", ["--batch-sizes", "0"]),
+                                          ("memory", ["--batches", "-1"]), ("kill_resume", ["--trials", "0"])])
+def test_benchmark_scripts_refuse_counts_below_one(script, argv):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / f"{script}.py"
+    done = subprocess.run([sys.executable, str(path), *argv], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "must be at least 1" in done.stderr
 
 
 @pytest.mark.parametrize("damage", ["truncated", "not_a_summary"])

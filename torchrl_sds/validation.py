@@ -7,7 +7,7 @@ import dataclasses
 
 import torch
 
-__all__ = ["check_rows", "check_settings", "non_finite_rows", "parse_bool"]
+__all__ = ["check_rows", "check_settings", "non_finite_rows", "non_negative_int", "parse_bool", "positive_int"]
 
 #: How many offending rows an error lists.
 SHOWN_ROWS = 10
@@ -72,3 +72,23 @@ def parse_bool(text: str) -> bool:
     if value is None:
         raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
     return value
+
+
+def _int_at_least(lowest: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < lowest:
+            raise argparse.ArgumentTypeError(f"must be at least {lowest}, got {value}")
+        return value
+
+    parse.__name__ = f"int_at_least_{lowest}"
+    return parse
+
+
+#: argparse ``type`` for counts and sizes (at least 1) and for seeds (at least 0): ``0`` or
+#: ``-3`` is refused at the command line instead of meaning a default or failing later.
+positive_int = _int_at_least(1)
+non_negative_int = _int_at_least(0)
