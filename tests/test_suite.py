@@ -37,3 +37,15 @@ def test_env_takes_augmented_actions_and_rewards_the_context_goal(loaded):
         assert rollout["next", "observation_context"].shape[-1] == 4 + 4
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("entry", ["observation", "action"])
+def test_bad_play_data_are_refused_as_they_load(loaded, monkeypatch, entry):
+    """For every labelling: the baselines' buffers do not check what they are given."""
+    from torchrl_sds import suite
+
+    play = loaded.play.clone()
+    play[entry][7] = float("nan") if entry == "observation" else 3.0  # outside [-1, 1]
+    monkeypatch.setattr(suite, "load_or_record", lambda *args, **kwargs: play)
+    with pytest.raises(ValueError, match=f"'{entry}': 1 of {play.numel()} rows .*the first: \\[7\\]"):
+        suite.load_task("four_rooms", "UMaze", goal_source="oracle")

@@ -10,11 +10,13 @@ from torchrl.data import Bounded, TensorSpec
 from torchrl.envs import TransformedEnv
 from torchrl.envs.transforms import Transform
 
+from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.ant import ANT_ACTION_SPEC
 from torchrl_sds.tasks.evaluation import evaluate, make_eval_env
 from torchrl_sds.tasks.maze_tasks import MazeTask, make_task
+from torchrl_sds.validation import check_transitions
 
 __all__ = ["ACTION_SPECS", "LoadedTask", "load_task"]
 
@@ -81,6 +83,9 @@ def load_task(name: str = "four_rooms", maze: str = "Medium", robot: str = "poin
               seed: int = 0, progress: bool = True) -> LoadedTask:
     """A shipped task and its data, recorded locally first if it is not on disk.
 
+    The play data are checked as they load (finite states, actions inside the robot's action
+    spec), so no labelling, SDS's or a baseline's, trains on bad data.
+
     Args:
         name (str): a task of :func:`~torchrl_sds.tasks.make_task`: ``"original"``,
             ``"four_rooms"``, ``"random_cells"`` or their ``"_language"`` versions.
@@ -108,5 +113,7 @@ def load_task(name: str = "four_rooms", maze: str = "Medium", robot: str = "poin
     task = make_task(name, maze, robot)
     play = load_or_record(maze, robot=robot, kind=data_kind, size=data_size, root=data_root, seed=seed,
                           progress=progress)
+    # checked once as the data enter, for every labelling (the baselines' buffers do not check)
+    check_transitions(play, AugmentedActionSpace(ACTION_SPECS[robot]))
     goal_data = build_goal_examples(task, play["observation"], source=goal_source, seed=seed)
     return LoadedTask(task=task, maze=maze, play=play, goal_data=goal_data)

@@ -12,7 +12,7 @@ from torchrl.envs.transforms import Transform
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import real_action_spec
 from torchrl_sds.goals import ContextGoalDataset
-from torchrl_sds.validation import check_rows, non_finite_rows
+from torchrl_sds.validation import check_transitions
 
 __all__ = ["SDSTransform", "REWARD_SCHEMES", "ReplayBufferTransform", "draw_training_contexts"]
 
@@ -313,15 +313,8 @@ class SDSTransform(ReplayBufferTransform):
         this on every ``extend`` and ``add`` (through :meth:`inv`), so bad data are refused
         before anything trains on them; sampling does not repeat the checks.
         """
-        batch_dims = dynamics.batch_dims
-        for key in self.observation_keys:
-            for where in (key, _under_next(key)):
-                value = self._get(dynamics, where)
-                check_rows(non_finite_rows(value, batch_dims), repr(where), "hold non-finite values (NaN or inf)")
-        action = self._get(dynamics, self.action_key)
-        self.action_space.check(action, self.action_key)
-        check_rows(self.action_space.invalid_rows(action), repr(self.action_key),
-                   f"hold no real action of the spec (actions must be {self.action_space.describe_valid()})")
+        check_transitions(dynamics, self.action_space, observation_keys=self.observation_keys,
+                          action_key=self.action_key)
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         self.validate(tensordict)

@@ -7,7 +7,10 @@ import dataclasses
 
 import torch
 
-__all__ = ["check_rows", "check_settings", "non_finite_rows", "non_negative_int", "parse_bool", "positive_int"]
+__all__ = [
+    "check_rows", "check_settings", "check_transitions", "non_finite_rows", "non_negative_int", "parse_bool",
+    "positive_int",
+]
 
 #: How many offending rows an error lists.
 SHOWN_ROWS = 10
@@ -92,3 +95,28 @@ def _int_at_least(lowest: int):
 #: ``-3`` is refused at the command line instead of meaning a default or failing later.
 positive_int = _int_at_least(1)
 non_negative_int = _int_at_least(0)
+
+
+def check_transitions(dynamics, action_space, *, observation_keys=("observation",), action_key="action") -> None:
+    """Raises ``ValueError`` unless every entry SDS reads of the transitions ``dynamics`` is valid.
+
+    The observation keys, at the root and under ``"next"``, must be finite, and every action a
+    real action of ``action_space`` (an :class:`~torchrl_sds.AugmentedActionSpace`): finite and
+    within its bounds, an index below its ``n`` (index ``n`` would pass for ``a+``), or one-hot.
+    The error names the entry, how many rows fail and the first ones (of the flattened batch).
+    """
+    def entry(key):
+        value = dynamics.get(key, None)
+        if value is None:
+            raise KeyError(f"The transitions have no entry {key!r}; they hold "
+                           f"{sorted(dynamics.keys(True, True), key=str)}.")
+        return value
+
+    for key in observation_keys:
+        for where in (key, ("next", *key) if isinstance(key, tuple) else ("next", key)):
+            check_rows(non_finite_rows(entry(where), dynamics.batch_dims), repr(where),
+                       "hold non-finite values (NaN or inf)")
+    action = entry(action_key)
+    action_space.check(action, action_key)
+    check_rows(action_space.invalid_rows(action), repr(action_key),
+               f"hold no real action of the spec (actions must be {action_space.describe_valid()})")
