@@ -7,7 +7,7 @@ import math
 
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from test_transform import ACTION_SPECS, GOAL_CONTEXTS, assert_sds_semantics, make_dynamics, make_goal_data
 
@@ -131,3 +131,36 @@ def test_sds_replay_buffer_takes_any_batch_size(kind, ratio, batch_size, separat
             buffer.sample(batch_size)
         return
     assert_sds_semantics(buffer.sample(batch_size).exclude("episode"), transform, kind, (batch_size,))
+
+
+names = st.sampled_from(["c", "goal", "ctx_1"])
+nested_keys = st.one_of(names, st.tuples(st.sampled_from(["agent", "obs"]), names))
+
+
+@PROPERTY_SETTINGS
+@given(context_key=nested_keys, fictitious_key=nested_keys, action_key=nested_keys, batch_shape=batch_shapes,
+       ratio=st.floats(0.0, 1.0), separate=st.booleans())
+def test_any_keys_are_written_where_asked(context_key, fictitious_key, action_key, batch_shape, ratio, separate):
+    """Nested or plain keys of the user's choice: SDS writes there and nowhere else, or refuses clearly."""
+    keys = {context_key, fictitious_key, action_key}
+    transform_kwargs = dict(context_key=context_key, fictitious_key=fictitious_key, action_key=action_key,
+                            fictitious_ratio=ratio, separate_actor_batch=separate)
+    numel = math.prod(batch_shape)
+    data = dynamics(batch_shape, "bounded", torch.float32)
+    action = data.pop("action")
+    # distinct keys, none nested under another (a collision is the user's error, tested elsewhere)
+    assume(len(keys) == 3 and not any(isinstance(a, tuple) and a[0] == b for a in keys for b in keys))
+    data[action_key] = action
+    transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS["bounded"](), **transform_kwargs)
+    if separate and numel % 2:
+        with pytest.raises(ValueError, match="must be even"):
+            transform(data)
+        return
+    batch = transform(data)
+    flat = batch.reshape(-1)
+    critic_rows = numel // 2 if separate else numel
+    assert int(flat[fictitious_key].sum()) == round(ratio * critic_rows)
+    assert flat[context_key].shape == (numel,) and flat["next", context_key].shape == (numel,)
+    assert flat[action_key].shape == (numel, 3)
+    for default in {"context", "is_fictitious"} - {context_key, fictitious_key}:
+        assert default not in flat.keys()
