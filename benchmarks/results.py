@@ -120,9 +120,8 @@ def read_summary(path: Path) -> dict:
         summary = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise ValueError(f"{path} is truncated or corrupt ({error}); delete it to train the run again.") from error
-    if not isinstance(summary, dict) or not {"config", "success", "history"} <= summary.keys():
-        raise ValueError(f"{path} is not a run's summary (it lacks config, success or history); "
-                         "delete it to train the run again.")
+    if not isinstance(summary, dict) or not isinstance(summary.get("config"), dict):
+        raise ValueError(f"{path} is not a run's summary (it has no config); delete it to train the run again.")
     return summary
 
 

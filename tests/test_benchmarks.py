@@ -231,6 +231,6 @@ def test_benchmark_scripts_refuse_counts_below_one(script, argv):
 @pytest.mark.parametrize("damage", ["truncated", "not_a_summary"])
 def test_a_damaged_record_is_refused_naming_the_file(results, tmp_path, damage):
     record = tmp_path / "seed0.json"
-    record.write_text('{"config": {"seed": 0}, "succ' if damage == "truncated" else '{"config": {}}')
+    record.write_text('{"config": {"seed": 0}, "succ' if damage == "truncated" else '{"success": 0.5}')
     with pytest.raises(ValueError, match="seed0.json .*delete it to train the run again"):
         results.read_summary(record)
