@@ -147,29 +147,30 @@ class SDSLoss(LossModule):
             )
         if tensordict.get(self.actor_batch_key, None) is None:
             terms, scalars = self._split(self.loss_module(tensordict), tensordict.batch_size)
-            actor_rows, critic_rows = ~fictitious, None
-        else:
-            # The wrapped module sees each batch alone: some terms (CQL's loss_cql) mix the rows
-            # of the batch they are computed on, so rows of the other batch must not enter them.
-            flat = tensordict.reshape(-1)
-            half = flat.batch_size[0] // 2
-            critic, scalars = self._split(self.loss_module(flat[:half]), flat[:half].batch_size)
-            actor, _ = self._split(self.loss_module(flat[half:]), flat[half:].batch_size)
-            terms = {
-                key: torch.cat([torch.zeros_like(actor[key]), actor[key]]) if key in ACTOR_TERMS
-                else torch.cat([value, torch.zeros_like(value)])
-                for key, value in critic.items()
-            }
-            actor_rows = torch.arange(2 * half, device=fictitious.device) >= half
-            critic_rows = ~actor_rows
-            if self.reduction == "none":
-                terms = {key: value.reshape(*tensordict.batch_size, *value.shape[1:]) for key, value in terms.items()}
-                actor_rows, critic_rows = actor_rows.reshape(tensordict.batch_size), critic_rows.reshape(tensordict.batch_size)
+            return self._output(terms, scalars, ~fictitious, None, tensordict.batch_size)
+        # The wrapped module sees each batch alone: some terms (CQL's loss_cql) mix the rows of
+        # the batch they are computed on, so rows of the other batch must not enter them.
+        flat = tensordict.reshape(-1)
+        half = flat.batch_size[0] // 2
+        critic, scalars = self._split(self.loss_module(flat[:half]), flat[:half].batch_size)
+        actor, _ = self._split(self.loss_module(flat[half:]), flat[half:].batch_size)
+        if self.reduction != "none":  # each term over all rows of its own batch
+            return self._output({key: actor[key] if key in ACTOR_TERMS else value for key, value in critic.items()},
+                                scalars, None, None, None)
+        # per-row terms over the whole sample: each is zero outside its own batch
+        terms = {key: torch.cat([torch.zeros_like(actor[key]), actor[key]] if key in ACTOR_TERMS
+                                else [value, torch.zeros_like(value)]).reshape(*tensordict.batch_size, *value.shape[1:])
+                 for key, value in critic.items()}
+        actor_rows = (torch.arange(2 * half, device=fictitious.device) >= half).reshape(tensordict.batch_size)
+        return self._output(terms, scalars, actor_rows, ~actor_rows, tensordict.batch_size)
+
+    def _output(self, terms: dict, scalars: dict, actor_rows, critic_rows, batch_size) -> TensorDictBase:
+        """The terms reduced over their rows (``None``: all), with the other entries beside them."""
         reduced = {key: self._reduce(value, actor_rows if key in ACTOR_TERMS else critic_rows)
                    for key, value in terms.items()}
         if self.reduction != "none":
             return TensorDict({**reduced, **scalars})
-        out = TensorDict(reduced, batch_size=tensordict.batch_size)
+        out = TensorDict(reduced, batch_size=batch_size)
         if self._scalar_output_mode == "non_tensor":
             for key, value in scalars.items():
                 out.set_non_tensor(key, value)
