@@ -80,7 +80,7 @@ class Config:
     # which rows the actor trains on (SDS): a "separate" batch of batch_size relabelled rows (the authors'
     # code); the "relabelled" rows of the critic's batch; "all" rows, a+ included (a stock update: it collapses)
     actor_rows: str = "separate"
-    steps: int = 5_000  # quick: ~3 min here; success was the same at 5k, 10k, 15k, 20k (README)
+    steps: int = 5_000  # the quick budget: minutes on 2 CPU cores (its timings and plateau: README)
     batch_size: int = 256
     lr: float = 3e-4
     hidden: int = 256  # width of every network's hidden layers
@@ -89,7 +89,7 @@ class Config:
     expectile: float = 0.9
     temperature: float = 10.0  # IQL's beta
     tau: float = 0.005  # target-network EMA
-    compile: bool = False  # torch.compile the loss: 0.63x the step time here (docs/performance.md)
+    compile: bool = False  # torch.compile the loss: a shorter step after a compilation (docs/performance.md)
     device: str = "cpu"  # where the networks learn ("cuda" on a GPU); buffer and simulators stay on the CPU
     reward_model_steps: int = 2000  # rp, uds_rp, pds, goal_prediction: fitting their model(s)
     eval_every: int = 2500

@@ -21,11 +21,8 @@ from torchrl_sds.tasks.maze import MazeGeometry
 
 __all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "make_task", "TASKS", "UncoveredGoalError"]
 
-#: Steps the planner + waypoint controller needs per maze cell: measured on PointMaze (about
-#: 20 steps per cell on Medium and Large: 139 steps for 7 cells, 240 for 12) and for the ant
-#: with the shipped controller (median 93 steps per cell over the successful traversals of
-#: AntMaze_Medium's 7 cells, ``torchrl_sds/tasks/ant_controller.json``; 101 with the previous
-#: weights, so rounded up to 100).
+#: Steps the planner + waypoint controller needs per maze cell, rounded up from what the point
+#: and the shipped ant controller take (docs/mazes.md has the measurements).
 STEPS_PER_CELL = {"point": 20, "ant": 100}
 #: Time limit = this factor x the oracle's shortest-path time from the start.
 TIME_LIMIT_FACTOR = 1.5
