@@ -37,7 +37,8 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         sds (SDSTransform): the labelling.
 
     Keyword Args:
-        all other arguments of :class:`~torchrl.data.TensorDictReplayBuffer`.
+        **kwargs: the arguments of :class:`~torchrl.data.TensorDictReplayBuffer` (``storage``,
+            ``sampler``, ``batch_size``, ...).
 
     Examples:
         >>> import torch

@@ -274,6 +274,8 @@ class SDSTransform(ReplayBufferTransform):
 
     @property
     def fictitious_ratio(self) -> float:
+        """The share of fictitious elements per batch (of the critic's batch, with a separate
+        actor batch), in ``[0, 1]``; it may be set between samples."""
         return self._fictitious_ratio
 
     @fictitious_ratio.setter
