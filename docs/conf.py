@@ -25,3 +25,20 @@ intersphinx_mapping = {}  # offline builds: no inventories fetched
 suppress_warnings = ["myst.xref_missing"]
 html_theme = "alabaster"
 html_title = "torchrl-sds"
+
+
+def _init_signature(app, what, name, obj, options, signature, return_annotation):
+    """Classes whose metaclass defines ``__call__`` (TorchRL's losses, replay buffers, envs and
+    modules) would show ``(*args, **kwargs)``: show their ``__init__``'s parameters instead."""
+    import inspect
+
+    if what != "class" or "__init__" not in vars(obj):
+        return None
+    parameters = list(inspect.signature(obj.__init__).parameters.values())[1:]  # without self
+    # the types are in the description (autodoc_typehints), as for the other signatures
+    parameters = [p.replace(annotation=inspect.Parameter.empty) for p in parameters]
+    return str(inspect.Signature(parameters)), return_annotation
+
+
+def setup(app):
+    app.connect("autodoc-process-signature", _init_signature)
