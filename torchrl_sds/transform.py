@@ -323,6 +323,12 @@ class SDSTransform(ReplayBufferTransform):
         return tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The SDS batch of a sample of dynamics transitions, of the sample's batch shape.
+
+        A replay buffer calls it on each sample. Its first ``num_fictitious(B)`` elements (of
+        the flattened batch) become fictitious and the others are relabelled, as the class
+        docstring says; the sampled rows that become fictitious are dropped.
+        """
         batch_shape = tensordict.batch_size
         flat = tensordict.reshape(-1) if tensordict.batch_dims != 1 else tensordict
         num_fictitious = self.num_fictitious(flat.batch_size[0])
