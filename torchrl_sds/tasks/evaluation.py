@@ -38,9 +38,10 @@ class GoalSetTermination(Transform):
     """Ends episodes on success (``terminated``) or at the context's time limit (``truncated``).
 
     Writes ``("next", "success")``, and the CGO reward at ``("next", "reward")``: ``1`` on
-    success, ``0`` otherwise (the base env's own reward is for its own goal, not the context's). Reads the position from the first two entries of the
-    observation, the context from ``context_key`` and the step count from a
-    :class:`~torchrl.envs.StepCounter` placed before it.
+    success, ``0`` otherwise (the base env's own reward is for its own goal, not the
+    context's). Reads the position from the first two entries of the observation, the context
+    from ``context_key`` and the step count from a :class:`~torchrl.envs.StepCounter` placed
+    before it.
 
     Args:
         task (MazeTask): its :meth:`~MazeTask.success` oracle and :meth:`~MazeTask.time_limit`.
