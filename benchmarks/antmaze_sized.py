@@ -3,6 +3,7 @@
 The sizes of D4RL's antmaze transitions: a 29-float observation and an 8-float action in
 [-1, 1]. The values are random; only shapes and dtypes matter for speed and memory.
 """
+
 from __future__ import annotations
 
 import torch
@@ -25,8 +26,9 @@ def random_transitions(size: int, generator: torch.Generator | None = None) -> T
     )
 
 
-def random_goal_data(contexts: torch.Tensor | None = None, generator: torch.Generator | None = None
-                     ) -> ContextGoalDataset:
+def random_goal_data(
+    contexts: torch.Tensor | None = None, generator: torch.Generator | None = None
+) -> ContextGoalDataset:
     """Goal examples for ``contexts`` (default: ``NUM_GOALS`` integer contexts in 0..3)."""
     if contexts is None:
         contexts = torch.randint(4, (NUM_GOALS,), generator=generator)

@@ -14,6 +14,7 @@ each holds at least ``{"success": float, "command": str}``.
     python benchmarks/drop_in.py record RUN_DIR ARM   # copy a finished example run's record in
     python benchmarks/drop_in.py record-log LOG ARM SEED --command "..."
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,15 +45,20 @@ def record(run_dir: Path, arm: str, records: Path = RECORDS) -> Path:
     config = summary["config"]
     out = records / arm / f"seed{config['seed']}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
-        "success": summary["success"][TEST_SET],
-        "success_per_context": summary["success_per_context"][TEST_SET],
-        "history": summary["history"],
-        "context_blind_success": summary["context_blind_success"][TEST_SET],
-        "train_seconds": summary["train_seconds"],
-        "command": f"python examples/sds_maze.py --actor-rows {config['actor_rows']} --seed {config['seed']}",
-        "config": config,
-    }, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "success": summary["success"][TEST_SET],
+                "success_per_context": summary["success_per_context"][TEST_SET],
+                "history": summary["history"],
+                "context_blind_success": summary["context_blind_success"][TEST_SET],
+                "train_seconds": summary["train_seconds"],
+                "command": f"python examples/sds_maze.py --actor-rows {config['actor_rows']} --seed {config['seed']}",
+                "config": config,
+            },
+            indent=2,
+        )
+    )
     return out
 
 
@@ -64,8 +70,7 @@ def record_log(log: Path, arm: str, seed: int, command: str, records: Path = REC
     success, episodes = found[-1]
     out = records / arm / f"seed{seed}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"success": float(success), "num_episodes": int(episodes), "command": command},
-                              indent=2))
+    out.write_text(json.dumps({"success": float(success), "num_episodes": int(episodes), "command": command}, indent=2))
     return out
 
 
@@ -80,10 +85,13 @@ def table(runs: dict[str, dict[int, float]], reps: int = 5_000, seed: int = 0) -
     )[1]
     first = next(iter(scores))
     pairs = {arm: (scores[arm], scores[first]) for arm in scores if arm != first}
-    improvement, improvement_ci = library.get_interval_estimates(pairs, metrics.probability_of_improvement,
-                                                                 reps=reps) if pairs else ({}, {})
-    lines = [f"| arm | seeds | per seed | mean [95% CI] | IQM [95% CI] | P(arm > {first}) [95% CI] |",
-             "|---|---|---|---|---|---|"]
+    improvement, improvement_ci = (
+        library.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps) if pairs else ({}, {})
+    )
+    lines = [
+        f"| arm | seeds | per seed | mean [95% CI] | IQM [95% CI] | P(arm > {first}) [95% CI] |",
+        "|---|---|---|---|---|---|",
+    ]
     for arm, by_seed in runs.items():
         (mean_low, iqm_low), (mean_high, iqm_high) = np.asarray(aggregates[arm]).reshape(2, 2)
         mean, iqm = scores[arm].mean(), metrics.aggregate_iqm(scores[arm])
@@ -93,8 +101,10 @@ def table(runs: dict[str, dict[int, float]], reps: int = 5_000, seed: int = 0) -
         else:
             low, high = np.ravel(improvement_ci[arm])
             p = f"{float(np.ravel(improvement[arm])[0]):.2f} [{low:.2f}, {high:.2f}]"
-        lines.append(f"| {arm} | {len(by_seed)} | {per_seed} | {mean:.2f} [{mean_low:.2f}, {mean_high:.2f}] | "
-                     f"{iqm:.2f} [{iqm_low:.2f}, {iqm_high:.2f}] | {p} |")
+        lines.append(
+            f"| {arm} | {len(by_seed)} | {per_seed} | {mean:.2f} [{mean_low:.2f}, {mean_high:.2f}] | "
+            f"{iqm:.2f} [{iqm_low:.2f}, {iqm_high:.2f}] | {p} |"
+        )
     return "\n".join(lines)
 
 

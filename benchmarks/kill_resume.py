@@ -9,6 +9,7 @@ each step once.
 
     python benchmarks/kill_resume.py [--trials 5] [--steps 300] [--seed 0]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,22 +21,50 @@ import time
 from pathlib import Path
 
 import torch
+
 from torchrl_sds.validation import non_negative_int, positive_int
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def command(output_dir: Path, data_root: Path, steps: int) -> list[str]:
-    return [sys.executable, str(ROOT / "examples" / "sds_maze.py"), "--maze", "UMaze", "--data-size", "tiny",
-            "--goal-source", "oracle", "--data-root", str(data_root), "--steps", str(steps), "--batch-size", "64",
-            "--hidden", "64", "--eval-every", str(steps), "--eval-episodes", "2", "--checkpoint-every", "20",
-            "--log-every", "10", "--logger", "csv", "--output-dir", str(output_dir)]
+    return [
+        sys.executable,
+        str(ROOT / "examples" / "sds_maze.py"),
+        "--maze",
+        "UMaze",
+        "--data-size",
+        "tiny",
+        "--goal-source",
+        "oracle",
+        "--data-root",
+        str(data_root),
+        "--steps",
+        str(steps),
+        "--batch-size",
+        "64",
+        "--hidden",
+        "64",
+        "--eval-every",
+        str(steps),
+        "--eval-episodes",
+        "2",
+        "--checkpoint-every",
+        "20",
+        "--log-every",
+        "10",
+        "--logger",
+        "csv",
+        "--output-dir",
+        str(output_dir),
+    ]
 
 
 def run(output_dir: Path, data_root: Path, steps: int, kill_after: float | None = None) -> bool:
     """One start of the run; True if it finished (it was not killed first)."""
-    process = subprocess.Popen(command(output_dir, data_root, steps), stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        command(output_dir, data_root, steps), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
         process.wait(timeout=kill_after)
     except subprocess.TimeoutExpired:
@@ -78,8 +107,10 @@ def main(argv=None) -> None:
         run(scratch / "again", data_root, args.steps)
         duration = time.perf_counter() - start
         reference = weights(scratch / "reference")
-        print(f"determinism: a second run from scratch gives identical weights: "
-              f"{identical(reference, weights(scratch / 'again'))}")
+        print(
+            f"determinism: a second run from scratch gives identical weights: "
+            f"{identical(reference, weights(scratch / 'again'))}"
+        )
         print("| trial | kills | weights identical to the uninterrupted run | logs hold each step once |")
         print("|---|---|---|---|")
         total_kills = 0
@@ -93,8 +124,11 @@ def main(argv=None) -> None:
                     run(output_dir, data_root, args.steps)
                     break
             total_kills += kills
-            print(f"| {trial} | {kills} | {identical(reference, weights(output_dir))} | "
-                  f"{logs_hold_each_step_once(output_dir)} |", flush=True)
+            print(
+                f"| {trial} | {kills} | {identical(reference, weights(output_dir))} | "
+                f"{logs_hold_each_step_once(output_dir)} |",
+                flush=True,
+            )
         print(f"{total_kills} SIGKILLs in {args.trials} trials")
 
 

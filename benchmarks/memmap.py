@@ -12,6 +12,7 @@ first samples are the slowest; the table gives the median over ``--repeats``.
 
     python benchmarks/memmap.py --size 100000000 --scratch-dir /path/with/30GB/free
 """
+
 from __future__ import annotations
 
 import argparse
@@ -71,7 +72,7 @@ def memory_mapped_transitions(path: Path, size: int, chunk: int, episode_len: in
         row_id = torch.arange(begin, begin + rows.shape[0])
         rows["observation"][:, 0] = row_id  # every row distinct
         rows["episode"] = (row_id // episode_len).int()
-        data[begin: begin + rows.shape[0]] = rows
+        data[begin : begin + rows.shape[0]] = rows
     print(f"written in {time.perf_counter() - start:.0f} s")
     marker.write_text(f"{size} {episode_len}")
     return data
@@ -92,8 +93,9 @@ def main():
     args = parser.parse_args()
     torch.manual_seed(0)
     scratch = Path(args.scratch_dir)
-    print(f"{args.size:,} transitions = {args.size * BYTES_PER_TRANSITION / 1e9:.1f} GB on disk; "
-          f"RAM {ram_gb():.1f} GiB")
+    print(
+        f"{args.size:,} transitions = {args.size * BYTES_PER_TRANSITION / 1e9:.1f} GB on disk; RAM {ram_gb():.1f} GiB"
+    )
     data = memory_mapped_transitions(scratch, args.size, args.chunk, args.episode_len)
     print(f"anonymous RSS {status_mb('RssAnon'):.0f} MB")
     if args.write_only:
@@ -128,10 +130,15 @@ def main():
             plain = runs[sampler, "plain"]
             ratio = statistics.median(t / p for t, p in zip(times, plain))
             median = statistics.median(times)
-            print(f"| {batch_size} | {sampler} | {way} | {median * 1e3:,.1f} | {ratio:.2f}x | "
-                  f"{batch_size / median:,.0f} |", flush=True)
-    print(f"{args.size * BYTES_PER_TRANSITION / 1e6:,.0f} MB of data; peak RSS {status_mb('VmHWM'):,.0f} MB "
-          f"(page cache of the memmap included), anonymous RSS {status_mb('RssAnon'):,.0f} MB")
+            print(
+                f"| {batch_size} | {sampler} | {way} | {median * 1e3:,.1f} | {ratio:.2f}x | "
+                f"{batch_size / median:,.0f} |",
+                flush=True,
+            )
+    print(
+        f"{args.size * BYTES_PER_TRANSITION / 1e6:,.0f} MB of data; peak RSS {status_mb('VmHWM'):,.0f} MB "
+        f"(page cache of the memmap included), anonymous RSS {status_mb('RssAnon'):,.0f} MB"
+    )
     if not args.keep:
         shutil.rmtree(scratch, ignore_errors=True)
 

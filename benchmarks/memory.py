@@ -8,6 +8,7 @@ Linux only (reads ``/proc/self/status``).
 
     python benchmarks/memory.py [--transitions 1000000] [--batch-size 1024]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,13 +60,17 @@ def main():
     with_copy = peak_rss_mb()
     del copy
 
-    print(f"dynamics data: {n:,} transitions, {dataset_mb:,.0f} MB; goal examples: {goal_mb:,.1f} MB; "
-          f"batch {args.batch_size}")
+    print(
+        f"dynamics data: {n:,} transitions, {dataset_mb:,.0f} MB; goal examples: {goal_mb:,.1f} MB; "
+        f"batch {args.batch_size}"
+    )
     print(f"peak RSS with the data loaded:                        {before:8,.0f} MB")
-    print(f"after {args.batches} SDSTransform samples:                 {with_sds:8,.0f} MB "
-          f"(+{with_sds - before:,.0f} MB)")
-    print(f"after materializing one relabelled copy (paper's way): {with_copy:8,.0f} MB "
-          f"(+{with_copy - with_sds:,.0f} MB)")
+    print(
+        f"after {args.batches} SDSTransform samples:                 {with_sds:8,.0f} MB (+{with_sds - before:,.0f} MB)"
+    )
+    print(
+        f"after materializing one relabelled copy (paper's way): {with_copy:8,.0f} MB (+{with_copy - with_sds:,.0f} MB)"
+    )
 
 
 if __name__ == "__main__":

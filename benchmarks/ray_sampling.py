@@ -12,6 +12,7 @@ On a multi-node cluster, start Ray there (``ray start --head`` on one node, ``ra
 --address=HEAD:6379`` on the others), run this script on any node with
 ``--address auto``, and place the buffer on a node of your choice with Ray resources.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -89,8 +90,11 @@ def main():
         start = time.perf_counter()
         ray.get([t.sample.remote(args.samples, args.batch_size) for t in trainers[:num_trainers]])
         rate = num_trainers * args.samples / (time.perf_counter() - start)
-        print(f"| RayReplayBuffer, {num_trainers} trainer(s) | {rate:.0f} | {rate * args.batch_size:,.0f} "
-              f"| {rate / local_rate:.2f}x |", flush=True)
+        print(
+            f"| RayReplayBuffer, {num_trainers} trainer(s) | {rate:.0f} | {rate * args.batch_size:,.0f} "
+            f"| {rate / local_rate:.2f}x |",
+            flush=True,
+        )
     buffer.shutdown()
 
 

@@ -14,7 +14,7 @@ run with a record is reused without its directory.
     python benchmarks/results.py --mode full --device cuda  # ... with the networks on a GPU
     python benchmarks/results.py --mode ablations  # fictitious ratio, reward scheme, actor rows, CQL
     python benchmarks/results.py --mode language   # instructions as contexts (the language extra)
-    python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller: ~15 CPU-core hours
+    python benchmarks/results.py --mode antmaze    # AntMaze_Medium, data recorded by the shipped ant controller
     python benchmarks/results.py --mode antmaze_full  # 10 seeds, 3 tasks, every baseline, 1M transitions: a GPU's job
     python benchmarks/results.py --mode antmaze --finished-only  # the pages from the runs finished so far
 
@@ -23,6 +23,7 @@ t-interval over seeds (the seeds vary goal-example subsampling, initialisation a
 batches, not the play data); the JSON beside it also has each seed's success and the
 success pooled over all evaluation episodes with its Wilson interval.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,44 +55,65 @@ ROOT = Path(__file__).resolve().parents[1]
 METHODS = ["sds", "oracle", "context_agnostic", "rp", "uds_rp", "pds", "goal_prediction"]
 MODES = {
     # steps: 5k is where the main job's success settles (README)
-    "quick": dict(tasks=["four_rooms", "random_cells"], methods=METHODS, seeds=3,
-                  config=dict(steps=5000, eval_every=2500, eval_episodes=100, data_size="quick")),
-    "full": dict(tasks=["original", "four_rooms", "random_cells"], methods=METHODS, seeds=10,
-                 config=dict(steps=100_000, eval_every=10_000, eval_episodes=100, data_size="full",
-                             batch_size=1024, lr=1e-4)),
+    "quick": dict(
+        tasks=["four_rooms", "random_cells"],
+        methods=METHODS,
+        seeds=3,
+        config=dict(steps=5000, eval_every=2500, eval_episodes=100, data_size="quick"),
+    ),
+    "full": dict(
+        tasks=["original", "four_rooms", "random_cells"],
+        methods=METHODS,
+        seeds=10,
+        config=dict(steps=100_000, eval_every=10_000, eval_episodes=100, data_size="full", batch_size=1024, lr=1e-4),
+    ),
 }
 # SDS with instructions for contexts (torchrl_sds.tasks.language_tasks) next to the same tasks
 # with room ids / 2D points, in quick mode's settings and runs
-MODES["language"] = dict(tasks=["four_rooms_language", "four_rooms", "random_cells_language", "random_cells"],
-                         methods=["sds"], seeds=3, config=MODES["quick"]["config"], runs="quick",
-                         title="Results: SDS with instructions for contexts (language mode)",
-                         intro="Each `*_language` task is the task below it with its contexts replaced by "
-                               "encoded instructions (all-MiniLM-L6-v2 embeddings standardized on the training "
-                               "sentences; docs/language.md). `seen`: the training instructions; "
-                               "`unseen_paraphrases`: held-out sentence frames around the training wordings of "
-                               "each place; `unseen_wordings`: the training frames around held-out wordings. "
-                               "The rows without `_language` are the same runs as the quick results (room ids, "
-                               "2D points).\n\n")
+MODES["language"] = dict(
+    tasks=["four_rooms_language", "four_rooms", "random_cells_language", "random_cells"],
+    methods=["sds"],
+    seeds=3,
+    config=MODES["quick"]["config"],
+    runs="quick",
+    title="Results: SDS with instructions for contexts (language mode)",
+    intro="Each `*_language` task is the task below it with its contexts replaced by "
+    "encoded instructions (all-MiniLM-L6-v2 embeddings standardized on the training "
+    "sentences; docs/language.md). `seen`: the training instructions; "
+    "`unseen_paraphrases`: held-out sentence frames around the training wordings of "
+    "each place; `unseen_wordings`: the training frames around held-out wordings. "
+    "The rows without `_language` are the same runs as the quick results (room ids, "
+    "2D points).\n\n",
+)
 # The paper's own domain, on AntMaze data recorded here (docs/mazes.md), next to its numbers
-ANTMAZE_INTRO = ("The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded here, so the "
-                 "play data are recorded here the way D4RL made them, by a goal-reaching ant policy (trained with "
-                 "SAC, `examples/ant_controller.py`) following the maze planner's waypoints (docs/mazes.md). "
-                 "They {size}, start anywhere rather than in one corner, and the evaluation starts at the maze's "
-                 "central junction. The paper's numbers (arXiv 2408.07753; success %, mean over 6 original and 4 "
-                 "four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS 50.5, GP 31.2, oracle 66.6; "
-                 "four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n")
+ANTMAZE_INTRO = (
+    "The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded here, so the "
+    "play data are recorded here the way D4RL made them, by a goal-reaching ant policy (trained with "
+    "SAC, `examples/ant_controller.py`) following the maze planner's waypoints (docs/mazes.md). "
+    "They {size}, start anywhere rather than in one corner, and the evaluation starts at the maze's "
+    "central junction. The paper's numbers (arXiv 2408.07753; success %, mean over 6 original and 4 "
+    "four-rooms D4RL datasets, 2M IQL steps): original SDS 70.8, PDS 50.5, GP 31.2, oracle 66.6; "
+    "four rooms SDS 75.0, PDS 30.6, GP 52.4, oracle 75.5.\n\n"
+)
 # steps: SDS's learned ant leaves its start only after ~50k updates (docs/mazes.md). compile: a
 # run is then 23-39 min on one core of two (evaluations included; ~56 updates/s eager), longer
 # when other work shares the cores, and the 24 runs span sessions (they resume)
-MODES["antmaze"] = dict(tasks=["original", "four_rooms"], methods=["sds", "oracle", "pds", "goal_prediction"],
-                        seeds=3, config=dict(robot="ant", steps=100_000, eval_every=25_000, eval_episodes=100,
-                                             data_size="quick", compile=True),
-                        title="Results: SDS against the paper's baselines on AntMaze (antmaze mode)",
-                        intro=ANTMAZE_INTRO.format(size="are 10x smaller than D4RL's (100k transitions)"))
-MODES["antmaze_full"] = dict(tasks=["original", "four_rooms", "random_cells"], methods=METHODS, seeds=10,
-                             config=dict(MODES["full"]["config"], robot="ant"),
-                             title="Results: SDS against the paper's baselines on AntMaze (antmaze_full mode)",
-                             intro=ANTMAZE_INTRO.format(size="are as large as D4RL's (1M transitions)"))
+MODES["antmaze"] = dict(
+    tasks=["original", "four_rooms"],
+    methods=["sds", "oracle", "pds", "goal_prediction"],
+    seeds=3,
+    config=dict(robot="ant", steps=100_000, eval_every=25_000, eval_episodes=100, data_size="quick", compile=True),
+    title="Results: SDS against the paper's baselines on AntMaze (antmaze mode)",
+    intro=ANTMAZE_INTRO.format(size="are 10x smaller than D4RL's (100k transitions)"),
+)
+MODES["antmaze_full"] = dict(
+    tasks=["original", "four_rooms", "random_cells"],
+    methods=METHODS,
+    seeds=10,
+    config=dict(MODES["full"]["config"], robot="ant"),
+    title="Results: SDS against the paper's baselines on AntMaze (antmaze_full mode)",
+    intro=ANTMAZE_INTRO.format(size="are as large as D4RL's (1M transitions)"),
+)
 # sections of docs/results.md copied from other modes' pages: (header, mode)
 APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
 # (name, settings): each is SDS + IQL on four_rooms with one change from the defaults
@@ -103,7 +125,6 @@ ABLATIONS = [
     ("actor on all rows", {"actor_rows": "all"}),
     ("loss=cql", {"loss": "cql"}),
 ]
-
 
 
 def load_example():
@@ -146,8 +167,10 @@ def finished(example, output_dir: Path, settings: dict, record: Path | None = No
 
 def record_paths(runs: dict, runs_dir: str, docs: Path) -> dict:
     """``{key: path}``: each run's record, at its place under ``runs_dir`` mirrored in ``docs/records``."""
-    return {key: (docs / "records" / directory.relative_to(runs_dir)).with_suffix(".json")
-            for key, (directory, _) in runs.items()}
+    return {
+        key: (docs / "records" / directory.relative_to(runs_dir)).with_suffix(".json")
+        for key, (directory, _) in runs.items()
+    }
 
 
 def keep_record(summary: dict, record: Path) -> None:
@@ -191,7 +214,9 @@ def run_all(example, runs: dict, records: dict, poll_seconds: float = 30.0) -> d
             summary = finished(example, directory, settings, records[key])
             if summary is None and (lock := claim(directory)) is not None:
                 with lock:
-                    summary = finished(example, directory, settings, records[key])  # its trainer may have just let it go
+                    summary = finished(
+                        example, directory, settings, records[key]
+                    )  # its trainer may have just let it go
                     if summary is None:
                         print(f"== {' / '.join(map(str, key))}", flush=True)
                         summary = example.main(example.Config(output_dir=str(directory), logger="", **settings))
@@ -210,8 +235,11 @@ def collect(example, runs: dict, records: dict, finished_only: bool, command: st
     each also written to its record."""
     if not finished_only:
         return run_all(example, runs, records)
-    summaries = {key: summary for key, (directory, settings) in runs.items()
-                 if (summary := finished(example, directory, settings, records[key])) is not None}
+    summaries = {
+        key: summary
+        for key, (directory, settings) in runs.items()
+        if (summary := finished(example, directory, settings, records[key])) is not None
+    }
     if not summaries:
         where = os.path.commonpath([directory for directory, _ in runs.values()])
         raise SystemExit(f"no run of `{command}` has finished yet under {where} or in its records")
@@ -224,8 +252,10 @@ def runs_done(summaries: dict, runs: dict) -> str:
     """``"N runs"``, or for a partial report ``"N runs of M (...)"``."""
     if len(summaries) == len(runs):
         return counted(len(runs), "run")
-    return (f"{counted(len(summaries), 'run')} of {len(runs)} (a report of the runs finished so far, "
-            f"`--finished-only`; the same command without it trains the others)")
+    return (
+        f"{counted(len(summaries), 'run')} of {len(runs)} (a report of the runs finished so far, "
+        f"`--finished-only`; the same command without it trains the others)"
+    )
 
 
 def training_time(summaries: dict) -> str:
@@ -266,18 +296,26 @@ def aggregate(summaries: dict) -> dict:
             episodes = sum(s["config"]["eval_episodes"] for s in runs)
             mean, low, high = seed_interval(values)
             successes = round(sum(s["success"][test_set] * s["config"]["eval_episodes"] for s in runs))
-            rows[key][method] = dict(mean=mean, low=low, high=high, seeds=len(runs), values=values,
-                                     pooled_episodes=episodes, pooled_ci95=wilson_interval(successes, episodes),
-                                     blind=blind,
-                                     history=[s["history"] for s in runs])
+            rows[key][method] = dict(
+                mean=mean,
+                low=low,
+                high=high,
+                seeds=len(runs),
+                values=values,
+                pooled_episodes=episodes,
+                pooled_ci95=wilson_interval(successes, episodes),
+                blind=blind,
+                history=[s["history"] for s in runs],
+            )
     return rows
 
 
 def panels(count: int, height: float):
     """A figure with ``count`` panels, at most four per row, and its axes in reading order."""
     columns = min(count, 4)
-    fig, axes = plt.subplots(math.ceil(count / columns), columns, figsize=(4.2 * columns, height * math.ceil(count / columns)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        math.ceil(count / columns), columns, figsize=(4.2 * columns, height * math.ceil(count / columns)), squeeze=False
+    )
     for ax in axes.flat[count:]:
         ax.set_visible(False)
     return fig, axes.flat
@@ -288,10 +326,11 @@ def plot_bars(rows: dict, methods: list[str], path: Path) -> None:
     for ax, ((task, test_set), by_method) in zip(axes, rows.items()):
         names = [m for m in methods if m in by_method]
         means = [by_method[m]["mean"] for m in names]
-        errors = [[by_method[m]["mean"] - by_method[m]["low"] for m in names],
-                  [by_method[m]["high"] - by_method[m]["mean"] for m in names]]
-        ax.bar(range(len(names)), means, yerr=errors, capsize=3,
-               color=[plt.cm.tab10(methods.index(m)) for m in names])
+        errors = [
+            [by_method[m]["mean"] - by_method[m]["low"] for m in names],
+            [by_method[m]["high"] - by_method[m]["mean"] for m in names],
+        ]
+        ax.bar(range(len(names)), means, yerr=errors, capsize=3, color=[plt.cm.tab10(methods.index(m)) for m in names])
         blind = next(iter(by_method.values()))["blind"]
         ax.axhline(blind, color="grey", ls="--", lw=1, label="context-blind play behaviour")
         ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
@@ -335,8 +374,7 @@ def counted(count: int, noun: str) -> str:
 
 def markdown_table(rows: dict, methods: list[str], seeds: int) -> str:
     """Mean [t-interval over seeds] per method; a cell with fewer than ``seeds`` seeds says how many."""
-    lines = ["| task / test set | " + " | ".join(methods) + " | context-blind |",
-             "|---|" + "---|" * (len(methods) + 1)]
+    lines = ["| task / test set | " + " | ".join(methods) + " | context-blind |", "|---|" + "---|" * (len(methods) + 1)]
     for (task, test_set), by_method in rows.items():
         best = max(by_method[m]["mean"] for m in methods if m in by_method)
         cells = []
@@ -360,9 +398,14 @@ def main(argv=None) -> None:
     parser.add_argument("--mode", choices=[*MODES, "ablations"], default="quick")
     parser.add_argument("--seeds", type=positive_int, help="number of seeds (default: the mode's)")
     parser.add_argument("--methods", nargs="+", choices=METHODS, help="a subset of the mode's methods")
-    parser.add_argument("--tasks", nargs="+", choices=[*TASKS, *LANGUAGE_TASK_NAMES], help="a subset of the mode's tasks")
-    parser.add_argument("--finished-only", action="store_true",
-                        help="write the pages from the runs finished so far, training none (a long benchmark's progress)")
+    parser.add_argument(
+        "--tasks", nargs="+", choices=[*TASKS, *LANGUAGE_TASK_NAMES], help="a subset of the mode's tasks"
+    )
+    parser.add_argument(
+        "--finished-only",
+        action="store_true",
+        help="write the pages from the runs finished so far, training none (a long benchmark's progress)",
+    )
     parser.add_argument("--device", default="cpu", help="where the networks learn, e.g. cuda")
     parser.add_argument("--runs-dir", default=str(ROOT / "outputs" / "results"))
     parser.add_argument("--docs-dir", default=str(ROOT / "docs"))
@@ -378,17 +421,24 @@ def main(argv=None) -> None:
     if args.mode == "ablations":
         base = MODES["quick"]["config"]
         seeds = args.seeds or 2
-        runs = {("four_rooms", name, seed): (Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}",
-                                             {**base, "task": "four_rooms", "seed": seed, "device": args.device, **change})
-                for name, change in ABLATIONS for seed in range(seeds)}
+        runs = {
+            ("four_rooms", name, seed): (
+                Path(args.runs_dir) / "ablations" / name.replace(" ", "_") / f"seed{seed}",
+                {**base, "task": "four_rooms", "seed": seed, "device": args.device, **change},
+            )
+            for name, change in ABLATIONS
+            for seed in range(seeds)
+        }
         summaries = collect(example, runs, record_paths(runs, args.runs_dir, docs), args.finished_only, command)
         rows = aggregate(summaries)
-        text = (f"# Ablations: SDS + IQL on four_rooms\n\n`{command}`: {runs_done(summaries, runs)}, "
-                f"{counted(seeds, 'seed')}, "
-                f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each, "
-                f"{training_time(summaries)}. Success pooled over all seeds' "
-                f"episodes [95% Wilson interval], and per seed in seed order; each row changes one setting of "
-                f"the default.\n\n")
+        text = (
+            f"# Ablations: SDS + IQL on four_rooms\n\n`{command}`: {runs_done(summaries, runs)}, "
+            f"{counted(seeds, 'seed')}, "
+            f"{base['steps']} steps, {base['eval_episodes']} evaluation episodes each, "
+            f"{training_time(summaries)}. Success pooled over all seeds' "
+            f"episodes [95% Wilson interval], and per seed in seed order; each row changes one setting of "
+            f"the default.\n\n"
+        )
         text += "| setting | success | per seed |\n|---|---|---|\n"
         (by_name,) = rows.values()
         for name in by_name:
@@ -404,21 +454,35 @@ def main(argv=None) -> None:
     seeds = args.seeds or mode["seeds"]
     tasks, methods = args.tasks or mode["tasks"], args.methods or mode["methods"]
     # seed-major: a cut-short benchmark still covers every method
-    runs = {(task, method, seed): (Path(args.runs_dir) / mode.get("runs", args.mode) / task / method / f"seed{seed}",
-                                   {**mode["config"], "task": task, "labels": method, "seed": seed,
-                                    "device": args.device})
-            for seed in range(seeds) for task in tasks for method in methods}
+    runs = {
+        (task, method, seed): (
+            Path(args.runs_dir) / mode.get("runs", args.mode) / task / method / f"seed{seed}",
+            {**mode["config"], "task": task, "labels": method, "seed": seed, "device": args.device},
+        )
+        for seed in range(seeds)
+        for task in tasks
+        for method in methods
+    }
     summaries = collect(example, runs, record_paths(runs, args.runs_dir, docs), args.finished_only, command)
     rows = aggregate(summaries)
     name = "results" if args.mode == "quick" else f"results_{args.mode}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
     plot_bars(rows, methods, bars)
     plot_curves(rows, methods, curves)
-    (docs / f"{name}.json").write_text(json.dumps(
-        {f"{task}/{test_set}": {m: {k: None if isinstance(v, float) and math.isnan(v) else v
-                                    for k, v in r.items() if k != "history"}
-                                for m, r in by_method.items()}
-         for (task, test_set), by_method in rows.items()}, indent=1))
+    (docs / f"{name}.json").write_text(
+        json.dumps(
+            {
+                f"{task}/{test_set}": {
+                    m: {
+                        k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items() if k != "history"
+                    }
+                    for m, r in by_method.items()
+                }
+                for (task, test_set), by_method in rows.items()
+            },
+            indent=1,
+        )
+    )
     value_maps = ""
     for task in tasks:  # seed 0's SDS values: the picture of value spreading from the goals
         key, picture = (task, "sds", 0), docs / f"{name}_values_{task}.png"
@@ -428,15 +492,20 @@ def main(argv=None) -> None:
             value_maps += f"\n![SDS value maps, {task}]({picture.name})\n"
     first = next(iter(summaries.values()))
     if value_maps:
-        posture = "at zero velocity" if first["config"].get("robot", "point") == "point" else "in the data's mean posture"
-        value_maps = (f"\nV(s, c) learned by SDS + IQL (seed 0) over the maze {posture}, one "
-                      "panel per context; the star is the start. Value spreads out from each "
-                      "context's goal examples.\n" + value_maps)
+        posture = (
+            "at zero velocity" if first["config"].get("robot", "point") == "point" else "in the data's mean posture"
+        )
+        value_maps = (
+            f"\nV(s, c) learned by SDS + IQL (seed 0) over the maze {posture}, one "
+            "panel per context; the star is the start. Value spreads out from each "
+            "context's goal examples.\n" + value_maps
+        )
     cfg = first["config"]
     title = mode.get("title", f"Results: SDS against the paper's baselines ({args.mode} mode)")
     text = (
-        f"# {title}\n\n" + mode.get("intro", "") +
-        f"Produced by `{command}`: {runs_done(summaries, runs)}, whose training and evaluation loops took "
+        f"# {title}\n\n"
+        + mode.get("intro", "")
+        + f"Produced by `{command}`: {runs_done(summaries, runs)}, whose training and evaluation loops took "
         f"{training_time(summaries)} in all; data loading and reward-model fitting not counted. "
         f"{cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
         f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, IQL "
@@ -472,8 +541,10 @@ def append_sections(docs: Path) -> None:
             page_text = page.read_text()
             table = "\n".join(line for line in page_text.splitlines() if line.startswith("|"))
             done = re.search(r"Produced by `[^`]*`: (\d+ runs?(?: of \d+)?)", page_text).group(1)
-            text += (f"\n\n{header}\n\n`python benchmarks/results.py --mode {mode}`, {done}; details and plots in "
-                     f"[{page.name}]({page.name}).\n\n{table}")
+            text += (
+                f"\n\n{header}\n\n`python benchmarks/results.py --mode {mode}`, {done}; details and plots in "
+                f"[{page.name}]({page.name}).\n\n{table}"
+            )
     quick.write_text(text + "\n")
 
 

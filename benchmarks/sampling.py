@@ -6,6 +6,7 @@ the ratio is the median over repeats of (time with SDS) / (time without).
 
     python benchmarks/sampling.py [--sizes 100000 1000000] [--batch-sizes 256 1024 4096]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,17 +53,17 @@ def main():
     action_spec = ACTION_SPEC.to(device)
 
     print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}")
-    print("| transitions | batch | plain (us) | identity transform (us) | SDSTransform (us) | SDSReplayBuffer (us) "
-          "| identity / plain | SDSTransform / plain | SDSReplayBuffer / plain |")
+    print(
+        "| transitions | batch | plain (us) | identity transform (us) | SDSTransform (us) | SDSReplayBuffer (us) "
+        "| identity / plain | SDSTransform / plain | SDSReplayBuffer / plain |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for size in args.sizes:
         storage = make_storage(size, device)
         buffers = {
             "plain": TensorDictReplayBuffer(storage=storage),
             "identity": TensorDictReplayBuffer(storage=storage, transform=Compose()),
-            "sds": TensorDictReplayBuffer(
-                storage=storage, transform=SDSTransform(goal_data, action_spec=action_spec)
-            ),
+            "sds": TensorDictReplayBuffer(storage=storage, transform=SDSTransform(goal_data, action_spec=action_spec)),
             "sds_buffer": SDSReplayBuffer(SDSTransform(goal_data, action_spec=action_spec), storage=storage),
         }
         for batch_size in args.batch_sizes:

@@ -8,6 +8,7 @@ about contexts scores.
 
     python benchmarks/task_separation.py [--episodes 100] [--mazes Medium Large]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,22 +33,30 @@ def main():
         low, high = result["ci95"]
         return f"{result['success']:.2f} [{low:.2f}, {high:.2f}]"
 
-    print("| maze | task | test contexts | oracle (planner + PD) | context-blind (play behaviour) | context-blind per room |")
+    print(
+        "| maze | task | test contexts | oracle (planner + PD) | context-blind (play behaviour) "
+        "| context-blind per room |"
+    )
     print("|---|---|---|---|---|---|")
     for maze in args.mazes:
         for name in TASKS:
             task = make_task(name, maze)
             for test_set in task.test_sets:
                 runs = {
-                    label: evaluate(task, maze, policy, test_set=test_set, num_episodes=args.episodes,
-                                    num_envs=50, seed=args.seed)
-                    for label, policy in (("oracle", OraclePolicy(task, space)),
-                                          ("blind", WanderingPolicy(task, space)))
+                    label: evaluate(
+                        task, maze, policy, test_set=test_set, num_episodes=args.episodes, num_envs=50, seed=args.seed
+                    )
+                    for label, policy in (
+                        ("oracle", OraclePolicy(task, space)),
+                        ("blind", WanderingPolicy(task, space)),
+                    )
                 }
                 per_room = runs["blind"].get("success_per_context") or {}
                 rooms = ", ".join(f"{room}: {value:.2f}" for room, value in per_room.items())
-                print(f"| {maze} | {name} | {test_set} | {cell(runs['oracle'])} | {cell(runs['blind'])} | {rooms} |",
-                      flush=True)
+                print(
+                    f"| {maze} | {name} | {test_set} | {cell(runs['oracle'])} | {cell(runs['blind'])} | {rooms} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ Each step includes sampling. Methods are timed interleaved, ``--repeats`` times
 
     python benchmarks/training_step.py [--batch-sizes 256 1024] [--compile]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,13 +61,16 @@ def make_torchrl_step(buffer, hidden, depth, sds, deactivate_vmap, compile_loss)
             TensorDictModule(mlp(state_dim, 2 * action_dim, hidden, depth), in_keys=STATE_KEYS, out_keys=["params"]),
             TensorDictModule(NormalParamExtractor(), in_keys=["params"], out_keys=["loc", "scale"]),
         ),
-        in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
         distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
     )
     qvalue = ValueOperator(mlp(state_dim + action_dim, 1, hidden, depth), in_keys=[*STATE_KEYS, "action"])
     value = ValueOperator(mlp(state_dim, 1, hidden, depth), in_keys=STATE_KEYS)
-    loss_module = IQLLoss(actor, qvalue, value, expectile=EXPECTILE, temperature=TEMPERATURE,
-                          deactivate_vmap=deactivate_vmap)
+    loss_module = IQLLoss(
+        actor, qvalue, value, expectile=EXPECTILE, temperature=TEMPERATURE, deactivate_vmap=deactivate_vmap
+    )
     loss_module.make_value_estimator(gamma=GAMMA)
     target_updater = SoftUpdate(loss_module, tau=TAU)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=LR)
@@ -138,18 +142,33 @@ def make_buffers(size, batch_size, goal_data):
     context = torch.randn(size, CONTEXT_DIM)
     flags = torch.zeros(size, dtype=torch.bool)
     labeled = TensorDict(
-        observation=observation, context=context, action=torch.cat([real_action, torch.zeros(size, 1)], -1),
-        next=TensorDict(observation=next_observation, context=context, reward=torch.rand(size, 1),
-                        done=flags.unsqueeze(-1), terminated=flags.unsqueeze(-1), batch_size=[size]),
+        observation=observation,
+        context=context,
+        action=torch.cat([real_action, torch.zeros(size, 1)], -1),
+        next=TensorDict(
+            observation=next_observation,
+            context=context,
+            reward=torch.rand(size, 1),
+            done=flags.unsqueeze(-1),
+            terminated=flags.unsqueeze(-1),
+            batch_size=[size],
+        ),
         batch_size=[size],
     )
-    unlabeled = TensorDict(observation=observation, action=real_action,
-                           next=TensorDict(observation=next_observation, batch_size=[size]), batch_size=[size])
+    unlabeled = TensorDict(
+        observation=observation,
+        action=real_action,
+        next=TensorDict(observation=next_observation, batch_size=[size]),
+        batch_size=[size],
+    )
     plain = TensorDictReplayBuffer(storage=LazyTensorStorage(size), batch_size=batch_size)
     plain.extend(labeled)
     sds, sds_separate = (
-        TensorDictReplayBuffer(storage=LazyTensorStorage(size), batch_size=batch_size * (1 + separate),
-                               transform=SDSTransform(goal_data, action_spec=ACTION_SPEC, separate_actor_batch=separate))
+        TensorDictReplayBuffer(
+            storage=LazyTensorStorage(size),
+            batch_size=batch_size * (1 + separate),
+            transform=SDSTransform(goal_data, action_spec=ACTION_SPEC, separate_actor_batch=separate),
+        )
         for separate in (False, True)
     )
     sds.extend(unlabeled)
@@ -176,12 +195,17 @@ def main():
     args = parser.parse_args()
     torch.manual_seed(0)
     goal_data = random_goal_data(torch.randn(NUM_GOALS, CONTEXT_DIM))
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.size:,} transitions, "
-          f"networks {args.depth}x{args.hidden}")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.size:,} transitions, "
+        f"networks {args.depth}x{args.hidden}"
+    )
     names = ["plain", "sds", "sds_separate", "plain_no_vmap", "handwritten"] + (
-        ["plain_compiled"] if args.compile else [])
-    print("| batch | " + " | ".join(f"{n} (ms)" for n in names) + " | sds / plain | sds_separate / plain "
-          "| plain / handwritten | plain_no_vmap / plain |" + (" plain_compiled / plain |" if args.compile else ""))
+        ["plain_compiled"] if args.compile else []
+    )
+    print(
+        "| batch | " + " | ".join(f"{n} (ms)" for n in names) + " | sds / plain | sds_separate / plain "
+        "| plain / handwritten | plain_no_vmap / plain |" + (" plain_compiled / plain |" if args.compile else "")
+    )
     print("|---|" + "---|" * (len(names) + 4 + args.compile))
     for batch_size in args.batch_sizes:
         plain_buffer, sds_buffer, separate_buffer = make_buffers(args.size, batch_size, goal_data)
@@ -201,11 +225,15 @@ def main():
             for name, step in steps.items():
                 runs[name].append(time_steps(step, args.steps))
 
-        def ratio(a, b):
+        def ratio(a, b, runs=runs):
             return statistics.median(x / y for x, y in zip(runs[a], runs[b]))
 
-        ratios = [ratio("sds", "plain"), ratio("sds_separate", "plain"), ratio("plain", "handwritten"),
-                  ratio("plain_no_vmap", "plain")]
+        ratios = [
+            ratio("sds", "plain"),
+            ratio("sds_separate", "plain"),
+            ratio("plain", "handwritten"),
+            ratio("plain_no_vmap", "plain"),
+        ]
         if args.compile:
             ratios.append(ratio("plain_compiled", "plain"))
         times = " | ".join(f"{statistics.median(runs[n]) * 1e3:.1f}" for n in names)

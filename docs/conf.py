@@ -1,4 +1,5 @@
 """Sphinx configuration of the torchrl-sds documentation (``python -m sphinx -W docs build``)."""
+
 import shutil
 from pathlib import Path
 

@@ -28,6 +28,7 @@ they are the controller the package ships (``torchrl_sds.tasks.ant.load_ant_cont
     python examples/ant_controller.py --device cuda    # the networks on a GPU
     python examples/ant_controller.py --help
 """
+
 from __future__ import annotations
 
 import argparse
@@ -77,7 +78,9 @@ class Config:
     ctrl_cost: float = 0.05
     max_speed: float = 1.0  # m/s: the speed reward's cap (set at 930k frames of the shipped run; none before)
     overspeed_cost: float = 1.0  # per m/s above max_speed (set at 1.06M frames of the shipped run; 0 before)
-    max_tilt: float = 60.0  # degrees from upright that end an episode (set at 820k frames of the shipped run; 90 before)
+    max_tilt: float = (
+        60.0  # degrees from upright that end an episode (set at 820k frames of the shipped run; 90 before)
+    )
     eval_every: int = 50_000
     eval_trials: int = 20  # during training; the final evaluation runs --final-trials
     final_trials: int = 100
@@ -95,10 +98,20 @@ class Config:
 def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> TransformedEnv:
     def one():
         maze = cfg.training_maze if training and cfg.training_maze != "open" else None  # trials: the open arena
-        env = GymWrapper(GoalReaching(maze=maze, alive_bonus=cfg.alive_bonus, ctrl_cost=cfg.ctrl_cost, max_speed=cfg.max_speed,
-                                      overspeed_cost=cfg.overspeed_cost, max_tilt=cfg.max_tilt,
-                                      new_goal_on_success=training))
-        return env.set_info_dict_reader(default_info_dict_reader(["success"], spec=[Unbounded(shape=(), dtype=torch.bool)]))
+        env = GymWrapper(
+            GoalReaching(
+                maze=maze,
+                alive_bonus=cfg.alive_bonus,
+                ctrl_cost=cfg.ctrl_cost,
+                max_speed=cfg.max_speed,
+                overspeed_cost=cfg.overspeed_cost,
+                max_tilt=cfg.max_tilt,
+                new_goal_on_success=training,
+            )
+        )
+        return env.set_info_dict_reader(
+            default_info_dict_reader(["success"], spec=[Unbounded(shape=(), dtype=torch.bool)])
+        )
 
     base = one() if num_envs == 1 else SerialEnv(num_envs, one)
     steps = cfg.episode_steps if training else cfg.trial_steps
@@ -108,8 +121,10 @@ def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> Transf
 def make_networks(cfg: Config, env):
     action_spec = env.action_spec_unbatched
     observation_dim, action_dim = env.observation_spec["observation"].shape[-1], action_spec.shape[-1]
-    qvalue = ValueOperator(MLP(in_features=observation_dim + action_dim, out_features=1, num_cells=[cfg.hidden] * 2),
-                           in_keys=["observation", "action"])
+    qvalue = ValueOperator(
+        MLP(in_features=observation_dim + action_dim, out_features=1, num_cells=[cfg.hidden] * 2),
+        in_keys=["observation", "action"],
+    )
     return make_ant_actor(action_spec, cfg.hidden), qvalue
 
 
@@ -130,8 +145,11 @@ def evaluate_open_space(cfg: Config, actor, trials: int, seed: int) -> dict:
             steps.append(first + 1)
     env.close()
     success, steps = torch.cat(successes)[:trials], torch.cat(steps)[:trials]
-    return {"success": success.float().mean().item(), "trials": len(success),
-            "mean_steps_when_reached": steps[success].float().mean().item() if success.any() else None}
+    return {
+        "success": success.float().mean().item(),
+        "trials": len(success),
+        "mean_steps_when_reached": steps[success].float().mean().item() if success.any() else None,
+    }
 
 
 @torch.no_grad()
@@ -143,26 +161,57 @@ def evaluate_traversal(cfg: Config, actor, trials: int, seed: int) -> dict:
     ``traversal_steps_per_cell``. Also returns the median steps per cell of the successes:
     the pace behind the ant's time limits in the CGO tasks.
     """
-    task = dataclasses.replace(make_task("original", cfg.traversal_maze, robot="ant"),
-                               steps_per_cell=cfg.traversal_steps_per_cell)
+    task = dataclasses.replace(
+        make_task("original", cfg.traversal_maze, robot="ant"), steps_per_cell=cfg.traversal_steps_per_cell
+    )
     policy = OraclePolicy(task, controller=AntWaypointController(task.maze, actor))
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        result = evaluate(task, cfg.traversal_maze, policy, num_episodes=trials, num_envs=min(25, trials),
-                          seed=seed, augmented_actions=False)
+        result = evaluate(
+            task,
+            cfg.traversal_maze,
+            policy,
+            num_episodes=trials,
+            num_envs=min(25, trials),
+            seed=seed,
+            augmented_actions=False,
+        )
     cells = int(task.maze.path_length(task.start_cell, task.maze.xy_to_cell(task.target)))
     steps = result["episode_length"][result["episode_success"]]
-    return {"success": result["success"], "trials": result["num_episodes"], "maze": cfg.traversal_maze,
-            "path_cells": cells, "time_limit": int(task.time_limit(task.target[None])[0]),
-            "longest_episode": int(result["episode_length"].max()),
-            "steps_per_cell": steps.float().median().item() / cells if len(steps) else None}
+    return {
+        "success": result["success"],
+        "trials": result["num_episodes"],
+        "maze": cfg.traversal_maze,
+        "path_cells": cells,
+        "time_limit": int(task.time_limit(task.target[None])[0]),
+        "longest_episode": int(result["episode_length"].max()),
+        "steps_per_cell": steps.float().median().item() / cells if len(steps) else None,
+    }
 
 
 # What each setting may be; main refuses anything else before any work.
-CHOICES = {"training_maze": ("open", *MAZE_LAYOUTS), "traversal_maze": tuple(MAZE_LAYOUTS),
-           "logger": ("csv", "tensorboard", "wandb", "")}
-POSITIVE = ("frames", "frames_per_batch", "updates_per_frame", "batch_size", "buffer_size", "lr", "hidden",
-            "episode_steps", "max_speed", "max_tilt", "eval_every", "eval_trials", "final_trials", "trial_steps",
-            "traversal_steps_per_cell", "checkpoint_every")
+CHOICES = {
+    "training_maze": ("open", *MAZE_LAYOUTS),
+    "traversal_maze": tuple(MAZE_LAYOUTS),
+    "logger": ("csv", "tensorboard", "wandb", ""),
+}
+POSITIVE = (
+    "frames",
+    "frames_per_batch",
+    "updates_per_frame",
+    "batch_size",
+    "buffer_size",
+    "lr",
+    "hidden",
+    "episode_steps",
+    "max_speed",
+    "max_tilt",
+    "eval_every",
+    "eval_trials",
+    "final_trials",
+    "trial_steps",
+    "traversal_steps_per_cell",
+    "checkpoint_every",
+)
 NON_NEGATIVE = ("init_random_frames", "alive_bonus", "ctrl_cost", "overspeed_cost", "seed")
 
 
@@ -195,9 +244,16 @@ def main(cfg: Config) -> dict:
         print(f"resumed at {frames:,} frames, {len(buffer):,} transitions in the buffer")
 
     if frames < cfg.frames:
-        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=cfg.frames - frames,
-                              init_random_frames=max(0, cfg.init_random_frames - frames), env_device="cpu",
-                              policy_device=cfg.device, storing_device="cpu")
+        collector = Collector(
+            env,
+            actor,
+            frames_per_batch=cfg.frames_per_batch,
+            total_frames=cfg.frames - frames,
+            init_random_frames=max(0, cfg.init_random_frames - frames),
+            env_device="cpu",
+            policy_device=cfg.device,
+            storing_device="cpu",
+        )
         progress = tqdm(total=cfg.frames, initial=frames, desc="SAC ant", unit="frame", mininterval=10)
         start = time.perf_counter()
         for batch in collector:
@@ -221,8 +277,10 @@ def main(cfg: Config) -> dict:
             if frames % cfg.eval_every < cfg.frames_per_batch:
                 result = evaluate_open_space(cfg, on_cpu(actor), cfg.eval_trials, seed=cfg.seed + frames)
                 history.append((frames, result["success"]))
-                tqdm.write(f"{frames:,} frames: success {result['success']:.2f} over {result['trials']} trials "
-                           f"({(time.perf_counter() - start) / 3600:.2f} h this run)")
+                tqdm.write(
+                    f"{frames:,} frames: success {result['success']:.2f} over {result['trials']} trials "
+                    f"({(time.perf_counter() - start) / 3600:.2f} h this run)"
+                )
                 if logger is not None:
                     logger.log_scalar("eval_success", result["success"], step=frames)
             if frames % cfg.checkpoint_every < cfg.frames_per_batch or frames >= cfg.frames:
@@ -231,10 +289,18 @@ def main(cfg: Config) -> dict:
                 buffer.dumps(out / "buffer.partial")
                 shutil.rmtree(out / "buffer", ignore_errors=True)
                 os.replace(out / "buffer.partial", out / "buffer")
-                save_atomically(checkpoint, {"frames": frames, "loss_module": loss_module.state_dict(),
-                                             "optimizer": optimizer.state_dict(), "rng": torch.get_rng_state(),
-                                             "cuda_rng": cuda_rng_state(),
-                                             "history": history, "config": dataclasses.asdict(cfg)})
+                save_atomically(
+                    checkpoint,
+                    {
+                        "frames": frames,
+                        "loss_module": loss_module.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "rng": torch.get_rng_state(),
+                        "cuda_rng": cuda_rng_state(),
+                        "history": history,
+                        "config": dataclasses.asdict(cfg),
+                    },
+                )
         collector.shutdown()
         progress.close()
 
@@ -242,20 +308,30 @@ def main(cfg: Config) -> dict:
     torch.save(actor.state_dict(), out / "ant_controller.pt")
     final = evaluate_open_space(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     traversal = evaluate_traversal(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
-    summary = {"frames": frames, "final": final, "traversal": traversal, "history": history,
-               "command": command_line(dataclasses.replace(cfg, frames=frames)), "config": dataclasses.asdict(cfg)}
+    summary = {
+        "frames": frames,
+        "final": final,
+        "traversal": traversal,
+        "history": history,
+        "command": command_line(dataclasses.replace(cfg, frames=frames)),
+        "config": dataclasses.asdict(cfg),
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "ant_controller.json").write_text(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
-    print(f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials; "
-          f"AntMaze_{cfg.traversal_maze} traversed ({traversal['path_cells']} cells) in {traversal['success']:.0%} "
-          f"of {traversal['trials']}; after {frames:,} frames. Weights: {out / 'ant_controller.pt'}")
+    print(
+        f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials; "
+        f"AntMaze_{cfg.traversal_maze} traversed ({traversal['path_cells']} cells) in {traversal['success']:.0%} "
+        f"of {traversal['trials']}; after {frames:,} frames. Weights: {out / 'ant_controller.pt'}"
+    )
     return summary
 
 
 def command_line(cfg: Config) -> str:
     """The command that runs ``cfg``: this script with the settings that differ from the defaults."""
     changed = [(f.name, getattr(cfg, f.name)) for f in dataclasses.fields(Config) if getattr(cfg, f.name) != f.default]
-    return " ".join(["python examples/ant_controller.py", *(f"--{name.replace('_', '-')} {value}" for name, value in changed)])
+    return " ".join(
+        ["python examples/ant_controller.py", *(f"--{name.replace('_', '-')} {value}" for name, value in changed)]
+    )
 
 
 def parse_args(argv=None) -> Config:

@@ -9,6 +9,7 @@ observation. About a minute on 2 CPU cores.
     python examples/sds_gridworld.py             # SDS + DiscreteIQLLoss
     python examples/sds_gridworld.py --loss cql  # SDS + DiscreteCQLLoss
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,7 +58,11 @@ class Config:
 
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"), "cql": ("loss_qvalue", "loss_cql")}
 # What each setting may be; main refuses anything else before any work.
-CHOICES = {"loss": tuple(LOSS_TERMS), "reward_scheme": tuple(REWARD_SCHEMES), "actor_rows": ("relabelled", "separate", "all")}
+CHOICES = {
+    "loss": tuple(LOSS_TERMS),
+    "reward_scheme": tuple(REWARD_SCHEMES),
+    "actor_rows": ("relabelled", "separate", "all"),
+}
 POSITIVE = ("play_transitions", "steps", "batch_size", "lr", "hidden", "temperature", "eval_episodes")
 
 
@@ -73,12 +78,15 @@ def make_loss(cfg, task, action_spec, join):
     if cfg.loss == "iql":
         actor = ProbabilisticActor(
             TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["logits"]),
-            in_keys=["logits"], spec=action_spec, distribution_class=OneHotCategorical,
+            in_keys=["logits"],
+            spec=action_spec,
+            distribution_class=OneHotCategorical,
         )
         qvalue = TensorDictModule(mlp(num_actions), in_keys=state_keys, out_keys=["state_action_value"])
         value = ValueOperator(mlp(1), in_keys=state_keys)
-        loss_module = DiscreteIQLLoss(actor, qvalue, value, action_space=action_spec, expectile=cfg.expectile,
-                                      temperature=cfg.temperature)
+        loss_module = DiscreteIQLLoss(
+            actor, qvalue, value, action_space=action_spec, expectile=cfg.expectile, temperature=cfg.temperature
+        )
         return loss_module, actor
     if cfg.loss == "cql":
         q_values = mlp(num_actions)
@@ -87,17 +95,24 @@ def make_loss(cfg, task, action_spec, join):
         # states, so its Q-value elsewhere is an extrapolation (often as high as at the
         # goals), and an argmax that includes it can stop the agent anywhere.
         real_actions = torch.arange(num_actions) < num_actions - 1
-        mask = TensorDictModule(lambda o: real_actions.expand(*o.shape[:-1], num_actions),
-                                in_keys=["observation"], out_keys=["action_mask"])
-        greedy = TensorDictSequential(mask, QValueActor(q_values, in_keys=state_keys, spec=action_spec,
-                                                        action_mask_key="action_mask"))
+        mask = TensorDictModule(
+            lambda o: real_actions.expand(*o.shape[:-1], num_actions), in_keys=["observation"], out_keys=["action_mask"]
+        )
+        greedy = TensorDictSequential(
+            mask, QValueActor(q_values, in_keys=state_keys, spec=action_spec, action_mask_key="action_mask")
+        )
         return DiscreteCQLLoss(q_net, action_space=action_spec), greedy
     raise ValueError(f"unknown --loss {cfg.loss!r}")
 
 
 def main(cfg: Config) -> dict:
-    check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=["seed"],
-                   unit_interval=["fictitious_ratio", "gamma", "expectile", "tau"])
+    check_settings(
+        cfg,
+        choices=CHOICES,
+        positive=POSITIVE,
+        non_negative=["seed"],
+        unit_interval=["fictitious_ratio", "gamma", "expectile", "tau"],
+    )
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -111,11 +126,19 @@ def main(cfg: Config) -> dict:
     # 2. SDSTransform: the fictitious action is a fifth one-hot entry. CatContext then joins the
     # observation and the one-hot room id under one key, for one-input networks.
     separate = cfg.actor_rows == "separate"  # each sample: the critic's batch, then the actor's
-    sds = SDSTransform(goal_data, action_spec=OneHot(4, dtype=torch.long), fictitious_ratio=cfg.fictitious_ratio,
-                       reward_scheme=cfg.reward_scheme, separate_actor_batch=separate)
+    sds = SDSTransform(
+        goal_data,
+        action_spec=OneHot(4, dtype=torch.long),
+        fictitious_ratio=cfg.fictitious_ratio,
+        reward_scheme=cfg.reward_scheme,
+        separate_actor_batch=separate,
+    )
     join = CatContext(task.context_spec)
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(play.numel()), transform=Compose(sds, join),
-                                    batch_size=cfg.batch_size * (1 + separate))
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(play.numel()),
+        transform=Compose(sds, join),
+        batch_size=cfg.batch_size * (1 + separate),
+    )
     buffer.extend(play.exclude("episode"))
 
     # 3. A stock discrete loss; SDSLoss keeps IQL's actor off the fictitious rows.
@@ -134,25 +157,40 @@ def main(cfg: Config) -> dict:
     # 4. Greedy policy from the top-left room toward each other room.
     def success(policy_module, augmented=True):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return evaluate(task, None, policy_module, base_env=task.base_env, num_episodes=cfg.eval_episodes,
-                            num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1, augmented_actions=augmented,
-                            transforms=[join])
+            return evaluate(
+                task,
+                None,
+                policy_module,
+                base_env=task.base_env,
+                num_episodes=cfg.eval_episodes,
+                num_envs=min(50, cfg.eval_episodes),
+                seed=cfg.seed + 1,
+                augmented_actions=augmented,
+                transforms=[join],
+            )
 
     result = success(policy)
-    random_moves = TensorDictModule(lambda o: OneHot(4, dtype=torch.long).rand(o.shape[:-1]),
-                                    in_keys=["observation"], out_keys=["action"])
+    random_moves = TensorDictModule(
+        lambda o: OneHot(4, dtype=torch.long).rand(o.shape[:-1]), in_keys=["observation"], out_keys=["action"]
+    )
     walk = success(random_moves, augmented=False)
     summary = {
-        "success": result["success"], "ci95": result["ci95"],
-        "success_per_context": result["success_per_context"], "random_walk_success": walk["success"],
-        "dataset_transitions": play.numel(), "goal_examples": len(goal_data), "config": dataclasses.asdict(cfg),
+        "success": result["success"],
+        "ci95": result["ci95"],
+        "success_per_context": result["success_per_context"],
+        "random_walk_success": walk["success"],
+        "dataset_transitions": play.numel(),
+        "goal_examples": len(goal_data),
+        "config": dataclasses.asdict(cfg),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot_values(out / "values.png", task, loss_module, join, cfg)
     low, high = result["ci95"]
-    print(f"SDS + discrete {cfg.loss}: success {result['success']:.2f} [{low:.2f}, {high:.2f}] over "
-          f"{result['num_episodes']} episodes (random walk {walk['success']:.2f}); per room "
-          + ", ".join(f"{c}: {v:.2f}" for c, v in result["success_per_context"].items()))
+    print(
+        f"SDS + discrete {cfg.loss}: success {result['success']:.2f} [{low:.2f}, {high:.2f}] over "
+        f"{result['num_episodes']} episodes (random walk {walk['success']:.2f}); per room "
+        + ", ".join(f"{c}: {v:.2f}" for c, v in result["success_per_context"].items())
+    )
     print(f"plot: {out / 'values.png'}")
     return summary
 
@@ -164,10 +202,17 @@ def plot_values(path, task, loss_module, join, cfg):
     plt = _pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.4))
     for context, ax in enumerate(axes):
-        td = join(TensorDict(observation=task.env.observe(cells), context=torch.full((len(cells),), context),
-                             batch_size=[len(cells)]))
+        td = join(
+            TensorDict(
+                observation=task.env.observe(cells), context=torch.full((len(cells),), context), batch_size=[len(cells)]
+            )
+        )
         if cfg.loss == "iql":  # the first of IQL's twin Q-networks
-            network, params, key = loss_module.qvalue_network, loss_module.qvalue_network_params[0], "state_action_value"
+            network, params, key = (
+                loss_module.qvalue_network,
+                loss_module.qvalue_network_params[0],
+                "state_action_value",
+            )
         else:
             network, params, key = loss_module.value_network, loss_module.value_network_params, "action_value"
         with params.to_module(network):

@@ -20,6 +20,7 @@ context), ``rp``, ``uds_rp`` and ``pds`` (learned reward models), and ``goal_pre
     python examples/sds_maze.py --preset paper       # the paper's settings: a GPU machine's job
     python examples/sds_maze.py --help               # every setting
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,12 +43,23 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds import ContextEncoder, SDSLoss, SDSTransform
-from torchrl_sds.checkpoint import (
-    cuda_rng_state, drop_logged_after, load_checkpoint, save_atomically, set_cuda_rng_state, write_text_atomically,
-)
 from torchrl_sds.baselines import (
-    GoalGenerator, GoalReachedReward, PredictedGoalSet, RewardLabelTransform, RewardModel,
-    fit_goal_generator, fit_reward_model, hindsight_transitions,
+    GoalGenerator,
+    GoalReachedReward,
+    PredictedGoalSet,
+    RewardLabelTransform,
+    RewardModel,
+    fit_goal_generator,
+    fit_reward_model,
+    hindsight_transitions,
+)
+from torchrl_sds.checkpoint import (
+    cuda_rng_state,
+    drop_logged_after,
+    load_checkpoint,
+    save_atomically,
+    set_cuda_rng_state,
+    write_text_atomically,
 )
 from torchrl_sds.data.maze_data import SIZES, dataset_id
 from torchrl_sds.data.play import KINDS
@@ -103,8 +115,15 @@ class Config:
 # The paper's IQL settings (arXiv 2408.07753) on the 1M-transition data; Config's defaults are "quick".
 PRESETS = {
     "quick": {},
-    "paper": dict(steps=2_000_000, batch_size=1024, lr=1e-4, depth=3, data_size="full", eval_every=100_000,
-                  checkpoint_every=10_000),
+    "paper": dict(
+        steps=2_000_000,
+        batch_size=1024,
+        lr=1e-4,
+        depth=3,
+        data_size="full",
+        eval_every=100_000,
+        checkpoint_every=10_000,
+    ),
 }
 # Settings that change how a run computes, not what it learns (compiled steps differ from eager
 # ones by ~1e-8, docs/performance.md), so one run may switch them.
@@ -115,20 +134,39 @@ NOT_LEARNED = {"output_dir", "logger", *HOW_IT_RUNS}
 # Settings a resumed run may change besides: how long it goes on and how often it reports.
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", *NOT_LEARNED}
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
-LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"),
-              "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha")}
+LOSS_TERMS = {
+    "iql": ("loss_actor", "loss_qvalue", "loss_value"),
+    "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha"),
+}
 # Goal tests of the reward-model baselines: (ensemble size, pessimism k, percentile), as in arXiv 2408.07753
 REWARD_MODELS = {"rp": (1, 0.0, 5.0), "uds_rp": (1, 0.0, 5.0), "pds": (10, 15.0, 15.0)}
 # What each setting may be; check_config refuses anything else before any work.
 CHOICES = {
-    "task": (*TASKS, *LANGUAGE_TASK_NAMES), "labels": ("sds", "oracle", "context_agnostic", *REWARD_MODELS,
-                                                      "goal_prediction"),
-    "loss": ("iql", "cql"), "maze": tuple(MAZE_LAYOUTS), "robot": ("point", "ant"), "data_kind": KINDS,
-    "data_size": tuple(SIZES), "goal_source": ("dataset", "oracle"), "reward_scheme": tuple(REWARD_SCHEMES),
-    "actor_rows": ("separate", "relabelled", "all"), "logger": ("csv", "tensorboard", "wandb", ""),
+    "task": (*TASKS, *LANGUAGE_TASK_NAMES),
+    "labels": ("sds", "oracle", "context_agnostic", *REWARD_MODELS, "goal_prediction"),
+    "loss": ("iql", "cql"),
+    "maze": tuple(MAZE_LAYOUTS),
+    "robot": ("point", "ant"),
+    "data_kind": KINDS,
+    "data_size": tuple(SIZES),
+    "goal_source": ("dataset", "oracle"),
+    "reward_scheme": tuple(REWARD_SCHEMES),
+    "actor_rows": ("separate", "relabelled", "all"),
+    "logger": ("csv", "tensorboard", "wandb", ""),
 }
-POSITIVE = ("steps", "batch_size", "lr", "hidden", "depth", "temperature", "reward_model_steps", "eval_every",
-            "eval_episodes", "checkpoint_every", "log_every")
+POSITIVE = (
+    "steps",
+    "batch_size",
+    "lr",
+    "hidden",
+    "depth",
+    "temperature",
+    "reward_model_steps",
+    "eval_every",
+    "eval_episodes",
+    "checkpoint_every",
+    "log_every",
+)
 IN_UNIT_INTERVAL = ("fictitious_ratio", "gamma", "expectile", "tau")  # [0, 1]
 
 
@@ -145,33 +183,53 @@ def make_buffer(cfg, task, play, goal_data, real_action_spec):
     that writes its predicted goal from the context (``None`` otherwise).
     """
     storage = LazyTensorStorage(play.numel())
-    context = TensorDictModule(ContextEncoder(task.context_spec, blind=cfg.labels == "context_agnostic"),
-                               in_keys=["context"], out_keys=["context_features"])
+    context = TensorDictModule(
+        ContextEncoder(task.context_spec, blind=cfg.labels == "context_agnostic"),
+        in_keys=["context"],
+        out_keys=["context_features"],
+    )
     if cfg.labels in ("sds", "context_agnostic"):
         separate = cfg.actor_rows == "separate"  # then each sample is the critic's batch and the actor's
-        sds = SDSTransform(goal_data, action_spec=real_action_spec, fictitious_ratio=cfg.fictitious_ratio,
-                           reward_scheme=cfg.reward_scheme, separate_actor_batch=separate)
+        sds = SDSTransform(
+            goal_data,
+            action_spec=real_action_spec,
+            fictitious_ratio=cfg.fictitious_ratio,
+            reward_scheme=cfg.reward_scheme,
+            separate_actor_batch=separate,
+        )
         buffer = TensorDictReplayBuffer(storage=storage, transform=sds, batch_size=cfg.batch_size * (1 + separate))
         buffer.extend(play.exclude("episode", "step"))
         return buffer, sds.action_space, context, None
     if cfg.labels == "goal_prediction":  # goals are positions; "reached" is within half a cell
         position = lambda observation: observation[..., :2]  # noqa: E731
         generator = GoalGenerator(ContextEncoder(task.context_spec), goal_dim=2, hidden=cfg.hidden)
-        fit_goal_generator(generator, goal_data.contexts, position(goal_data.goals["observation"]),
-                           steps=cfg.reward_model_steps, seed=cfg.seed)
+        fit_goal_generator(
+            generator,
+            goal_data.contexts,
+            position(goal_data.goals["observation"]),
+            steps=cfg.reward_model_steps,
+            seed=cfg.seed,
+        )
         reward = GoalReachedReward(0.5 * task.maze.scaling, reward_scheme=cfg.reward_scheme)
         buffer = HERReplayBuffer(reward, her_ratio=1.0, strategy="future", storage=storage, batch_size=cfg.batch_size)
         buffer.extend(hindsight_transitions(play, position).exclude("episode", "step"))
         goal = TensorDictModule(generator, in_keys=["context"], out_keys=["desired_goal"])
         goal_features = ContextEncoder(Unbounded(shape=(2,)))  # the goal as it is
-        return buffer, None, TensorDictModule(goal_features, in_keys=["desired_goal"], out_keys=["context_features"]), goal
+        return (
+            buffer,
+            None,
+            TensorDictModule(goal_features, in_keys=["desired_goal"], out_keys=["context_features"]),
+            goal,
+        )
     if cfg.labels == "oracle":
+
         def is_goal(observation, context):
             return task.success(observation[:, :2], context)
     elif cfg.labels in REWARD_MODELS:
         members, pessimism, percentile = REWARD_MODELS[cfg.labels]
-        model = RewardModel(play["observation"].shape[-1], ContextEncoder(task.context_spec),
-                            ensemble_size=members, hidden=cfg.hidden)
+        model = RewardModel(
+            play["observation"].shape[-1], ContextEncoder(task.context_spec), ensemble_size=members, hidden=cfg.hidden
+        )
         negatives = None if cfg.labels == "rp" else play["next", "observation"]
         fit_reward_model(model, goal_data, negatives=negatives, steps=cfg.reward_model_steps, seed=cfg.seed)
         is_goal = PredictedGoalSet(model, goal_data, percentile=percentile, pessimism=pessimism)
@@ -223,8 +281,16 @@ def main(cfg: Config) -> dict:
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. Data: the task, its play transitions (a local Minari dataset) and its goal examples.
-    loaded = load_task(cfg.task, cfg.maze, cfg.robot, data_kind=cfg.data_kind, data_size=cfg.data_size,
-                       goal_source=cfg.goal_source, data_root=cfg.data_root, seed=cfg.seed)
+    loaded = load_task(
+        cfg.task,
+        cfg.maze,
+        cfg.robot,
+        data_kind=cfg.data_kind,
+        data_size=cfg.data_size,
+        goal_source=cfg.goal_source,
+        data_root=cfg.data_root,
+        seed=cfg.seed,
+    )
     task, play, goal_data = loaded.task, loaded.play, loaded.goal_data
     print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
 
@@ -234,8 +300,10 @@ def main(cfg: Config) -> dict:
     action_spec = action_space.spec if augmented else loaded.action_spec
 
     # 3. A stock TorchRL loss on the augmented action space; SDSLoss keeps its actor off a+.
-    actor, qvalue, value = (net.to(cfg.device) for net in make_networks(
-        conditioning, play["observation"].shape[-1], action_spec, cfg.hidden, cfg.depth))
+    actor, qvalue, value = (
+        net.to(cfg.device)
+        for net in make_networks(conditioning, play["observation"].shape[-1], action_spec, cfg.hidden, cfg.depth)
+    )
     policy = actor if goal_module is None else TensorDictSequential(goal_module, actor)
     if cfg.loss == "iql":
         loss_module = IQLLoss(actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature)
@@ -253,10 +321,19 @@ def main(cfg: Config) -> dict:
 
     def evaluate_all(policy):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return {name: evaluate(task, cfg.maze, on_cpu(policy), test_set=name, num_episodes=cfg.eval_episodes,
-                                   num_envs=min(50, cfg.eval_episodes), seed=cfg.seed + 1,
-                                   augmented_actions=augmented)
-                    for name in task.test_sets}
+            return {
+                name: evaluate(
+                    task,
+                    cfg.maze,
+                    on_cpu(policy),
+                    test_set=name,
+                    num_episodes=cfg.eval_episodes,
+                    num_envs=min(50, cfg.eval_episodes),
+                    seed=cfg.seed + 1,
+                    augmented_actions=augmented,
+                )
+                for name in task.test_sets
+            }
 
     blind = evaluate_all(WanderingPolicy(task, action_space, seed=cfg.seed))
     logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs")
@@ -281,8 +358,10 @@ def main(cfg: Config) -> dict:
         if step % cfg.log_every == 0 or step == cfg.steps:  # one host sync per log_every steps
             values = {key: value.item() for key, value in losses.items()}
             if not all(math.isfinite(value) for value in values.values()):
-                raise FloatingPointError(f"non-finite losses at step {step}: {values}; the run stops, unfinished "
-                                         f"(its last checkpoint is kept in {out}).")
+                raise FloatingPointError(
+                    f"non-finite losses at step {step}: {values}; the run stops, unfinished "
+                    f"(its last checkpoint is kept in {out})."
+                )
             for key, value in values.items():
                 if logger is not None:
                     logger.log_scalar(key, value, step=step)
@@ -294,12 +373,20 @@ def main(cfg: Config) -> dict:
                 if logger is not None:
                     logger.log_scalar(f"success/{name}", r["success"], step=step)
         if step % cfg.checkpoint_every == 0 or step == cfg.steps:  # evaluation leaves the RNG alone
-            save_atomically(checkpoint, {
-                "step": step, "loss_module": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
-                "rng": torch.get_rng_state(), "cuda_rng": cuda_rng_state(), "history": history,
-                "config": dataclasses.asdict(cfg), "dataset": dataset,
-                "train_seconds": earlier_seconds + time.perf_counter() - start,
-            })
+            save_atomically(
+                checkpoint,
+                {
+                    "step": step,
+                    "loss_module": loss_module.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "rng": torch.get_rng_state(),
+                    "cuda_rng": cuda_rng_state(),
+                    "history": history,
+                    "config": dataclasses.asdict(cfg),
+                    "dataset": dataset,
+                    "train_seconds": earlier_seconds + time.perf_counter() - start,
+                },
+            )
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
         results = evaluate_all(policy)
     train_seconds = earlier_seconds + time.perf_counter() - start
@@ -324,8 +411,10 @@ def main(cfg: Config) -> dict:
     write_text_atomically(out / "summary.json", json.dumps(summary, indent=2))
     for name, r in results.items():
         low, high = r["ci95"]
-        print(f"{cfg.task}/{name}: success {r['success']:.2f} [{low:.2f}, {high:.2f}] over "
-              f"{r['num_episodes']} episodes (context-blind {blind[name]['success']:.2f})")
+        print(
+            f"{cfg.task}/{name}: success {r['success']:.2f} [{low:.2f}, {high:.2f}] over "
+            f"{r['num_episodes']} episodes (context-blind {blind[name]['success']:.2f})"
+        )
         for context, value in (r.get("success_per_context") or {}).items():
             print(f"    context {context}: {value:.2f}")
     print(f"plots: {out / 'sds_maze.png'}" + (f", {out / 'value_maps.png'}" if cfg.loss == "iql" else ""))
@@ -334,8 +423,9 @@ def main(cfg: Config) -> dict:
 
 def resumable_state(checkpoint: Path, cfg: Config, dataset: str) -> dict:
     """The checkpoint's state, if it is whole and was written by a run of this configuration and dataset."""
-    state = load_checkpoint(checkpoint, map_location=cfg.device,
-                            required=("step", "loss_module", "optimizer", "rng", "history", "config"))
+    state = load_checkpoint(
+        checkpoint, map_location=cfg.device, required=("step", "loss_module", "optimizer", "rng", "history", "config")
+    )
     # a setting added to Config after the checkpoint was written must be at its default
     recorded = {**dataclasses.asdict(Config()), **state["config"]}
     resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
@@ -361,11 +451,16 @@ def plot_results(path, task, results, history, blind, cfg):
     steps = [s for s, _ in history]
     for k, name in enumerate(blind):
         color = plt.cm.tab10(k)
-        ax_curve.plot(steps, [h[name] for _, h in history], marker="o", color=color,
-                      label=f"{cfg.labels} + {cfg.loss} ({name})")
+        ax_curve.plot(
+            steps, [h[name] for _, h in history], marker="o", color=color, label=f"{cfg.labels} + {cfg.loss} ({name})"
+        )
         ax_curve.axhline(blind[name]["success"], color=color, ls="--", label=f"context-blind ({name})")
-    ax_curve.set(xlabel="gradient steps", ylabel="success rate", ylim=(0, 1.02),
-                 title=f"{cfg.robot.capitalize()}Maze_{cfg.maze}, {cfg.data_kind} data")
+    ax_curve.set(
+        xlabel="gradient steps",
+        ylabel="success rate",
+        ylim=(0, 1.02),
+        title=f"{cfg.robot.capitalize()}Maze_{cfg.maze}, {cfg.data_kind} data",
+    )
     ax_curve.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -384,8 +479,7 @@ def plot_value_maps(path, task, loss_module, states, goal_module=None):
 
     def value_fn(xy, context):
         observation = torch.cat([xy, rest.expand(len(xy), -1)], -1)
-        td = TensorDict(observation=observation, context=context.expand(len(xy), *context.shape),
-                        batch_size=[len(xy)])
+        td = TensorDict(observation=observation, context=context.expand(len(xy), *context.shape), batch_size=[len(xy)])
         if goal_module is not None:
             td = goal_module(td)
         with loss_module.value_network_params.to_module(loss_module.value_network):
@@ -397,12 +491,17 @@ def plot_value_maps(path, task, loss_module, states, goal_module=None):
 def parse_args(argv=None) -> Config:
     """``--preset`` sets the defaults (``quick``: Config's own); any other flag overrides one."""
     presets = argparse.ArgumentParser(add_help=False)
-    presets.add_argument("--preset", choices=sorted(PRESETS), default="quick",
-                         help="quick: minutes on 2 CPU cores; paper: the paper's IQL settings (arXiv 2408.07753)")
+    presets.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default="quick",
+        help="quick: minutes on 2 CPU cores; paper: the paper's IQL settings (arXiv 2408.07753)",
+    )
     known, rest = presets.parse_known_args(argv)
     defaults = {**dataclasses.asdict(Config()), **PRESETS[known.preset]}
-    parser = argparse.ArgumentParser(description=__doc__, parents=[presets],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, parents=[presets], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     for f in dataclasses.fields(Config):
         kind = parse_bool if f.type in ("bool", bool) else type(f.default)
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=defaults[f.name])

@@ -5,9 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
-DEVICES = [torch.device("cpu")] + (
-    [torch.device("cuda:0")] if torch.cuda.is_available() else []
-)
+DEVICES = [torch.device("cpu")] + ([torch.device("cuda:0")] if torch.cuda.is_available() else [])
 
 
 @pytest.fixture(params=DEVICES, ids=str)

@@ -1,25 +1,29 @@
 """The ant's goal-reaching task, policy and waypoint following (torchrl_sds.tasks.ant), and
 examples/ant_controller.py, which trains the policy with SAC and resumes."""
-from __future__ import annotations
 
+from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
-
 from conftest import load_script
-
 from tensordict import TensorDict
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sds.tasks.ant import (
-    GOAL_DISTANCE, AntWaypointController, GoalReaching, goal_observation, has_fallen, load_ant_controller,
-    make_ant_actor, shipped_controller_record,
+    GOAL_DISTANCE,
+    AntWaypointController,
+    GoalReaching,
+    goal_observation,
+    has_fallen,
+    load_ant_controller,
+    make_ant_actor,
+    shipped_controller_record,
 )
 from torchrl_sds.tasks.evaluation import OraclePolicy
-from torchrl_sds.tasks.maze_tasks import make_task
 from torchrl_sds.tasks.maze import MazeGeometry
+from torchrl_sds.tasks.maze_tasks import make_task
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +83,11 @@ def test_in_a_maze_the_goal_leads_along_the_planner_path_to_a_target_in_another_
     assert np.abs(env.target - maze.cell_to_xy(target_cell).numpy()).max() <= 1.0
     expected = env.planner.goal(torch.as_tensor(xy), torch.as_tensor(env.target)).numpy()
     np.testing.assert_allclose(env.goal, expected, atol=1e-5)
-    np.testing.assert_allclose(observation[-2:], goal_observation(torch.zeros(27), torch.as_tensor(xy), torch.as_tensor(expected))[-2:].numpy(), atol=1e-5)
+    np.testing.assert_allclose(
+        observation[-2:],
+        goal_observation(torch.zeros(27), torch.as_tensor(xy), torch.as_tensor(expected))[-2:].numpy(),
+        atol=1e-5,
+    )
     seen = env.goal.copy()
     _, reward, _, _, _ = env.step(np.zeros(8))
     new_xy = env.unwrapped.ant_env.data.qpos[:2]
@@ -121,9 +129,22 @@ def test_an_ant_on_its_back_ends_the_episode(quaternion, fallen):
 
 
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
-    settings = dict(init_random_frames=200, frames_per_batch=100, updates_per_frame=0.1, batch_size=32, hidden=32, compile=False,
-                    eval_every=10**9, final_trials=2, trial_steps=5, traversal_steps_per_cell=2, checkpoint_every=200, buffer_size=1000,
-                    logger="", output_dir=str(tmp_path))
+    settings = dict(
+        init_random_frames=200,
+        frames_per_batch=100,
+        updates_per_frame=0.1,
+        batch_size=32,
+        hidden=32,
+        compile=False,
+        eval_every=10**9,
+        final_trials=2,
+        trial_steps=5,
+        traversal_steps_per_cell=2,
+        checkpoint_every=200,
+        buffer_size=1000,
+        logger="",
+        output_dir=str(tmp_path),
+    )
     ant.main(ant.Config(frames=300, **settings))
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     assert state["frames"] == 300
@@ -164,14 +185,17 @@ def test_waypoint_controller_feeds_the_policy_its_goal_on_the_way_to_the_planner
 
 
 # UMaze (ant): free cells (1, 1)-(1, 3), (2, 3), (3, 1)-(3, 3); centres 4 m apart, (1, 1) at (-4, 4)
-@pytest.mark.parametrize("xy, target, goal", [
-    ((-4.0, 4.0), (-4.0, -4.0), (-2.0, 4.0)),  # lookahead along the corridor to the next cell
-    ((-3.0, 5.5), (-4.0, -4.0), (-2.5, 4.0)),  # off the axis: back onto it, the nearer the farther off
-    ((2.5, 4.5), (-4.0, -4.0), (4.0, 4.0)),  # entering a turn's cell: its centre first, not the corner
-    ((3.0, 3.0), (-4.0, -4.0), (4.0, 2.0)),  # round the turn: along the new heading
-    ((-3.0, -3.5), (-4.5, -4.0), (-4.5, -4.0)),  # in the target's cell: the target
-    ((4.5, -2.5), (0.0, -4.0), (4.0, -4.0)),  # a target on the next centre is still reached round the corner
-])
+@pytest.mark.parametrize(
+    "xy, target, goal",
+    [
+        ((-4.0, 4.0), (-4.0, -4.0), (-2.0, 4.0)),  # lookahead along the corridor to the next cell
+        ((-3.0, 5.5), (-4.0, -4.0), (-2.5, 4.0)),  # off the axis: back onto it, the nearer the farther off
+        ((2.5, 4.5), (-4.0, -4.0), (4.0, 4.0)),  # entering a turn's cell: its centre first, not the corner
+        ((3.0, 3.0), (-4.0, -4.0), (4.0, 2.0)),  # round the turn: along the new heading
+        ((-3.0, -3.5), (-4.5, -4.0), (-4.5, -4.0)),  # in the target's cell: the target
+        ((4.5, -2.5), (0.0, -4.0), (4.0, -4.0)),  # a target on the next centre is still reached round the corner
+    ],
+)
 def test_waypoint_goals_follow_the_corridors_axes(xy, target, goal):
     controller = AntWaypointController(MazeGeometry.named("UMaze", "ant"), actor=None, lookahead=2.0)
     torch.testing.assert_close(controller.goal(torch.tensor([xy]), torch.tensor([target])), torch.tensor([goal]))
@@ -202,13 +226,19 @@ def test_the_package_ships_a_controller_and_how_it_was_made():
     assert record["command"].startswith("python examples/ant_controller.py") and record["frames"] > 0
 
 
-@pytest.mark.parametrize("height, quaternion, fallen", [
-    (0.75, (1.0, 0.0, 0.0, 0.0), False), (0.25, (1.0, 0.0, 0.0, 0.0), False),
-    (0.75, (0.0, 0.0, 0.0, 1.0), False),  # turned about the vertical: still upright
-    (0.1, (1.0, 0.0, 0.0, 0.0), True), (1.2, (1.0, 0.0, 0.0, 0.0), True),
-    (0.3, (0.0, 1.0, 0.0, 0.0), True), (0.3, (0.0, 0.0, 1.0, 0.0), True),  # on its back, in range
-    (0.5, (0.9239, 0.3827, 0.0, 0.0), False),  # tilted 45 degrees
-])
+@pytest.mark.parametrize(
+    "height, quaternion, fallen",
+    [
+        (0.75, (1.0, 0.0, 0.0, 0.0), False),
+        (0.25, (1.0, 0.0, 0.0, 0.0), False),
+        (0.75, (0.0, 0.0, 0.0, 1.0), False),  # turned about the vertical: still upright
+        (0.1, (1.0, 0.0, 0.0, 0.0), True),
+        (1.2, (1.0, 0.0, 0.0, 0.0), True),
+        (0.3, (0.0, 1.0, 0.0, 0.0), True),
+        (0.3, (0.0, 0.0, 1.0, 0.0), True),  # on its back, in range
+        (0.5, (0.9239, 0.3827, 0.0, 0.0), False),  # tilted 45 degrees
+    ],
+)
 def test_has_fallen_reads_the_torso_height_and_orientation(height, quaternion, fallen):
     assert has_fallen(torch.tensor([height, *quaternion, *[0.0] * 22])) == fallen
 
@@ -258,11 +288,16 @@ def test_the_record_names_the_command_that_reproduces_the_run(ant):
     assert ant.parse_args(command.split()[2:]) == ant.Config(device="cuda", frames=1000)
 
 
-@pytest.mark.parametrize("setting, value, message", [
-    ("frames", 0, "--frames must be positive"), ("training_maze", "Huge", "--training-maze must be one of"),
-    ("gamma", 1.5, "--gamma must be in"), ("init_random_frames", -1, "--init-random-frames must be non-negative"),
-    ("compile", "on", "--compile must be a bool"),
-])
+@pytest.mark.parametrize(
+    "setting, value, message",
+    [
+        ("frames", 0, "--frames must be positive"),
+        ("training_maze", "Huge", "--training-maze must be one of"),
+        ("gamma", 1.5, "--gamma must be in"),
+        ("init_random_frames", -1, "--init-random-frames must be non-negative"),
+        ("compile", "on", "--compile must be a bool"),
+    ],
+)
 def test_a_wrong_setting_is_refused_before_any_work(ant, tmp_path, setting, value, message):
     with pytest.raises(ValueError, match=message):
         ant.main(ant.Config(output_dir=str(tmp_path / "run"), **{setting: value}))

@@ -1,4 +1,5 @@
 """The paper's baselines: their labellings say what the paper says, on any batch shape."""
+
 from __future__ import annotations
 
 import pytest
@@ -28,8 +29,12 @@ def dynamics(num_rows=NUM_ROWS, dim=2, device="cpu"):
     return TensorDict(
         observation=observation,
         action=torch.rand(num_rows, 2, device=device),
-        next=TensorDict(observation=observation + 0.1, reward=torch.full((num_rows, 1), 7.0, device=device),
-                        done=torch.ones(num_rows, 1, dtype=torch.bool, device=device), batch_size=[num_rows]),
+        next=TensorDict(
+            observation=observation + 0.1,
+            reward=torch.full((num_rows, 1), 7.0, device=device),
+            done=torch.ones(num_rows, 1, dtype=torch.bool, device=device),
+            batch_size=[num_rows],
+        ),
         batch_size=[num_rows],
         device=device,
     )
@@ -95,7 +100,9 @@ class TestRewardLabelTransform:
 
     def test_context_sampler(self):
         goal_data = ContextGoalDataset(torch.zeros(2, 2), torch.randn(2, 2))
-        labels = RewardLabelTransform(goal_data, lambda o, c: c[:, 0] > 5, context_sampler=lambda n: torch.full((n, 2), 9.0))
+        labels = RewardLabelTransform(
+            goal_data, lambda o, c: c[:, 0] > 5, context_sampler=lambda n: torch.full((n, 2), 9.0)
+        )
         labelled = labels(dynamics())
         assert (labelled["context"] == 9.0).all() and labelled["next", "terminated"].all()
 
@@ -104,7 +111,7 @@ class TestRewardLabelTransform:
         [
             (lambda o, c: o[:, 0], "bool tensor"),
             (lambda o, c: o[:, 0] > 0, None),
-            (lambda o, c: (o > 0), "shape"),
+            (lambda o, c: o > 0, "shape"),
         ],
         ids=["float", "fine", "2d"],
     )
@@ -150,10 +157,12 @@ class TestRewardModels:
     @pytest.mark.parametrize("percentile", [5.0, 15.0, 50.0])
     def test_threshold_admits_the_rest_of_the_positives(self, encoder, percentile):
         goal_data = region_goal_data()
-        model = fit_reward_model(RewardModel(2, encoder, hidden=16), goal_data, negatives=torch.randn(400, 2),
-                                 steps=50, batch_size=32)
-        admitted = PredictedGoalSet(model, goal_data, percentile=percentile)(goal_data.goals["observation"],
-                                                                             goal_data.contexts)
+        model = fit_reward_model(
+            RewardModel(2, encoder, hidden=16), goal_data, negatives=torch.randn(400, 2), steps=50, batch_size=32
+        )
+        admitted = PredictedGoalSet(model, goal_data, percentile=percentile)(
+            goal_data.goals["observation"], goal_data.contexts
+        )
         assert abs(admitted.float().mean().item() - (1 - percentile / 100)) <= 1.5 / len(goal_data)
 
     def test_negatives_make_the_difference(self, encoder):
@@ -161,11 +170,16 @@ class TestRewardModels:
         goal_data = region_goal_data()
         states = torch.rand(2000, 2) * 6 - 3  # the whole [-3, 3] x [-3, 3] square
         contexts = torch.randint(2, (2000,))
-        truth = torch.where(contexts == 0, states[:, 0] >= 2, states[:, 0] <= -2) & (states[:, 1] >= 0) & (states[:, 1] <= 1)
+        truth = (
+            torch.where(contexts == 0, states[:, 0] >= 2, states[:, 0] <= -2)
+            & (states[:, 1] >= 0)
+            & (states[:, 1] <= 1)
+        )
         shares = {}
         for name, negatives in (("rp", None), ("uds_rp", torch.rand(4000, 2) * 6 - 3)):
-            model = fit_reward_model(RewardModel(2, encoder, hidden=32), goal_data, negatives=negatives, steps=400,
-                                     batch_size=64)
+            model = fit_reward_model(
+                RewardModel(2, encoder, hidden=32), goal_data, negatives=negatives, steps=400, batch_size=64
+            )
             predicted = PredictedGoalSet(model, goal_data, percentile=5.0)(states, contexts)
             shares[name] = (predicted.float().mean().item(), (predicted == truth).float().mean().item())
         assert shares["rp"][0] > 10 * truth.float().mean()  # the true share is about 1/36
@@ -173,8 +187,13 @@ class TestRewardModels:
 
     def test_ensemble_members_differ_and_pessimism_lowers_scores(self, encoder):
         goal_data = region_goal_data()
-        model = fit_reward_model(RewardModel(2, encoder, ensemble_size=4, hidden=16), goal_data,
-                                 negatives=torch.randn(400, 2), steps=50, batch_size=32)
+        model = fit_reward_model(
+            RewardModel(2, encoder, ensemble_size=4, hidden=16),
+            goal_data,
+            negatives=torch.randn(400, 2),
+            steps=50,
+            batch_size=32,
+        )
         states, contexts = torch.randn(100, 2) * 3, torch.randint(2, (100,))
         probabilities = model.logits(states, contexts).sigmoid()
         assert probabilities.shape == (4, 100) and probabilities.std(0).mean() > 1e-3
@@ -204,12 +223,17 @@ class TestGoalPrediction:
         """HERReplayBuffer over hindsight_transitions: goal = a later achieved goal of the episode."""
         episode = torch.arange(5).repeat_interleave(20)
         position = torch.arange(100.0)  # the achieved goal is the row number
-        play = TensorDict(observation=torch.stack([position, episode.float()], -1), episode=episode,
-                          action=torch.zeros(100, 2),
-                          next=TensorDict(observation=torch.stack([position + 1, episode.float()], -1), batch_size=[100]),
-                          batch_size=[100])
+        play = TensorDict(
+            observation=torch.stack([position, episode.float()], -1),
+            episode=episode,
+            action=torch.zeros(100, 2),
+            next=TensorDict(observation=torch.stack([position + 1, episode.float()], -1), batch_size=[100]),
+            batch_size=[100],
+        )
         reward_fn = GoalReachedReward(0.5, reward_scheme="minus_one_zero")
-        rb = HERReplayBuffer(reward_fn, her_ratio=1.0, strategy="future", storage=LazyTensorStorage(100), batch_size=256)
+        rb = HERReplayBuffer(
+            reward_fn, her_ratio=1.0, strategy="future", storage=LazyTensorStorage(100), batch_size=256
+        )
         rb.extend(hindsight_transitions(play, lambda observation: observation[..., :1]))
         batch = rb.sample()
         row, goal = batch["achieved_goal"].squeeze(-1), batch["desired_goal"].squeeze(-1)

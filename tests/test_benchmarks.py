@@ -1,4 +1,5 @@
 """benchmarks/results.py: the table, intervals and plots it writes, and reuse of finished runs."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -7,7 +8,6 @@ import shutil
 from types import SimpleNamespace
 
 import pytest
-
 from conftest import load_script
 
 
@@ -24,21 +24,35 @@ def test_seed_interval(results):
     assert results.seed_interval([1.0, 1.0]) == (1.0, 1.0, 1.0)
 
 
-TINY = dict(maze="UMaze", data_size="tiny", goal_source="oracle", steps=10, batch_size=32, hidden=32,
-            eval_every=5, eval_episodes=2, checkpoint_every=10, reward_model_steps=5)
+TINY = dict(
+    maze="UMaze",
+    data_size="tiny",
+    goal_source="oracle",
+    steps=10,
+    batch_size=32,
+    hidden=32,
+    eval_every=5,
+    eval_episodes=2,
+    checkpoint_every=10,
+    reward_model_steps=5,
+)
 
 
 def tiny_quick_mode(results, tmp_path, monkeypatch, seeds):
     config = {**TINY, "data_root": str(tmp_path / "minari")}
-    monkeypatch.setitem(results.MODES, "quick", dict(tasks=["four_rooms"], methods=["sds", "oracle"], seeds=seeds,
-                                                     config=config))
+    monkeypatch.setitem(
+        results.MODES, "quick", dict(tasks=["four_rooms"], methods=["sds", "oracle"], seeds=seeds, config=config)
+    )
 
 
 def forbid_training(results, monkeypatch):
     """Make ``results`` fail the test if it trains a run: what it reports must be reused."""
     example = results.load_example()
-    stub = SimpleNamespace(Config=example.Config, NOT_LEARNED=example.NOT_LEARNED,
-                           main=lambda cfg: pytest.fail(f"trained {cfg.output_dir}"))
+    stub = SimpleNamespace(
+        Config=example.Config,
+        NOT_LEARNED=example.NOT_LEARNED,
+        main=lambda cfg: pytest.fail(f"trained {cfg.output_dir}"),
+    )
     monkeypatch.setattr(results, "load_example", lambda: stub)
 
 
@@ -62,7 +76,9 @@ def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, mo
     assert row in (tmp_path / "results.md").read_text().splitlines()
     # ... and one on a machine without the runs: the page comes back from the records beside it
     assert sorted(p.name for p in (tmp_path / "records" / "quick" / "four_rooms" / "sds").iterdir()) == [
-        "seed0.json", "seed1.json"]
+        "seed0.json",
+        "seed1.json",
+    ]
     shutil.rmtree(tmp_path / "moved")
     results.main(argv)
     assert (tmp_path / "results.md").read_text() == text
@@ -122,12 +138,16 @@ def test_a_claimed_run_is_refused_to_others_until_let_go(results, tmp_path):
     second.close()
 
 
-@pytest.mark.parametrize("means, bold", [((0.4, 0.6), [False, True]), ((0.5, 0.5), [True, True]),
-                                         ((0.0, 0.0), [False, False])])
+@pytest.mark.parametrize(
+    "means, bold", [((0.4, 0.6), [False, True]), ((0.5, 0.5), [True, True]), ((0.0, 0.0), [False, False])]
+)
 def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold):
-    rows = {("four_rooms", "other_rooms"): {
-        "sds": dict(mean=means[0], low=means[0] - 0.1, high=means[0] + 0.1, seeds=3, blind=0.3),
-        "oracle": dict(mean=means[1], low=means[1], high=means[1], seeds=1, blind=0.3)}}
+    rows = {
+        ("four_rooms", "other_rooms"): {
+            "sds": dict(mean=means[0], low=means[0] - 0.1, high=means[0] + 0.1, seeds=3, blind=0.3),
+            "oracle": dict(mean=means[1], low=means[1], high=means[1], seeds=1, blind=0.3),
+        }
+    }
     row = results.markdown_table(rows, ["sds", "oracle", "pds"], seeds=3).splitlines()[-1]
     sds, oracle, pds, blind = [cell.strip() for cell in row.split("|")[2:-1]]
     assert [cell.startswith("**") for cell in (sds, oracle)] == bold
@@ -144,7 +164,8 @@ def test_runs_are_reported_in_their_order_whichever_finishes_first(results, tmp_
     def finished(example, directory, settings, record):
         # a run's record is written in the poll that finds it finished, not when all are
         assert sorted(p.name for p in (tmp_path / "records").glob("*")) == sorted(
-            f"seed{key[-1]}.json" for key in runs if key in found)
+            f"seed{key[-1]}.json" for key in runs if key in found
+        )
         summary = next(polls)
         if summary is not None:
             found.add(("four_rooms", "sds", summary["run"]))
@@ -159,8 +180,10 @@ def test_runs_are_reported_in_their_order_whichever_finishes_first(results, tmp_
 
 
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
-    histories = [[(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
-                 [(10, {"a": 0.4}), (20, {"a": 0.8})]]
+    histories = [
+        [(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
+        [(10, {"a": 0.4}), (20, {"a": 0.8})],
+    ]
     steps, mean = results.mean_curve(histories, "a")
     assert steps == [10, 20] and mean == pytest.approx([0.3, 0.6])
 
@@ -194,8 +217,9 @@ def test_a_run_on_other_data_is_not_reused(results, tmp_path, robot):
 def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, pages):
     (tmp_path / "results.md").write_text("# Results\n\n| a | b |\n|---|---|\n| x | 1 |\n")
     for mode in pages:
-        (tmp_path / f"results_{mode}.md").write_text(f"# {mode}\n\nProduced by `x`: 3 runs of 8 (so far)\n\n"
-                                                     f"| task | sds |\n|---|---|\n| {mode}-row | 0.5 |\n")
+        (tmp_path / f"results_{mode}.md").write_text(
+            f"# {mode}\n\nProduced by `x`: 3 runs of 8 (so far)\n\n| task | sds |\n|---|---|\n| {mode}-row | 0.5 |\n"
+        )
     for _ in range(2):  # rewriting replaces the sections instead of adding them again
         results.append_sections(tmp_path)
     text = (tmp_path / "results.md").read_text()
@@ -208,16 +232,26 @@ def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, p
         assert text.index("## Instructions as contexts") < text.index("## AntMaze")
 
 
-@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--seeds", "-2"], ["--seeds", "three"], ["--tasks", "five_rooms"]],
-                         ids=["seeds_0", "seeds_negative", "seeds_word", "unknown_task"])
+@pytest.mark.parametrize(
+    "argv",
+    [["--seeds", "0"], ["--seeds", "-2"], ["--seeds", "three"], ["--tasks", "five_rooms"]],
+    ids=["seeds_0", "seeds_negative", "seeds_word", "unknown_task"],
+)
 def test_a_wrong_argument_is_refused_before_any_work(results, argv, tmp_path):
     with pytest.raises(SystemExit):
         results.main([*argv, "--runs-dir", str(tmp_path), "--docs-dir", str(tmp_path)])
     assert not any(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("script, argv", [("sampling", ["--repeats", "0"]), ("training_step", ["--batch-sizes", "0"]),
-                                          ("memory", ["--batches", "-1"]), ("kill_resume", ["--trials", "0"])])
+@pytest.mark.parametrize(
+    "script, argv",
+    [
+        ("sampling", ["--repeats", "0"]),
+        ("training_step", ["--batch-sizes", "0"]),
+        ("memory", ["--batches", "-1"]),
+        ("kill_resume", ["--trials", "0"]),
+    ],
+)
 def test_benchmark_scripts_refuse_counts_below_one(script, argv):
     import subprocess
     import sys

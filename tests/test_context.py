@@ -1,4 +1,5 @@
 """ContextEncoder and CatContext: contexts as inputs of stock one-input networks, in buffers and envs."""
+
 from __future__ import annotations
 
 import pytest
@@ -39,8 +40,14 @@ def test_in_a_buffer_after_sds_the_root_and_next_are_joined(kind, batch_shape):
     goal_data = ContextGoalDataset(contexts, torch.randn(4, 5))
     sds = SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(2,)))
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(50), transform=Compose(sds, CatContext(spec)))
-    rb.extend(TensorDict(observation=torch.randn(50, 5), action=torch.rand(50, 2),
-                         next=TensorDict(observation=torch.randn(50, 5), batch_size=[50]), batch_size=[50]))
+    rb.extend(
+        TensorDict(
+            observation=torch.randn(50, 5),
+            action=torch.rand(50, 2),
+            next=TensorDict(observation=torch.randn(50, 5), batch_size=[50]),
+            batch_size=[50],
+        )
+    )
     batch = sds(rb.storage[torch.arange(6)].reshape(batch_shape))
     batch = CatContext(spec)(batch)
     for where in ((), ("next",)):
@@ -54,8 +61,10 @@ def test_in_a_buffer_after_sds_the_root_and_next_are_joined(kind, batch_shape):
 
 def test_in_an_env_after_context_transform_every_step_is_joined():
     spec = Categorical(3, dtype=torch.int64)
-    env = TransformedEnv(GymEnv("Pendulum-v1"), Compose(
-        ContextTransform(sampler=lambda shape: torch.full(shape, 2), context_spec=spec), CatContext(spec)))
+    env = TransformedEnv(
+        GymEnv("Pendulum-v1"),
+        Compose(ContextTransform(sampler=lambda shape: torch.full(shape, 2), context_spec=spec), CatContext(spec)),
+    )
     check_env_specs(env)
     assert env.observation_spec["observation_context"].shape == (6,)
     rollout = env.rollout(4)
@@ -67,8 +76,12 @@ def test_in_an_env_after_context_transform_every_step_is_joined():
 def test_several_entries_and_other_keys():
     spec = Unbounded(shape=(1,))
     join = CatContext(spec, in_keys=["a", ("nested", "b")], context_key="goal", out_key=("net", "input"))
-    td = TensorDict(a=torch.zeros(2, 1), nested=TensorDict(b=torch.ones(2, 2), batch_size=[2]),
-                    goal=torch.full((2, 1), 7.0), batch_size=[2])
+    td = TensorDict(
+        a=torch.zeros(2, 1),
+        nested=TensorDict(b=torch.ones(2, 2), batch_size=[2]),
+        goal=torch.full((2, 1), 7.0),
+        batch_size=[2],
+    )
     torch.testing.assert_close(join(td)["net", "input"], torch.tensor([[0.0, 1.0, 1.0, 7.0]] * 2))
 
 

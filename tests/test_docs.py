@@ -1,4 +1,5 @@
 """The documentation site builds without a warning, and its code runs."""
+
 from __future__ import annotations
 
 import re
@@ -14,7 +15,8 @@ DOCS = Path(__file__).parents[1] / "docs"
 def test_sphinx_site_builds_warning_free(tmp_path):
     build = subprocess.run(
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS), str(tmp_path)],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert build.returncode == 0, build.stderr[-4000:]
     api = (tmp_path / "api.html").read_text()

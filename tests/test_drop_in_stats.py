@@ -1,10 +1,10 @@
 """benchmarks/drop_in.py: run records in, per-seed values out (the statistics are rliable's)."""
+
 from __future__ import annotations
 
 import json
 
 import pytest
-
 from conftest import load_script
 
 
@@ -16,11 +16,18 @@ def drop_in():
 def test_an_example_run_and_a_logged_run_are_recorded_per_arm_and_seed(drop_in, tmp_path):
     run = tmp_path / "run"
     run.mkdir()
-    (run / "summary.json").write_text(json.dumps({
-        "success": {"other_rooms": 0.62}, "success_per_context": {"other_rooms": {"1": 1.0}},
-        "history": [[5000, {"other_rooms": 0.62}]], "context_blind_success": {"other_rooms": 0.38},
-        "train_seconds": 12.0, "config": {"seed": 3, "actor_rows": "separate"},
-    }))
+    (run / "summary.json").write_text(
+        json.dumps(
+            {
+                "success": {"other_rooms": 0.62},
+                "success_per_context": {"other_rooms": {"1": 1.0}},
+                "history": [[5000, {"other_rooms": 0.62}]],
+                "context_blind_success": {"other_rooms": 0.38},
+                "train_seconds": 12.0,
+                "config": {"seed": 3, "actor_rows": "separate"},
+            }
+        )
+    )
     records = tmp_path / "records"
     drop_in.record(run, "separate", records)
     log = tmp_path / "run.log"

@@ -1,4 +1,5 @@
 """Env-side transforms: the episode's context in the observation, a+ kept from the base env."""
+
 from __future__ import annotations
 
 import itertools
@@ -62,9 +63,7 @@ class TestContextTransform:
         assert (rollout["next", "context"] == rollout["context"]).all()
 
     def test_context_set_by_user(self):
-        env = TransformedEnv(
-            GymEnv("Pendulum-v1"), ContextTransform(context_spec=Unbounded(shape=(3,)))
-        )
+        env = TransformedEnv(GymEnv("Pendulum-v1"), ContextTransform(context_spec=Unbounded(shape=(3,))))
         given = torch.tensor([1.0, 2.0, 3.0])
         reset = env.reset(TensorDict(context=given))
         assert (reset["context"] == given).all()

@@ -1,7 +1,9 @@
 """The SDS + IQL maze example: it trains, and a resumed run equals an uninterrupted one."""
+
 from __future__ import annotations
 
 import json
+import pickle
 import signal
 import subprocess
 import sys
@@ -9,7 +11,6 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import load_script
 
 
@@ -25,8 +26,16 @@ def data_root(tmp_path_factory):
 
 def tiny_config(example, data_root, output_dir, **overrides):
     settings = dict(
-        maze="UMaze", data_size="tiny", goal_source="oracle", data_root=data_root, steps=30,
-        batch_size=32, hidden=32, eval_every=30, eval_episodes=2, checkpoint_every=10,
+        maze="UMaze",
+        data_size="tiny",
+        goal_source="oracle",
+        data_root=data_root,
+        steps=30,
+        batch_size=32,
+        hidden=32,
+        eval_every=30,
+        eval_episodes=2,
+        checkpoint_every=10,
         output_dir=str(output_dir),
     )
     settings.update(overrides)
@@ -63,7 +72,13 @@ def test_logs_after_a_resume_hold_each_step_once(example, data_root, tmp_path):
         steps = [int(float(row.split(",")[0])) for row in path.read_text().splitlines()]
         assert steps == sorted(set(steps)), path.name
     assert [row.split(",")[0] for row in (scalars / "loss_qvalue.csv").read_text().splitlines()] == [
-        "5", "10", "15", "20", "25", "30"]
+        "5",
+        "10",
+        "15",
+        "20",
+        "25",
+        "30",
+    ]
 
 
 # Makes torch.save write half of its bytes and then SIGKILL its own process, and saves a
@@ -90,12 +105,13 @@ def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(example, tmp_p
     checkpoint = tmp_path / "checkpoint.pt"
     good = {"step": 1, "weights": torch.arange(10_000.0)}
     example.save_atomically(checkpoint, good)
-    writer = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(checkpoint)],
-                            capture_output=True, text=True)
+    writer = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(checkpoint)], capture_output=True, text=True)
     assert writer.returncode == -signal.SIGKILL, writer.stderr
     partial = checkpoint.with_name(checkpoint.name + ".partial")
     assert 0 < partial.stat().st_size  # the killed write did start
-    with pytest.raises(Exception):  # and what it left is not a checkpoint
+    with pytest.raises(
+        (RuntimeError, OSError, EOFError, pickle.UnpicklingError)
+    ):  # and what it left is not a checkpoint
         torch.load(partial)
     kept = torch.load(checkpoint)
     assert kept["step"] == 1 and torch.equal(kept["weights"], good["weights"])
@@ -119,8 +135,9 @@ def test_a_damaged_checkpoint_is_refused_before_any_work(example, data_root, tmp
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
     checkpoint = tmp_path / "checkpoint.pt"
     data = checkpoint.read_bytes()
-    checkpoint.write_bytes({"empty": b"", "truncated": data[: len(data) // 2], "garbage": b"not a checkpoint" * 9,
-                            "foreign": b""}[damage])
+    checkpoint.write_bytes(
+        {"empty": b"", "truncated": data[: len(data) // 2], "garbage": b"not a checkpoint" * 9, "foreign": b""}[damage]
+    )
     if damage == "foreign":
         torch.save({"weights": torch.zeros(2)}, checkpoint)
     monkeypatch.setattr(example, "load_task", lambda *a, **k: pytest.fail("data loaded before the check"))
@@ -176,12 +193,20 @@ def test_a_checkpoint_written_before_a_setting_existed_resumes_at_its_default(ex
 
 @pytest.mark.parametrize(
     "labels, loss",
-    [("sds", "cql"), ("oracle", "iql"), ("context_agnostic", "iql"), ("rp", "iql"), ("uds_rp", "iql"),
-     ("pds", "iql"), ("goal_prediction", "iql")],
+    [
+        ("sds", "cql"),
+        ("oracle", "iql"),
+        ("context_agnostic", "iql"),
+        ("rp", "iql"),
+        ("uds_rp", "iql"),
+        ("pds", "iql"),
+        ("goal_prediction", "iql"),
+    ],
 )
 def test_every_labelling_and_loss_trains_and_logs(example, data_root, tmp_path, labels, loss):
-    summary = example.main(tiny_config(example, data_root, tmp_path, steps=10, labels=labels, loss=loss,
-                                       reward_model_steps=5, log_every=5))
+    summary = example.main(
+        tiny_config(example, data_root, tmp_path, steps=10, labels=labels, loss=loss, reward_model_steps=5, log_every=5)
+    )
     assert summary["config"]["labels"] == labels and 0.0 <= summary["success"]["other_rooms"] <= 1.0
     scalars = tmp_path / "logs" / "scalars"
     for term in example.LOSS_TERMS[loss]:
@@ -194,8 +219,9 @@ def test_every_labelling_and_loss_trains_and_logs(example, data_root, tmp_path, 
 @pytest.mark.parametrize("labels, action_dims", [("sds", 9), ("goal_prediction", 8)])
 def test_antmaze_runs_on_the_ant_state_and_torques(example, data_root, tmp_path, labels, action_dims):
     # the tiny dataset is recorded by the controller shipped with the package
-    summary = example.main(tiny_config(example, data_root, tmp_path, robot="ant", steps=10, labels=labels,
-                                       reward_model_steps=5))
+    summary = example.main(
+        tiny_config(example, data_root, tmp_path, robot="ant", steps=10, labels=labels, reward_model_steps=5)
+    )
     assert summary["config"]["robot"] == "ant" and summary["dataset_transitions"] == 2000
     assert 0.0 <= summary["success"]["other_rooms"] <= 1.0
     weights = final_weights(tmp_path)
@@ -210,18 +236,20 @@ def test_antmaze_runs_on_the_ant_state_and_torques(example, data_root, tmp_path,
 
 @pytest.mark.parametrize(
     "setting, value, message",
-    [("labels", "sdss", "--labels must be one of \\['sds', "),
-     ("actor_rows", "fictitious", "--actor-rows must be one of"),
-     ("data_size", "huge", "--data-size must be one of"),
-     ("steps", 0, "--steps must be positive, got 0"),
-     ("steps", -5, "--steps must be positive, got -5"),
-     ("batch_size", 0, "--batch-size must be positive"),
-     ("checkpoint_every", 0, "--checkpoint-every must be positive"),
-     ("eval_episodes", 0, "--eval-episodes must be positive"),
-     ("hidden", 0, "--hidden must be positive"),
-     ("fictitious_ratio", 1.5, "--fictitious-ratio must be in \\[0, 1\\]"),
-     ("seed", -1, "--seed must be non-negative"),
-     ("compile", "on", "--compile must be a bool")],
+    [
+        ("labels", "sdss", "--labels must be one of \\['sds', "),
+        ("actor_rows", "fictitious", "--actor-rows must be one of"),
+        ("data_size", "huge", "--data-size must be one of"),
+        ("steps", 0, "--steps must be positive, got 0"),
+        ("steps", -5, "--steps must be positive, got -5"),
+        ("batch_size", 0, "--batch-size must be positive"),
+        ("checkpoint_every", 0, "--checkpoint-every must be positive"),
+        ("eval_episodes", 0, "--eval-episodes must be positive"),
+        ("hidden", 0, "--hidden must be positive"),
+        ("fictitious_ratio", 1.5, "--fictitious-ratio must be in \\[0, 1\\]"),
+        ("seed", -1, "--seed must be non-negative"),
+        ("compile", "on", "--compile must be a bool"),
+    ],
 )
 def test_a_wrong_setting_is_refused_before_any_work(example, data_root, tmp_path, setting, value, message):
     """Nothing is loaded, trained or written, and no summary marks the run finished."""
@@ -239,10 +267,14 @@ def test_a_bool_flag_is_true_or_false_not_anything_else(example, flag):
 
 @pytest.mark.parametrize(
     "argv, expected",
-    [([], {"steps": 5000, "batch_size": 256, "depth": 2, "actor_rows": "separate"}),
-     (["--preset", "paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
-     (["--preset", "paper", "--steps", "10", "--actor-rows", "relabelled"],
-      {"steps": 10, "batch_size": 1024, "actor_rows": "relabelled"})],
+    [
+        ([], {"steps": 5000, "batch_size": 256, "depth": 2, "actor_rows": "separate"}),
+        (["--preset", "paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
+        (
+            ["--preset", "paper", "--steps", "10", "--actor-rows", "relabelled"],
+            {"steps": 10, "batch_size": 1024, "actor_rows": "relabelled"},
+        ),
+    ],
     ids=["quick", "paper", "paper+override"],
 )
 def test_presets_and_overrides(example, argv, expected):

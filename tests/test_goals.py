@@ -7,7 +7,8 @@ from torchrl_sds import ContextGoalDataset
 
 def make(n=6):
     goals = TensorDict(
-        observation=torch.randn(n, 3), nested=TensorDict(pos=torch.randn(n, 2), batch_size=[n]),
+        observation=torch.randn(n, 3),
+        nested=TensorDict(pos=torch.randn(n, 2), batch_size=[n]),
         batch_size=[n],
     )
     return ContextGoalDataset(torch.arange(n) % 3, goals)
@@ -69,8 +70,18 @@ def test_to_device(device):
     [
         (torch.zeros(0), torch.zeros(0, 3), ValueError, "at least one example"),
         (torch.zeros(3), torch.zeros(4, 3), ValueError, "3 contexts but goals of batch size"),
-        (torch.tensor([0.0, float("nan")]), torch.zeros(2, 3), ValueError, "contexts: 1 of 2 rows hold non-finite.*\\[1\\]"),
-        (torch.zeros(2), torch.tensor([[0.0], [float("inf")]]), ValueError, "goals\\['observation'\\]: 1 of 2 rows hold non-finite.*\\[1\\]"),
+        (
+            torch.tensor([0.0, float("nan")]),
+            torch.zeros(2, 3),
+            ValueError,
+            "contexts: 1 of 2 rows hold non-finite.*\\[1\\]",
+        ),
+        (
+            torch.zeros(2),
+            torch.tensor([[0.0], [float("inf")]]),
+            ValueError,
+            "goals\\['observation'\\]: 1 of 2 rows hold non-finite.*\\[1\\]",
+        ),
         (torch.zeros(2, dtype=torch.bool), torch.zeros(2, 3), TypeError, "floating point or integer"),
         ([0, 1], torch.zeros(2, 3), TypeError, "torch.Tensor"),
         (torch.tensor(1), torch.zeros(1, 3), ValueError, "scalar"),
@@ -93,7 +104,10 @@ def test_a_damaged_saved_folder_is_refused_naming_the_file(tmp_path, damage):
         file.write_bytes(data[:10] + bytes([data[10] ^ 1]) + data[11:])
     else:
         file.unlink()
-    message = {"truncated": "truncated or corrupt \\(800 bytes where 1600", "one_byte_changed": "bytes changed",
-               "deleted": "is missing"}[damage]
+    message = {
+        "truncated": "truncated or corrupt \\(800 bytes where 1600",
+        "one_byte_changed": "bytes changed",
+        "deleted": "is missing",
+    }[damage]
     with pytest.raises(ValueError, match=f"observation.memmap.*{message}.*save the goal examples again"):
         ContextGoalDataset.load(tmp_path / "goals")

@@ -1,17 +1,17 @@
 """The discrete-action CGO task: the gridworld env, its four-rooms task, and the example on it."""
+
 from __future__ import annotations
 
 import json
 
 import pytest
 import torch
+from conftest import load_script
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import FOUR_ROOMS_GRID, GridFourRoomsTask, GridWorldEnv, random_walks
-
-from conftest import load_script
 
 UP, DOWN, LEFT, RIGHT = torch.eye(4, dtype=torch.long)
 
@@ -70,6 +70,7 @@ def test_random_walks_are_transitions_of_the_env():
 
 def test_oracle_path_succeeds_and_standing_still_fails():
     """The evaluation scores a policy that walks to room 1 as a success, one that waits as a failure."""
+
     class ToRoom1(GridFourRoomsTask):
         test_sets = {"room_1": lambda n, generator=None: torch.ones(n, dtype=torch.long)}
 
@@ -84,8 +85,16 @@ def test_oracle_path_succeeds_and_standing_still_fails():
         return td.set("action", UP.expand(*td.batch_size, 4))
 
     for policy, expected in ((walk_to_room_1, 1.0), (wait, 0.0)):
-        result = evaluate(task, None, policy, test_set="room_1", base_env=task.base_env, num_episodes=4, num_envs=4,
-                          augmented_actions=False)
+        result = evaluate(
+            task,
+            None,
+            policy,
+            test_set="room_1",
+            base_env=task.base_env,
+            num_episodes=4,
+            num_envs=4,
+            augmented_actions=False,
+        )
         assert result["success"] == expected
 
 
@@ -96,7 +105,9 @@ def example():
 
 @pytest.mark.parametrize("loss", ["iql", "cql"])
 def test_example_trains_evaluates_and_plots(example, tmp_path, loss):
-    cfg = example.Config(loss=loss, play_transitions=2000, steps=20, hidden=16, eval_episodes=6, output_dir=str(tmp_path))
+    cfg = example.Config(
+        loss=loss, play_transitions=2000, steps=20, hidden=16, eval_episodes=6, output_dir=str(tmp_path)
+    )
     summary = example.main(cfg)
     assert json.loads((tmp_path / "summary.json").read_text())["config"]["loss"] == loss
     assert 0.0 <= summary["success"] <= 1.0 and set(summary["success_per_context"]) <= {1, 2, 3}
@@ -104,9 +115,10 @@ def test_example_trains_evaluates_and_plots(example, tmp_path, loss):
 
 
 def test_cql_deploys_greedy_over_real_actions_only(example):
+    from torchrl.data import OneHot
+
     from torchrl_sds import CatContext, SDSTransform
     from torchrl_sds.goals import ContextGoalDataset
-    from torchrl.data import OneHot
 
     task = GridFourRoomsTask()
     observation = task.env.observe(task.env.free_cells)
@@ -116,16 +128,26 @@ def test_cql_deploys_greedy_over_real_actions_only(example):
     output_layer = [m for m in loss_module.value_network.modules() if isinstance(m, torch.nn.Linear)][-1]
     with torch.no_grad():
         output_layer.bias[-1] = 100.0  # a+ looks best everywhere
-    td = join(TensorDict(observation=observation, context=torch.zeros(len(observation), dtype=torch.long),
-                         batch_size=[len(observation)]))
+    td = join(
+        TensorDict(
+            observation=observation,
+            context=torch.zeros(len(observation), dtype=torch.long),
+            batch_size=[len(observation)],
+        )
+    )
     assert (loss_module.value_network(td.clone())["action"].argmax(-1) == 4).all()
     assert (greedy(td.clone())["action"].argmax(-1) < 4).all()
 
 
-@pytest.mark.parametrize("setting, value, message", [
-    ("steps", 0, "--steps must be positive"), ("loss", "dqn", "--loss must be one of"),
-    ("fictitious_ratio", -0.1, "--fictitious-ratio must be in"), ("actor_rows", "fictitious", "--actor-rows must be"),
-])
+@pytest.mark.parametrize(
+    "setting, value, message",
+    [
+        ("steps", 0, "--steps must be positive"),
+        ("loss", "dqn", "--loss must be one of"),
+        ("fictitious_ratio", -0.1, "--fictitious-ratio must be in"),
+        ("actor_rows", "fictitious", "--actor-rows must be"),
+    ],
+)
 def test_a_wrong_setting_is_refused_before_any_work(example, tmp_path, setting, value, message):
     with pytest.raises(ValueError, match=message):
         example.main(example.Config(output_dir=str(tmp_path / "run"), **{setting: value}))

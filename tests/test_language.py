@@ -1,4 +1,5 @@
 """Language contexts: the sentence encoder and its cache, InstructionTransform, the language mazes."""
+
 from __future__ import annotations
 
 import pytest
@@ -41,7 +42,8 @@ def tasks(encoder):
 class TestSentenceEncoder:
     def test_unit_vectors_and_paraphrases_closer_than_unrelated_sentences(self, encoder):
         north_east, paraphrase, unrelated = encoder(
-            ["go to the north-east room", "head for the north-east room", "bake a chocolate cake"])
+            ["go to the north-east room", "head for the north-east room", "bake a chocolate cake"]
+        )
         assert north_east.shape == (384,) and north_east.dtype == torch.float32
         torch.testing.assert_close(north_east.norm(), torch.tensor(1.0))
         assert north_east @ paraphrase > 0.5 > north_east @ unrelated
@@ -89,15 +91,19 @@ class TestInstructionTransform:
 
     def test_sampler_gives_each_env_its_instruction(self, encoder):
         sentences = iter(["left", "right", "up", "down"])
-        env = TransformedEnv(SerialEnv(2, lambda: GymEnv("Pendulum-v1")),
-                             InstructionTransform(encoder, sampler=lambda n: [next(sentences) for _ in range(n)]))
+        env = TransformedEnv(
+            SerialEnv(2, lambda: GymEnv("Pendulum-v1")),
+            InstructionTransform(encoder, sampler=lambda n: [next(sentences) for _ in range(n)]),
+        )
         torch.testing.assert_close(env.reset()["context"], encoder(["left", "right"]))
         torch.testing.assert_close(env.reset()["context"], encoder(["up", "down"]))
 
     def test_new_instruction_per_episode_on_partial_resets(self, encoder):
         count = iter(range(10**6))
-        env = TransformedEnv(SerialEnv(2, lambda: GymEnv("CartPole-v1")),
-                             InstructionTransform(encoder, sampler=lambda n: [f"task {next(count)}" for _ in range(n)]))
+        env = TransformedEnv(
+            SerialEnv(2, lambda: GymEnv("CartPole-v1")),
+            InstructionTransform(encoder, sampler=lambda n: [f"task {next(count)}" for _ in range(n)]),
+        )
         check_env_specs(env)
         env.set_seed(0)
         rollout = env.rollout(40, break_when_any_done=False)  # random CartPole ends often

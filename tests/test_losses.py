@@ -1,4 +1,5 @@
 """TorchRL's stock offline losses, unmodified, train on SDSTransform batches."""
+
 from __future__ import annotations
 
 import pytest
@@ -29,9 +30,7 @@ def sds_buffer(action_spec, n=256, batch_size=64, **transform_kwargs):
     )
     goal_data = ContextGoalDataset(torch.rand(8, CONTEXT_DIM), torch.randn(8, OBS_DIM))
     transform = SDSTransform(goal_data, action_spec=action_spec, **transform_kwargs)
-    rb = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(n), transform=transform, batch_size=batch_size
-    )
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(n), transform=transform, batch_size=batch_size)
     rb.extend(data)
     return rb, transform.augmented_action_spec
 
@@ -63,9 +62,7 @@ def discrete_nets(spec):
         spec=spec,
         distribution_class=OneHotCategorical,
     )
-    qvalue = TensorDictModule(
-        mlp(n), in_keys=state, out_keys=["state_action_value"]
-    )
+    qvalue = TensorDictModule(mlp(n), in_keys=state, out_keys=["state_action_value"])
     value = ValueOperator(mlp(1), in_keys=state)
     return actor, qvalue, value
 

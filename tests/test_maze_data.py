@@ -1,4 +1,5 @@
 """Maze play data: recorded through Minari's DataCollector, loaded back exactly; AntMaze path."""
+
 from __future__ import annotations
 
 import minari
@@ -39,8 +40,9 @@ def tapped(monkeypatch):
 
 @pytest.mark.parametrize("kind", ["diverse", "play"])
 def test_recorded_play_data_load_back_exactly(tmp_path, tapped, kind):
-    record_maze_dataset("sds/test-v0", maze="UMaze", kind=kind, num_steps=250, episode_length=100,
-                        root=tmp_path, progress=False)
+    record_maze_dataset(
+        "sds/test-v0", maze="UMaze", kind=kind, num_steps=250, episode_length=100, root=tmp_path, progress=False
+    )
     raw = load_minari_transitions("sds/test-v0", root=tmp_path)
     episodes = [e for e in tapped if e["act"]]
     assert raw["episode"].unique().tolist() == list(range(len(episodes))) == [0, 1, 2]
@@ -49,7 +51,9 @@ def test_recorded_play_data_load_back_exactly(tmp_path, tapped, kind):
         observations = torch.tensor(episode["obs"], dtype=torch.float32)
         torch.testing.assert_close(raw["observation", "observation"][rows], observations[:-1], rtol=0, atol=0)
         torch.testing.assert_close(raw["next", "observation", "observation"][rows], observations[1:], rtol=0, atol=0)
-        torch.testing.assert_close(raw["action"][rows], torch.tensor(episode["act"], dtype=torch.float32), rtol=0, atol=0)
+        torch.testing.assert_close(
+            raw["action"][rows], torch.tensor(episode["act"], dtype=torch.float32), rtol=0, atol=0
+        )
     assert raw["observation", "observation"].abs().sum() > 0 and raw["action"].abs().sum() > 0
     assert raw["action"].abs().max() <= 1.0
     assert not raw["next", "terminated"].any()  # play data end by time limit only
@@ -62,8 +66,16 @@ def test_play_data_travel_between_play_cells(tmp_path):
     cells = play_cells("Medium")
     assert len(cells) == len(maze.free_cells) // 4 and (play_cells("Medium") == cells).all()
     assert len(cells.unique(dim=0)) == len(cells) and ((cells[:, None] == maze.free_cells).all(-1).any(-1)).all()
-    record_maze_dataset("sds/play-v0", maze="Medium", kind="play", num_steps=400, episode_length=200,
-                        root=tmp_path, progress=False, seed=3)
+    record_maze_dataset(
+        "sds/play-v0",
+        maze="Medium",
+        kind="play",
+        num_steps=400,
+        episode_length=200,
+        root=tmp_path,
+        progress=False,
+        seed=3,
+    )
     raw = load_minari_transitions("sds/play-v0", root=tmp_path)
     starts = maze.xy_to_cell(raw["observation", "observation"][raw["step"] == 0][:, :2])
     assert all((cells == start).all(-1).any() for start in starts)
@@ -78,8 +90,7 @@ def test_play_cells_hold_the_evaluation_start_and_target(maze):
 
 
 def test_existing_dataset_is_never_overwritten(tmp_path):
-    record_maze_dataset("sds/keep-v0", maze="UMaze", num_steps=50, episode_length=50, root=tmp_path,
-                        progress=False)
+    record_maze_dataset("sds/keep-v0", maze="UMaze", num_steps=50, episode_length=50, root=tmp_path, progress=False)
     before = load_minari_transitions("sds/keep-v0", root=tmp_path)
     with pytest.raises(FileExistsError, match="never overwritten"):
         record_maze_dataset("sds/keep-v0", maze="UMaze", num_steps=50, root=tmp_path, progress=False, seed=1)
@@ -137,8 +148,9 @@ def test_tasks_the_data_do_not_cover_are_skipped(tmp_path, monkeypatch, capsys):
     maze_data.main(["--maze", "UMaze", "--size", "tiny", "--root", str(tmp_path / "minari"), "--out", str(out)])
     assert "original (dataset): skipped" in capsys.readouterr().out
     (folder,) = out.glob("point-umaze-*")
-    assert {path.name for path in folder.iterdir()} == {f"{name}-{source}" for name in TASKS
-                                                        for source in ("dataset", "oracle")} - {"original-dataset"}
+    assert {path.name for path in folder.iterdir()} == {
+        f"{name}-{source}" for name in TASKS for source in ("dataset", "oracle")
+    } - {"original-dataset"}
     assert {path.name.split("-")[0] for path in out.glob("*.png")} == set(TASKS) - {"original"}
 
 
@@ -159,8 +171,16 @@ class TestAntMaze:
     """The same code path for the ant, on a tiny random-action dataset."""
 
     def test_dataset_tasks_and_eval_env(self, tmp_path):
-        record_maze_dataset("sds/ant-random-v0", maze="UMaze", robot="ant", kind="random",
-                            num_steps=40, episode_length=20, root=tmp_path, progress=False)
+        record_maze_dataset(
+            "sds/ant-random-v0",
+            maze="UMaze",
+            robot="ant",
+            kind="random",
+            num_steps=40,
+            episode_length=20,
+            root=tmp_path,
+            progress=False,
+        )
         data = learner_transitions(load_minari_transitions("sds/ant-random-v0", root=tmp_path), "ant")
         assert data["observation"].shape == (40, 29)  # D4RL's layout: x, y, then 27 ant dims
         assert data["action"].shape == (40, 8)
@@ -193,9 +213,17 @@ class TestAntMaze:
                 calls.append((xy, ant_observation))
                 return super().__call__(xy, ant_observation, target_xy, generator)
 
-        record_maze_dataset("sds/ant-diverse-v0", maze="UMaze", robot="ant", kind="diverse", num_steps=30,
-                            episode_length=15, root=tmp_path, progress=False,
-                            controller=Recording(maze, actor, noise=0.1))
+        record_maze_dataset(
+            "sds/ant-diverse-v0",
+            maze="UMaze",
+            robot="ant",
+            kind="diverse",
+            num_steps=30,
+            episode_length=15,
+            root=tmp_path,
+            progress=False,
+            controller=Recording(maze, actor, noise=0.1),
+        )
         data = learner_transitions(load_minari_transitions("sds/ant-diverse-v0", root=tmp_path), "ant")
         assert data["observation"].shape == (30, 29) and len(calls) == 30
         # the controller saw the ant's (x, y) and its 27 other entries, as the data hold them
@@ -213,8 +241,16 @@ class TestAntMaze:
             return len(steps) % fall_at == 0
 
         monkeypatch.setattr(play, "has_fallen", has_fallen)
-        record_maze_dataset("sds/ant-falls-v0", maze="UMaze", robot="ant", kind="random", num_steps=20,
-                            episode_length=10, root=tmp_path, progress=False)
+        record_maze_dataset(
+            "sds/ant-falls-v0",
+            maze="UMaze",
+            robot="ant",
+            kind="random",
+            num_steps=20,
+            episode_length=10,
+            root=tmp_path,
+            progress=False,
+        )
         data = load_minari_transitions("sds/ant-falls-v0", root=tmp_path)
         lengths = torch.bincount(data["episode"]).tolist()
         assert sum(lengths) == 20 and lengths[:-1] == [fall_at] * (len(lengths) - 1)
@@ -225,7 +261,16 @@ class TestAntMaze:
 
         monkeypatch.setattr(play, "ANT_STUCK_STEPS", 4)
         standing_still = lambda xy, rest, target, generator=None: torch.zeros(8)  # noqa: E731
-        record_maze_dataset("sds/ant-stuck-v0", maze="Medium", robot="ant", kind="diverse", num_steps=20,
-                            episode_length=10, root=tmp_path, progress=False, controller=standing_still)
+        record_maze_dataset(
+            "sds/ant-stuck-v0",
+            maze="Medium",
+            robot="ant",
+            kind="diverse",
+            num_steps=20,
+            episode_length=10,
+            root=tmp_path,
+            progress=False,
+            controller=standing_still,
+        )
         lengths = torch.bincount(load_minari_transitions("sds/ant-stuck-v0", root=tmp_path)["episode"]).tolist()
         assert lengths == [5, 5, 5, 5]  # 5 steps without reaching the target: stuck

@@ -1,4 +1,5 @@
 """Maze CGO tasks: geometry and planner, oracles, context samplers, goal examples, evaluation."""
+
 from __future__ import annotations
 
 import pytest
@@ -153,8 +154,7 @@ def test_scripted_oracle_reaches_goal_sets(name):
     task = make_task(name, "Medium")
     space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
     for test_set in task.test_sets:
-        result = evaluate(task, "Medium", OraclePolicy(task, space), test_set=test_set,
-                          num_episodes=8, num_envs=8)
+        result = evaluate(task, "Medium", OraclePolicy(task, space), test_set=test_set, num_episodes=8, num_envs=8)
         assert result["success"] == 1.0, (test_set, result)
         # success ends the episode early: well inside the time limits
         limits = task.time_limit(result["episode_context"])

@@ -1,4 +1,5 @@
 """Minari loader tests, on small datasets recorded here from real gymnasium envs with random actions."""
+
 from __future__ import annotations
 
 import hashlib
@@ -131,9 +132,7 @@ class TestLoadedEqualsRecorded:
                 torch.testing.assert_close(current[name], expected[:-1], rtol=0, atol=0)
                 torch.testing.assert_close(following[name], expected[1:], rtol=0, atol=0)
             expected_action = torch.as_tensor(episode["actions"])
-            torch.testing.assert_close(
-                rows["action"], expected_action.to(rows["action"].dtype), rtol=0, atol=0
-            )
+            torch.testing.assert_close(rows["action"], expected_action.to(rows["action"].dtype), rtol=0, atol=0)
             torch.testing.assert_close(
                 rows["next", "reward"], torch.as_tensor(episode["rewards"], dtype=torch.float32).unsqueeze(-1)
             )
@@ -306,9 +305,7 @@ class TestReplayBuffer:
             assert (slice_["step"].diff() == 1).all()
 
     def test_transform_applies_to_samples(self, datasets_root):
-        buffer = minari_replay_buffer(
-            MAZE_ID, root=datasets_root, transform=ExcludeTransform("step"), batch_size=4
-        )
+        buffer = minari_replay_buffer(MAZE_ID, root=datasets_root, transform=ExcludeTransform("step"), batch_size=4)
         assert "step" not in buffer.sample().keys() and "episode" in buffer.sample().keys()
 
 

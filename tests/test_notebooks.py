@@ -1,4 +1,5 @@
 """The tutorial notebooks run top to bottom: their code cells, in order, in one namespace."""
+
 from __future__ import annotations
 
 import json

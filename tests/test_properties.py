@@ -1,6 +1,7 @@
 """Property-based tests (hypothesis): over random specs, batch shapes, ratios, dtypes and
 context shapes, SDSTransform either returns a batch with every documented property or raises
 one of our errors naming what is at fault; never an opaque torch error, never silent garbage."""
+
 from __future__ import annotations
 
 import math
@@ -10,15 +11,19 @@ import torch
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from test_transform import ACTION_SPECS, GOAL_CONTEXTS, assert_sds_semantics, make_dynamics, make_goal_data
-
 from torchrl.data import (
-    LazyTensorStorage, RandomSampler, SamplerWithoutReplacement, SliceSampler, TensorDictReplayBuffer,
+    LazyTensorStorage,
+    RandomSampler,
+    SamplerWithoutReplacement,
+    SliceSampler,
+    TensorDictReplayBuffer,
 )
 
 from torchrl_sds import REWARD_SCHEMES, ContextGoalDataset, SDSReplayBuffer, SDSTransform
 
-PROPERTY_SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
-                             suppress_health_check=[HealthCheck.too_slow])
+PROPERTY_SETTINGS = settings(
+    max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 batch_shapes = st.lists(st.integers(1, 4), min_size=1, max_size=3)
 dtypes = st.sampled_from([torch.float32, torch.float64])
 
@@ -37,13 +42,23 @@ def dynamics(batch_shape, kind, dtype):
 
 
 @PROPERTY_SETTINGS
-@given(kind=st.sampled_from(sorted(ACTION_SPECS)), batch_shape=batch_shapes, ratio=st.floats(0.0, 1.0),
-       reward_scheme=st.sampled_from(sorted(REWARD_SCHEMES)), dtype=dtypes, vector_contexts=st.booleans(),
-       seed=st.integers(0, 2**16))
+@given(
+    kind=st.sampled_from(sorted(ACTION_SPECS)),
+    batch_shape=batch_shapes,
+    ratio=st.floats(0.0, 1.0),
+    reward_scheme=st.sampled_from(sorted(REWARD_SCHEMES)),
+    dtype=dtypes,
+    vector_contexts=st.booleans(),
+    seed=st.integers(0, 2**16),
+)
 def test_valid_input_gives_documented_batches(kind, batch_shape, ratio, reward_scheme, dtype, vector_contexts, seed):
     torch.manual_seed(seed)
-    transform = SDSTransform(goal_data(dtype, vector_contexts), action_spec=ACTION_SPECS[kind](),
-                             fictitious_ratio=ratio, reward_scheme=reward_scheme)
+    transform = SDSTransform(
+        goal_data(dtype, vector_contexts),
+        action_spec=ACTION_SPECS[kind](),
+        fictitious_ratio=ratio,
+        reward_scheme=reward_scheme,
+    )
     batch = transform(dynamics(batch_shape, kind, dtype))
     assert_sds_semantics(batch, transform, kind, batch_shape)
     assert batch["observation"].dtype == dtype
@@ -61,8 +76,12 @@ CORRUPTIONS = {
 
 
 @PROPERTY_SETTINGS
-@given(kind=st.sampled_from(["bounded", "unbounded"]), batch_shape=batch_shapes, ratio=st.floats(0.0, 1.0),
-       corruption=st.sampled_from(sorted(CORRUPTIONS)))
+@given(
+    kind=st.sampled_from(["bounded", "unbounded"]),
+    batch_shape=batch_shapes,
+    ratio=st.floats(0.0, 1.0),
+    corruption=st.sampled_from(sorted(CORRUPTIONS)),
+)
 def test_bad_batch_raises_our_error(kind, batch_shape, ratio, corruption):
     corrupt, names = CORRUPTIONS[corruption]
     transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS[kind](), fictitious_ratio=ratio)
@@ -79,9 +98,13 @@ def test_ratio_outside_unit_interval_is_refused(ratio):
 
 
 @PROPERTY_SETTINGS
-@given(kind=st.sampled_from(sorted(ACTION_SPECS)), n=st.integers(2, 40), data=st.data(),
-       entry=st.sampled_from(["observation", "next_observation", "action"]),
-       path=st.sampled_from(["transform", "sds_replay_buffer"]))
+@given(
+    kind=st.sampled_from(sorted(ACTION_SPECS)),
+    n=st.integers(2, 40),
+    data=st.data(),
+    entry=st.sampled_from(["observation", "next_observation", "action"]),
+    path=st.sampled_from(["transform", "sds_replay_buffer"]),
+)
 def test_extend_refuses_any_corrupt_rows_naming_them(kind, n, data, entry, path):
     """NaN or inf states, and actions outside the spec, at any rows: our error, with their count and rows."""
     rows = sorted(data.draw(st.sets(st.integers(0, n - 1), min_size=1, max_size=n)))
@@ -103,8 +126,11 @@ def test_extend_refuses_any_corrupt_rows_naming_them(kind, n, data, entry, path)
         key = "'observation'" if entry == "observation" else r"\('next', 'observation'\)"
     transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS[kind]())
     storage = LazyTensorStorage(n)
-    buffer = (TensorDictReplayBuffer(storage=storage, transform=transform) if path == "transform"
-              else SDSReplayBuffer(transform, storage=storage))
+    buffer = (
+        TensorDictReplayBuffer(storage=storage, transform=transform)
+        if path == "transform"
+        else SDSReplayBuffer(transform, storage=storage)
+    )
     with pytest.raises(ValueError, match=rf"{key}: {len(rows)} of {n} rows .*the first: \[{rows[0]}") as error:
         buffer.extend(dynamics)
     assert "torchrl_sds" in str(error.traceback[-1].path)
@@ -112,16 +138,29 @@ def test_extend_refuses_any_corrupt_rows_naming_them(kind, n, data, entry, path)
 
 
 @PROPERTY_SETTINGS
-@given(kind=st.sampled_from(sorted(ACTION_SPECS)), ratio=st.floats(0.0, 1.0), batch_size=st.integers(1, 40),
-       separate=st.booleans(), sampler=st.sampled_from(["random", "without_replacement", "slices"]),
-       slice_len=st.integers(1, 8), seed=st.integers(0, 2**16))
+@given(
+    kind=st.sampled_from(sorted(ACTION_SPECS)),
+    ratio=st.floats(0.0, 1.0),
+    batch_size=st.integers(1, 40),
+    separate=st.booleans(),
+    sampler=st.sampled_from(["random", "without_replacement", "slices"]),
+    slice_len=st.integers(1, 8),
+    seed=st.integers(0, 2**16),
+)
 def test_sds_replay_buffer_takes_any_batch_size(kind, ratio, batch_size, separate, sampler, slice_len, seed):
     """Any sampler TorchRL ships that the fast path accepts, any batch size: the exact split, or our error."""
     torch.manual_seed(seed)
-    samplers = {"random": lambda: RandomSampler(), "without_replacement": lambda: SamplerWithoutReplacement(),
-                "slices": lambda: SliceSampler(slice_len=slice_len, traj_key="episode")}
-    transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS[kind](),
-                             fictitious_ratio=ratio, separate_actor_batch=separate)
+    samplers = {
+        "random": lambda: RandomSampler(),
+        "without_replacement": lambda: SamplerWithoutReplacement(),
+        "slices": lambda: SliceSampler(slice_len=slice_len, traj_key="episode"),
+    }
+    transform = SDSTransform(
+        goal_data(torch.float32, False),
+        action_spec=ACTION_SPECS[kind](),
+        fictitious_ratio=ratio,
+        separate_actor_batch=separate,
+    )
     buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(128), sampler=samplers[sampler]())
     dynamics = make_dynamics(128, kind)
     dynamics["episode"] = torch.arange(128) // 16
@@ -138,13 +177,24 @@ nested_keys = st.one_of(names, st.tuples(st.sampled_from(["agent", "obs"]), name
 
 
 @PROPERTY_SETTINGS
-@given(context_key=nested_keys, fictitious_key=nested_keys, action_key=nested_keys, batch_shape=batch_shapes,
-       ratio=st.floats(0.0, 1.0), separate=st.booleans())
+@given(
+    context_key=nested_keys,
+    fictitious_key=nested_keys,
+    action_key=nested_keys,
+    batch_shape=batch_shapes,
+    ratio=st.floats(0.0, 1.0),
+    separate=st.booleans(),
+)
 def test_any_keys_are_written_where_asked(context_key, fictitious_key, action_key, batch_shape, ratio, separate):
     """Nested or plain keys of the user's choice: SDS writes there and nowhere else, or refuses clearly."""
     keys = {context_key, fictitious_key, action_key}
-    transform_kwargs = dict(context_key=context_key, fictitious_key=fictitious_key, action_key=action_key,
-                            fictitious_ratio=ratio, separate_actor_batch=separate)
+    transform_kwargs = dict(
+        context_key=context_key,
+        fictitious_key=fictitious_key,
+        action_key=action_key,
+        fictitious_ratio=ratio,
+        separate_actor_batch=separate,
+    )
     numel = math.prod(batch_shape)
     data = dynamics(batch_shape, "bounded", torch.float32)
     action = data.pop("action")

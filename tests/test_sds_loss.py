@@ -1,15 +1,16 @@
 """SDSLoss: each term of a stock loss reduced over its own rows, the actor's never over a+."""
+
 from __future__ import annotations
 
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from test_losses import ACTION_SPECS, continuous_nets, make_loss, sds_buffer
 from torchrl.data import LazyTensorStorage, OneHot, TensorDictReplayBuffer
 from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor
-from torchrl.objectives import CQLLoss, DiscreteIQLLoss, IQLLoss, SoftUpdate
-from tensordict.nn import TensorDictModule
+from torchrl.objectives import CQLLoss, DiscreteIQLLoss, SoftUpdate
 
-from test_losses import ACTION_SPECS, continuous_nets, make_loss, sds_buffer
 from torchrl_sds import ContextGoalDataset, SDSLoss, SDSTransform
 from torchrl_sds.loss import ACTOR_TERMS
 
@@ -125,8 +126,9 @@ def test_attributes_and_parameters_are_the_wrapped_modules():
         for p in loss_module.value_network_params.values(True, True):
             p.add_(1.0)
     updater.step()
-    assert not torch.allclose(loss_module.target_value_network_params["module", "0", "weight"],
-                              target["module", "0", "weight"])
+    assert not torch.allclose(
+        loss_module.target_value_network_params["module", "0", "weight"], target["module", "0", "weight"]
+    )
 
 
 def test_bad_input_is_refused_with_our_errors():
@@ -146,10 +148,12 @@ def test_bad_input_is_refused_with_our_errors():
 def test_a_stock_update_puts_the_actors_mass_on_a_plus_unless_wrapped(wrap):
     """The collapse the wrapper prevents: with the actor averaged over every row, it learns a+."""
     num_actions, observation_dim = 4, 3
-    data = TensorDict(observation=torch.randn(512, observation_dim),
-                      action=OneHot(num_actions, dtype=torch.long).rand((512,)),
-                      next=TensorDict(observation=torch.randn(512, observation_dim), batch_size=[512]),
-                      batch_size=[512])
+    data = TensorDict(
+        observation=torch.randn(512, observation_dim),
+        action=OneHot(num_actions, dtype=torch.long).rand((512,)),
+        next=TensorDict(observation=torch.randn(512, observation_dim), batch_size=[512]),
+        batch_size=[512],
+    )
     goal_data = ContextGoalDataset(torch.randint(2, (64,)).float().unsqueeze(-1), torch.randn(64, observation_dim))
     sds = SDSTransform(goal_data, action_spec=OneHot(num_actions, dtype=torch.long), reward_scheme="minus_one_zero")
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(512), transform=sds, batch_size=128)
@@ -159,8 +163,12 @@ def test_a_stock_update_puts_the_actors_mass_on_a_plus_unless_wrapped(wrap):
     def mlp(out_features):
         return MLP(in_features=observation_dim + 1, out_features=out_features, num_cells=[32])
 
-    actor = ProbabilisticActor(TensorDictModule(mlp(num_actions + 1), in_keys=state, out_keys=["logits"]),
-                               in_keys=["logits"], spec=spec, distribution_class=OneHotCategorical)
+    actor = ProbabilisticActor(
+        TensorDictModule(mlp(num_actions + 1), in_keys=state, out_keys=["logits"]),
+        in_keys=["logits"],
+        spec=spec,
+        distribution_class=OneHotCategorical,
+    )
     qvalue = TensorDictModule(mlp(num_actions + 1), in_keys=state, out_keys=["state_action_value"])
     value = TensorDictModule(mlp(1), in_keys=state, out_keys=["state_value"])
     loss_module = DiscreteIQLLoss(actor, qvalue, value, action_space=spec, expectile=0.9, temperature=3.0)
@@ -174,8 +182,9 @@ def test_a_stock_update_puts_the_actors_mass_on_a_plus_unless_wrapped(wrap):
         (losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_value"]).backward()
         optimizer.step()
         updater.step()
-    states = TensorDict(observation=data["observation"], context=goal_data.contexts[:1].expand(512, 1),
-                        batch_size=[512])
+    states = TensorDict(
+        observation=data["observation"], context=goal_data.contexts[:1].expand(512, 1), batch_size=[512]
+    )
     with loss_module.actor_network_params.to_module(loss_module.actor_network):
         p_a_plus = loss_module.actor_network.get_dist(states).probs[:, -1].mean()
     # from 0.2 (uniform over five actions) at initialization

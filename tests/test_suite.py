@@ -1,4 +1,5 @@
 """suite.load_task: one call gives a script the task's data and envs."""
+
 from __future__ import annotations
 
 import pytest
@@ -11,8 +12,14 @@ from torchrl_sds.tasks.evaluation import OraclePolicy
 
 @pytest.fixture(scope="module")
 def loaded(tmp_path_factory):
-    return load_task("four_rooms", "UMaze", data_size="tiny", goal_source="oracle",
-                     data_root=str(tmp_path_factory.mktemp("minari")), progress=False)
+    return load_task(
+        "four_rooms",
+        "UMaze",
+        data_size="tiny",
+        goal_source="oracle",
+        data_root=str(tmp_path_factory.mktemp("minari")),
+        progress=False,
+    )
 
 
 def test_data_are_unlabeled_transitions_and_goal_examples(loaded):

@@ -6,6 +6,7 @@ no reward. Value iteration over the distinct transitions of a large SDS sample m
 ``gamma ** dist(s, G_c)`` (``"zero_one"``) or its shifted counterpart (``"minus_one_zero"``),
 and the greedy real-action policy must reach ``G_c`` from every state.
 """
+
 from __future__ import annotations
 
 from collections import defaultdict, deque
@@ -88,9 +89,7 @@ def goal_data():
 
 def sds_sample(kind, reward_scheme, extra_transform=None, batch_size=20_000, seed=0):
     torch.manual_seed(seed)
-    transform = SDSTransform(
-        goal_data(), action_spec=make_action_spec(kind), reward_scheme=reward_scheme
-    )
+    transform = SDSTransform(goal_data(), action_spec=make_action_spec(kind), reward_scheme=reward_scheme)
     if extra_transform is not None:
         transform = Compose(transform, extra_transform)
     data = dynamics_data(kind)
@@ -191,9 +190,7 @@ def _a_plus_collides_with_last_move(td, fict):
     if action.ndim == 1:
         action[fict] = len(MOVES) - 1
     else:
-        action[fict] = torch.nn.functional.one_hot(
-            torch.tensor(len(MOVES) - 1), len(MOVES) + 1
-        ).to(action.dtype)
+        action[fict] = torch.nn.functional.one_hot(torch.tensor(len(MOVES) - 1), len(MOVES) + 1).to(action.dtype)
     td["action"] = action
 
 

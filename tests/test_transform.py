@@ -1,4 +1,5 @@
 """SDSTransform tests, after TorchRL's TransformBase template, plus its documented semantics."""
+
 from __future__ import annotations
 
 import pytest
@@ -168,9 +169,7 @@ class TestSDSTransform:
         assert_sds_semantics(batch, transform, kind, batch_shape)
 
     def test_transform_compose(self):
-        transform = Compose(
-            make_transform(), RenameTransform(["context"], ["task"], create_copy=True)
-        )
+        transform = Compose(make_transform(), RenameTransform(["context"], ["task"], create_copy=True))
         batch = transform(make_dynamics(16, "bounded"))
         assert_sds_semantics(batch, transform[0], "bounded", (16,))
         assert (batch["task"] == batch["context"]).all()
@@ -276,7 +275,7 @@ def test_nested_observation_keys():
     assert (batch["agent", "obs"][fict] == goals["agent", "obs"][index]).all()
     assert (batch["pixels"][fict] == goals["pixels"][index]).all()
     assert (batch["next", "agent", "obs"][fict] == goals["agent", "obs"][index]).all()
-    assert (batch["agent", "obs"][~fict] == data["agent", "obs"][fict.sum():]).all()
+    assert (batch["agent", "obs"][~fict] == data["agent", "obs"][fict.sum() :]).all()
     assert batch["act"].shape == torch.Size([n, 3])
     assert (batch["next", "agent", "task"] == batch["agent", "task"]).all()
 
@@ -406,12 +405,14 @@ def corrupt(kind, entry):
 @pytest.mark.parametrize("path", ["transform", "sds_replay_buffer"])
 @pytest.mark.parametrize(
     "kind, entry, message",
-    [("bounded", "observation", "'observation': 2 of 16 rows hold non-finite values"),
-     ("bounded", ("next", "observation"), "\\('next', 'observation'\\): 2 of 16 rows hold non-finite"),
-     ("bounded", "action", "'action': 2 of 16 rows hold no real action.*within the bounds \\[-1, 1\\]"),
-     ("unbounded", "action", "'action': 2 of 16 rows hold no real action.*finite"),
-     ("categorical", "action", "'action': 2 of 16 rows.*indices in \\[0, 4\\) \\(index 4 is a\\+\\)"),
-     ("one_hot", "action", "'action': 2 of 16 rows.*one-hot vectors of 4 entries")],
+    [
+        ("bounded", "observation", "'observation': 2 of 16 rows hold non-finite values"),
+        ("bounded", ("next", "observation"), "\\('next', 'observation'\\): 2 of 16 rows hold non-finite"),
+        ("bounded", "action", "'action': 2 of 16 rows hold no real action.*within the bounds \\[-1, 1\\]"),
+        ("unbounded", "action", "'action': 2 of 16 rows hold no real action.*finite"),
+        ("categorical", "action", "'action': 2 of 16 rows.*indices in \\[0, 4\\) \\(index 4 is a\\+\\)"),
+        ("one_hot", "action", "'action': 2 of 16 rows.*one-hot vectors of 4 entries"),
+    ],
 )
 def test_bad_data_is_refused_when_it_enters_the_buffer(path, kind, entry, message):
     """Nothing trains on NaN states, infinite actions, or actions outside the spec."""

@@ -3,6 +3,7 @@
 Unlabeled dynamics transitions plus positive context-goal examples become batches of an
 action-augmented MDP, on which stock TorchRL losses learn context-conditioned policies.
 """
+
 from torchrl_sds.actions import FICTITIOUS_FLAG, AugmentedActionSpace
 from torchrl_sds.buffer import SDSReplayBuffer
 from torchrl_sds.context import CatContext, ContextEncoder

@@ -1,4 +1,5 @@
 """The augmented action space of SDS: the real actions plus one fictitious action ``a+``."""
+
 from __future__ import annotations
 
 import torch
@@ -82,9 +83,7 @@ class AugmentedActionSpace:
         device = action_spec.device
         if self.kind == "continuous":
             if action_spec.ndim == 0:
-                raise ValueError(
-                    "A continuous action spec needs a trailing action dimension, got shape []."
-                )
+                raise ValueError("A continuous action spec needs a trailing action dimension, got shape [].")
             *lead, d = action_spec.shape
             self.n = d
             if isinstance(action_spec, Bounded):
@@ -100,38 +99,22 @@ class AugmentedActionSpace:
                 )
                 self._placeholder = torch.zeros_like(low).clamp(low, high)
             else:
-                self.spec = Unbounded(
-                    shape=(*lead, d + 1), dtype=action_spec.dtype, device=device
-                )
-                self._placeholder = torch.zeros(
-                    action_spec.shape, dtype=action_spec.dtype, device=device
-                )
-            flag = torch.full(
-                (*lead, 1), FICTITIOUS_FLAG, dtype=action_spec.dtype, device=device
-            )
+                self.spec = Unbounded(shape=(*lead, d + 1), dtype=action_spec.dtype, device=device)
+                self._placeholder = torch.zeros(action_spec.shape, dtype=action_spec.dtype, device=device)
+            flag = torch.full((*lead, 1), FICTITIOUS_FLAG, dtype=action_spec.dtype, device=device)
             self._fictitious = torch.cat([self._placeholder, flag], -1)
         elif self.kind == "categorical":
             self.n = action_spec.space.n
-            self.spec = Categorical(
-                self.n + 1, shape=action_spec.shape, dtype=action_spec.dtype, device=device
-            )
-            self._placeholder = torch.zeros(
-                action_spec.shape, dtype=action_spec.dtype, device=device
-            )
+            self.spec = Categorical(self.n + 1, shape=action_spec.shape, dtype=action_spec.dtype, device=device)
+            self._placeholder = torch.zeros(action_spec.shape, dtype=action_spec.dtype, device=device)
             self._fictitious = torch.full_like(self._placeholder, self.n)
         else:  # one-hot
             *lead, n = action_spec.shape
             self.n = n
-            self.spec = OneHot(
-                n + 1, shape=(*lead, n + 1), dtype=action_spec.dtype, device=device
-            )
-            self._placeholder = torch.zeros(
-                action_spec.shape, dtype=action_spec.dtype, device=device
-            )
+            self.spec = OneHot(n + 1, shape=(*lead, n + 1), dtype=action_spec.dtype, device=device)
+            self._placeholder = torch.zeros(action_spec.shape, dtype=action_spec.dtype, device=device)
             self._placeholder[..., 0] = 1
-            self._fictitious = torch.zeros(
-                self.spec.shape, dtype=action_spec.dtype, device=device
-            )
+            self._fictitious = torch.zeros(self.spec.shape, dtype=action_spec.dtype, device=device)
             self._fictitious[..., n] = 1
 
     def __repr__(self) -> str:
@@ -148,13 +131,11 @@ class AugmentedActionSpace:
             )
         if self.kind == "categorical" and action.is_floating_point():
             raise TypeError(
-                f"The action at {key!r} has dtype {action.dtype}; Categorical actions must be "
-                "integer indices."
+                f"The action at {key!r} has dtype {action.dtype}; Categorical actions must be integer indices."
             )
         if self.kind == "continuous" and not action.is_floating_point():
             raise TypeError(
-                f"The action at {key!r} has dtype {action.dtype}; continuous actions must be "
-                "floating point."
+                f"The action at {key!r} has dtype {action.dtype}; continuous actions must be floating point."
             )
 
     def invalid_rows(self, action: torch.Tensor) -> torch.Tensor:
@@ -196,9 +177,7 @@ class AugmentedActionSpace:
         out[..., self.n] = 0
         return out
 
-    def fictitious(
-        self, batch_shape: torch.Size | tuple = (), device: torch.device | None = None
-    ) -> torch.Tensor:
+    def fictitious(self, batch_shape: torch.Size | tuple = (), device: torch.device | None = None) -> torch.Tensor:
         """``a+`` for every element of a batch of shape ``batch_shape``."""
         a_plus = self._fictitious if device is None else self._fictitious.to(device)
         return a_plus.expand(torch.Size([*batch_shape, *a_plus.shape])).clone()

@@ -20,6 +20,7 @@ with a training context ``c`` and a reward that says whether ``s'`` is in the go
 The context-agnostic baseline needs no labelling of its own: it is SDS with networks that
 never see the context (:class:`ContextEncoder` with ``blind=True``).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -175,8 +176,9 @@ class RewardModel(nn.Module):
         hidden (int, optional): width of the 2 hidden layers. Defaults to 256.
     """
 
-    def __init__(self, observation_dim: int, context_encoder: ContextEncoder, *, ensemble_size: int = 1,
-                 hidden: int = 256):
+    def __init__(
+        self, observation_dim: int, context_encoder: ContextEncoder, *, ensemble_size: int = 1, hidden: int = 256
+    ):
         super().__init__()
         self.context_encoder = context_encoder
         in_features = observation_dim + context_encoder.out_features
@@ -192,8 +194,9 @@ class RewardModel(nn.Module):
         return torch.stack([member(x).squeeze(-1) for member, x in zip(self.members, features)])
 
     @torch.no_grad()
-    def score(self, observation: torch.Tensor, context: torch.Tensor, pessimism: float = 0.0,
-              chunk: int = 65536) -> torch.Tensor:
+    def score(
+        self, observation: torch.Tensor, context: torch.Tensor, pessimism: float = 0.0, chunk: int = 65536
+    ) -> torch.Tensor:
         """Mean logit minus ``pessimism`` times its std over the members.
 
         In logits rather than probabilities: states that every member confidently calls
@@ -202,7 +205,7 @@ class RewardModel(nn.Module):
         """
         scores = []
         for start in range(0, len(observation), chunk):
-            logits = self.logits(observation[start:start + chunk], context[start:start + chunk])
+            logits = self.logits(observation[start : start + chunk], context[start : start + chunk])
             spread = logits.std(0, unbiased=False) if len(self.members) > 1 else torch.zeros_like(logits[0])
             scores.append(logits.mean(0) - pessimism * spread)
         return torch.cat(scores)
@@ -278,8 +281,15 @@ class PredictedGoalSet:
             ``"observation"``.
     """
 
-    def __init__(self, model: RewardModel, goal_data: ContextGoalDataset, *, percentile: float = 5.0,
-                 pessimism: float = 0.0, observation_key: NestedKey = "observation"):
+    def __init__(
+        self,
+        model: RewardModel,
+        goal_data: ContextGoalDataset,
+        *,
+        percentile: float = 5.0,
+        pessimism: float = 0.0,
+        observation_key: NestedKey = "observation",
+    ):
         if not 0.0 <= percentile <= 100.0:
             raise ValueError(f"percentile must be in [0, 100], got {percentile}.")
         self.model = model
@@ -292,8 +302,10 @@ class PredictedGoalSet:
         return self.model.score(observation, context, self.pessimism) >= self.threshold
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(members={len(self.model.members)}, percentile={self.percentile}, "
-                f"pessimism={self.pessimism}, threshold={self.threshold:.4f})")
+        return (
+            f"{type(self).__name__}(members={len(self.model.members)}, percentile={self.percentile}, "
+            f"pessimism={self.pessimism}, threshold={self.threshold:.4f})"
+        )
 
 
 class GoalGenerator(nn.Module):
@@ -318,13 +330,15 @@ class GoalGenerator(nn.Module):
         True
     """
 
-    def __init__(self, context_encoder: ContextEncoder, goal_dim: int, *, num_components: int = 5,
-                 hidden: int = 256):
+    def __init__(self, context_encoder: ContextEncoder, goal_dim: int, *, num_components: int = 5, hidden: int = 256):
         super().__init__()
         self.context_encoder = context_encoder
         self.goal_dim, self.num_components = goal_dim, num_components
-        self.net = MLP(in_features=context_encoder.out_features, out_features=num_components * (1 + 2 * goal_dim),
-                       num_cells=[hidden, hidden])
+        self.net = MLP(
+            in_features=context_encoder.out_features,
+            out_features=num_components * (1 + 2 * goal_dim),
+            num_cells=[hidden, hidden],
+        )
 
     def distribution(self, context: torch.Tensor) -> torch.distributions.MixtureSameFamily:
         out = self.net(self.context_encoder(context))
@@ -342,8 +356,16 @@ class GoalGenerator(nn.Module):
         return means.gather(-2, heaviest.unsqueeze(-1).expand(*heaviest.shape, self.goal_dim)).squeeze(-2)
 
 
-def fit_goal_generator(model: GoalGenerator, contexts: torch.Tensor, goals: torch.Tensor, *, steps: int = 2000,
-                       batch_size: int = 256, lr: float = 1e-3, seed: int = 0) -> GoalGenerator:
+def fit_goal_generator(
+    model: GoalGenerator,
+    contexts: torch.Tensor,
+    goals: torch.Tensor,
+    *,
+    steps: int = 2000,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    seed: int = 0,
+) -> GoalGenerator:
     """Maximum likelihood of ``goals`` given ``contexts`` (paired rows). Returns ``model``, in eval mode."""
     generator = torch.Generator().manual_seed(seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
@@ -417,8 +439,14 @@ class GoalReachedReward:
     earning the goal reward, so values still rank paths by their length.
     """
 
-    def __init__(self, radius: float, *, reward_scheme: str = "zero_one", goal_key: NestedKey = "desired_goal",
-                 achieved_goal_key: NestedKey = "achieved_goal"):
+    def __init__(
+        self,
+        radius: float,
+        *,
+        reward_scheme: str = "zero_one",
+        goal_key: NestedKey = "desired_goal",
+        achieved_goal_key: NestedKey = "achieved_goal",
+    ):
         if reward_scheme not in REWARD_SCHEMES:
             raise ValueError(f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}.")
         self.radius = radius

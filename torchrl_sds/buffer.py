@@ -1,4 +1,5 @@
 """SDSReplayBuffer: SDS batches that draw only the relabelled rows from storage."""
+
 from __future__ import annotations
 
 import torch

@@ -1,17 +1,26 @@
 """Checkpoints: writes that an interruption cannot corrupt, and the random states to resume exactly."""
+
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO, Callable
+from typing import BinaryIO
 
 import torch
 
 __all__ = [
-    "MANIFEST", "cuda_rng_state", "drop_logged_after", "load_checkpoint", "save_atomically", "set_cuda_rng_state",
-    "verify_manifest", "write_manifest", "write_text_atomically",
+    "MANIFEST",
+    "cuda_rng_state",
+    "drop_logged_after",
+    "load_checkpoint",
+    "save_atomically",
+    "set_cuda_rng_state",
+    "verify_manifest",
+    "write_manifest",
+    "write_text_atomically",
 ]
 
 #: The file, in a saved folder, that lists its other files' sizes and SHA-256 digests.
@@ -125,8 +134,11 @@ def verify_manifest(folder: str | Path, remedy: str) -> bool:
             raise ValueError(f"{str(path)!r} is missing from the saved folder {str(folder)!r}; {remedy}")
         size = path.stat().st_size
         if size != expected["bytes"] or _digest(path) != expected["sha256"]:
-            change = (f"{size} bytes where {expected['bytes']} were saved" if size != expected["bytes"]
-                      else "its bytes changed since it was saved")
+            change = (
+                f"{size} bytes where {expected['bytes']} were saved"
+                if size != expected["bytes"]
+                else "its bytes changed since it was saved"
+            )
             raise ValueError(f"{str(path)!r} is truncated or corrupt ({change}); {remedy}")
     return True
 
@@ -139,8 +151,9 @@ def load_checkpoint(path: str | Path, *, required: tuple[str, ...] = (), map_loc
     try:
         state = torch.load(path, weights_only=False, map_location=map_location)
     except Exception as error:  # torch.load raises several kinds on damaged files
-        raise RuntimeError(f"{str(path)!r} is not a readable checkpoint ({type(error).__name__}: "
-                           f"{str(error)[:200]}); {remedy}.") from error
+        raise RuntimeError(
+            f"{str(path)!r} is not a readable checkpoint ({type(error).__name__}: {str(error)[:200]}); {remedy}."
+        ) from error
     missing = [key for key in required if not isinstance(state, dict) or key not in state]
     if missing:
         raise RuntimeError(f"{str(path)!r} is not a checkpoint of this script (it lacks {missing}); {remedy}.")

@@ -1,4 +1,5 @@
 """Contexts as network inputs: an encoder, and a transform that joins them to the observation."""
+
 from __future__ import annotations
 
 import torch
@@ -39,9 +40,7 @@ class ContextEncoder(nn.Module):
     def __init__(self, context_spec: TensorSpec, *, blind: bool = False):
         super().__init__()
         if not isinstance(context_spec, TensorSpec) or isinstance(context_spec, Composite):
-            raise TypeError(
-                f"context_spec must be the TensorSpec of one context, got {type(context_spec).__name__}."
-            )
+            raise TypeError(f"context_spec must be the TensorSpec of one context, got {type(context_spec).__name__}.")
         self.num_categories = context_spec.space.n if isinstance(context_spec, Categorical) else None
         self.context_shape = context_spec.shape
         self.out_features = self.num_categories or max(1, self.context_shape.numel())

@@ -1,4 +1,5 @@
 """Environment-side transforms: run a policy of the augmented MDP in a real TorchRL env."""
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -89,9 +90,7 @@ class ContextTransform(Transform):
             )
         return context.to(device=device, dtype=self.context_spec.dtype)
 
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch_shape = tensordict_reset.batch_size
         device = tensordict_reset.device
         previous = None if tensordict is None else tensordict.get(self.context_key, None)
@@ -113,9 +112,7 @@ class ContextTransform(Transform):
         tensordict_reset.set(self.context_key, context)
         return tensordict_reset
 
-    def _step(
-        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
-    ) -> TensorDictBase:
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         next_tensordict.set(self.context_key, tensordict.get(self.context_key))
         return next_tensordict
 
@@ -128,12 +125,8 @@ class ContextTransform(Transform):
     # TensorDict carry a user-set context into ``_reset``.
     def transform_input_spec(self, input_spec: Composite) -> Composite:
         if input_spec["full_state_spec"] is None:
-            input_spec["full_state_spec"] = Composite(
-                shape=input_spec.shape, device=input_spec.device
-            )
-        input_spec["full_state_spec"] = self.transform_observation_spec(
-            input_spec["full_state_spec"]
-        )
+            input_spec["full_state_spec"] = Composite(shape=input_spec.shape, device=input_spec.device)
+        input_spec["full_state_spec"] = self.transform_observation_spec(input_spec["full_state_spec"])
         return input_spec
 
 
@@ -179,9 +172,7 @@ class AugmentedActionTransform(Transform):
                     "AugmentedActionTransform reads its action spec from the env it is "
                     "appended to; append it to a TransformedEnv first."
                 )
-            self._action_space = AugmentedActionSpace(
-                self.parent.full_action_spec, action_key=self.action_key
-            )
+            self._action_space = AugmentedActionSpace(self.parent.full_action_spec, action_key=self.action_key)
         return self._action_space
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:

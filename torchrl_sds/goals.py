@@ -1,4 +1,5 @@
 """Positive context-goal examples: the ``D_goal`` half of a CGO dataset."""
+
 from __future__ import annotations
 
 import shutil
@@ -45,15 +46,11 @@ class ContextGoalDataset:
         if not isinstance(contexts, torch.Tensor):
             raise TypeError(f"contexts must be a torch.Tensor, got {type(contexts).__name__}.")
         if contexts.dtype == torch.bool or contexts.is_complex():
-            raise TypeError(
-                f"contexts must be floating point or integer, got dtype {contexts.dtype}."
-            )
+            raise TypeError(f"contexts must be floating point or integer, got dtype {contexts.dtype}.")
         if isinstance(goals, torch.Tensor):
             goals = TensorDict({"observation": goals}, batch_size=goals.shape[:1])
         if not isinstance(goals, TensorDictBase):
-            raise TypeError(
-                f"goals must be a TensorDict or a torch.Tensor, got {type(goals).__name__}."
-            )
+            raise TypeError(f"goals must be a TensorDict or a torch.Tensor, got {type(goals).__name__}.")
         if contexts.ndim == 0:
             raise ValueError("contexts must have a leading example dimension, got a scalar.")
         num_examples = contexts.shape[0]
@@ -81,9 +78,7 @@ class ContextGoalDataset:
         )
 
     @classmethod
-    def from_tensordict(
-        cls, data: TensorDictBase, *, context_key: NestedKey = "context"
-    ) -> ContextGoalDataset:
+    def from_tensordict(cls, data: TensorDictBase, *, context_key: NestedKey = "context") -> ContextGoalDataset:
         """Builds the dataset from one TensorDict: contexts at ``context_key``, goals in the rest.
 
         Examples:
@@ -94,9 +89,7 @@ class ContextGoalDataset:
             torch.Size([5, 3])
         """
         if context_key not in data.keys(True):
-            raise KeyError(
-                f"No context at {context_key!r}; the TensorDict holds {list(data.keys(True, True))}."
-            )
+            raise KeyError(f"No context at {context_key!r}; the TensorDict holds {list(data.keys(True, True))}.")
         goals = data.exclude(context_key)
         return cls(data.get(context_key), goals)
 

@@ -1,4 +1,5 @@
 """SDSLoss: a stock TorchRL loss whose actor trains on relabelled rows only, as the paper's does."""
+
 from __future__ import annotations
 
 import torch
@@ -155,19 +156,28 @@ class SDSLoss(LossModule):
         critic, scalars = self._split(self.loss_module(flat[:half]), flat[:half].batch_size)
         actor, _ = self._split(self.loss_module(flat[half:]), flat[half:].batch_size)
         if self.reduction != "none":  # each term over all rows of its own batch
-            return self._output({key: actor[key] if key in ACTOR_TERMS else value for key, value in critic.items()},
-                                scalars, None, None, None)
+            return self._output(
+                {key: actor[key] if key in ACTOR_TERMS else value for key, value in critic.items()},
+                scalars,
+                None,
+                None,
+                None,
+            )
         # per-row terms over the whole sample: each is zero outside its own batch
-        terms = {key: torch.cat([torch.zeros_like(actor[key]), actor[key]] if key in ACTOR_TERMS
-                                else [value, torch.zeros_like(value)]).reshape(*tensordict.batch_size, *value.shape[1:])
-                 for key, value in critic.items()}
+        terms = {
+            key: torch.cat(
+                [torch.zeros_like(actor[key]), actor[key]] if key in ACTOR_TERMS else [value, torch.zeros_like(value)]
+            ).reshape(*tensordict.batch_size, *value.shape[1:])
+            for key, value in critic.items()
+        }
         actor_rows = (torch.arange(2 * half, device=fictitious.device) >= half).reshape(tensordict.batch_size)
         return self._output(terms, scalars, actor_rows, ~actor_rows, tensordict.batch_size)
 
     def _output(self, terms: dict, scalars: dict, actor_rows, critic_rows, batch_size) -> TensorDictBase:
         """The terms reduced over their rows (``None``: all), with the other entries beside them."""
-        reduced = {key: self._reduce(value, actor_rows if key in ACTOR_TERMS else critic_rows)
-                   for key, value in terms.items()}
+        reduced = {
+            key: self._reduce(value, actor_rows if key in ACTOR_TERMS else critic_rows) for key, value in terms.items()
+        }
         if self.reduction != "none":
             return TensorDict({**reduced, **scalars})
         out = TensorDict(reduced, batch_size=batch_size)

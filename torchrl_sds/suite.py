@@ -1,4 +1,5 @@
 """One call per shipped maze CGO task: what a training script needs of it."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -56,8 +57,9 @@ class LoadedTask:
         """The play transitions without their episode and step ids, ready for a replay buffer."""
         return self.play.exclude("episode", "step")
 
-    def make_env(self, num_envs: int = 1, *, test_set: str | None = None,
-                 transforms: Sequence[Transform] = ()) -> TransformedEnv:
+    def make_env(
+        self, num_envs: int = 1, *, test_set: str | None = None, transforms: Sequence[Transform] = ()
+    ) -> TransformedEnv:
         """A batch of ``num_envs`` mazes of the task, each episode with a context of ``test_set``.
 
         The env starts at the task's start cell, puts the episode's context at ``"context"``
@@ -68,19 +70,44 @@ class LoadedTask:
         are appended (e.g. a :class:`~torchrl_sds.CatContext` that the policy reads).
         """
         sampler = self.task.test_sets[test_set or next(iter(self.task.test_sets))]
-        return make_eval_env(self.task, self.maze, num_envs=num_envs, context_sampler=lambda n: sampler(n),
-                             transforms=transforms)
+        return make_eval_env(
+            self.task, self.maze, num_envs=num_envs, context_sampler=lambda n: sampler(n), transforms=transforms
+        )
 
-    def evaluate(self, policy: TensorDictModuleBase, *, test_set: str | None = None, num_episodes: int = 100,
-                 seed: int = 0, transforms: Sequence[Transform] = ()) -> dict:
+    def evaluate(
+        self,
+        policy: TensorDictModuleBase,
+        *,
+        test_set: str | None = None,
+        num_episodes: int = 100,
+        seed: int = 0,
+        transforms: Sequence[Transform] = (),
+    ) -> dict:
         """Success of ``policy`` on ``test_set``: :func:`~torchrl_sds.tasks.evaluation.evaluate`'s result."""
-        return evaluate(self.task, self.maze, policy, test_set=test_set, num_episodes=num_episodes,
-                        num_envs=min(50, num_episodes), seed=seed, transforms=transforms)
+        return evaluate(
+            self.task,
+            self.maze,
+            policy,
+            test_set=test_set,
+            num_episodes=num_episodes,
+            num_envs=min(50, num_episodes),
+            seed=seed,
+            transforms=transforms,
+        )
 
 
-def load_task(name: str = "four_rooms", maze: str = "Medium", robot: str = "point", *, data_kind: str = "diverse",
-              data_size: str = "quick", goal_source: str = "dataset", data_root: str = "data/minari",
-              seed: int = 0, progress: bool = True) -> LoadedTask:
+def load_task(
+    name: str = "four_rooms",
+    maze: str = "Medium",
+    robot: str = "point",
+    *,
+    data_kind: str = "diverse",
+    data_size: str = "quick",
+    goal_source: str = "dataset",
+    data_root: str = "data/minari",
+    seed: int = 0,
+    progress: bool = True,
+) -> LoadedTask:
     """A shipped task and its data, recorded locally first if it is not on disk.
 
     The play data are checked as they load (finite states, actions inside the robot's action
@@ -111,8 +138,9 @@ def load_task(name: str = "four_rooms", maze: str = "Medium", robot: str = "poin
         (torch.Size([2, 3]), torch.Size([2]))
     """
     task = make_task(name, maze, robot)
-    play = load_or_record(maze, robot=robot, kind=data_kind, size=data_size, root=data_root, seed=seed,
-                          progress=progress)
+    play = load_or_record(
+        maze, robot=robot, kind=data_kind, size=data_size, root=data_root, seed=seed, progress=progress
+    )
     # checked once as the data enter, for every labelling (the baselines' buffers do not check)
     check_transitions(play, AugmentedActionSpace(ACTION_SPECS[robot]))
     goal_data = build_goal_examples(task, play["observation"], source=goal_source, seed=seed)

@@ -1,4 +1,5 @@
 """SDSTransform: replay-buffer batches of the action-augmented MDP."""
+
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
@@ -206,17 +207,13 @@ class SDSTransform(ReplayBufferTransform):
         actor_batch_key: NestedKey = "is_actor_batch",
     ):
         if not isinstance(goal_data, ContextGoalDataset):
-            raise TypeError(
-                f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}."
-            )
+            raise TypeError(f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}.")
         if (action_spec is None) == (env is None):
             raise TypeError("Pass exactly one of action_spec (the real action spec) and env.")
         if env is not None:
             action_spec = real_action_spec(env)
         if reward_scheme not in REWARD_SCHEMES:
-            raise ValueError(
-                f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}."
-            )
+            raise ValueError(f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}.")
         if isinstance(observation_keys, str):
             observation_keys = [observation_keys]
         observation_keys = [unravel_key(key) for key in observation_keys]
@@ -226,8 +223,7 @@ class SDSTransform(ReplayBufferTransform):
         missing = [key for key in observation_keys if key not in goal_keys]
         if missing:
             raise KeyError(
-                f"goal_data.goals lacks the observation key(s) {missing}; it holds "
-                f"{sorted(goal_keys, key=str)}."
+                f"goal_data.goals lacks the observation key(s) {missing}; it holds {sorted(goal_keys, key=str)}."
             )
         self.action_space = AugmentedActionSpace(action_spec, action_key=action_key)
         self.observation_keys = observation_keys
@@ -315,8 +311,9 @@ class SDSTransform(ReplayBufferTransform):
         this on every ``extend`` and ``add`` (through :meth:`inv`), so bad data are refused
         before anything trains on them; sampling does not repeat the checks.
         """
-        check_transitions(dynamics, self.action_space, observation_keys=self.observation_keys,
-                          action_key=self.action_key)
+        check_transitions(
+            dynamics, self.action_space, observation_keys=self.observation_keys, action_key=self.action_key
+        )
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         self.validate(tensordict)

@@ -1,5 +1,6 @@
 """Checks of data and settings as they enter: errors that name the entry (the count and the first
 bad rows) or the setting."""
+
 from __future__ import annotations
 
 import argparse
@@ -8,7 +9,12 @@ import dataclasses
 import torch
 
 __all__ = [
-    "check_rows", "check_settings", "check_transitions", "non_finite_rows", "non_negative_int", "parse_bool",
+    "check_rows",
+    "check_settings",
+    "check_transitions",
+    "non_finite_rows",
+    "non_negative_int",
+    "parse_bool",
     "positive_int",
 ]
 
@@ -31,9 +37,7 @@ def check_rows(bad: torch.Tensor | None, name: str, problem: str) -> None:
     if bad is None or not bool(bad.any()):
         return
     rows = bad.nonzero().flatten()
-    raise ValueError(
-        f"{name}: {len(rows)} of {bad.numel()} rows {problem}; the first: {rows[:SHOWN_ROWS].tolist()}."
-    )
+    raise ValueError(f"{name}: {len(rows)} of {bad.numel()} rows {problem}; the first: {rows[:SHOWN_ROWS].tolist()}.")
 
 
 def check_settings(cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=()) -> None:
@@ -105,18 +109,24 @@ def check_transitions(dynamics, action_space, *, observation_keys=("observation"
     within its bounds, an index below its ``n`` (index ``n`` would pass for ``a+``), or one-hot.
     The error names the entry, how many rows fail and the first ones (of the flattened batch).
     """
+
     def entry(key):
         value = dynamics.get(key, None)
         if value is None:
-            raise KeyError(f"The transitions have no entry {key!r}; they hold "
-                           f"{sorted(dynamics.keys(True, True), key=str)}.")
+            raise KeyError(
+                f"The transitions have no entry {key!r}; they hold {sorted(dynamics.keys(True, True), key=str)}."
+            )
         return value
 
     for key in observation_keys:
         for where in (key, ("next", *key) if isinstance(key, tuple) else ("next", key)):
-            check_rows(non_finite_rows(entry(where), dynamics.batch_dims), repr(where),
-                       "hold non-finite values (NaN or inf)")
+            check_rows(
+                non_finite_rows(entry(where), dynamics.batch_dims), repr(where), "hold non-finite values (NaN or inf)"
+            )
     action = entry(action_key)
     action_space.check(action, action_key)
-    check_rows(action_space.invalid_rows(action), repr(action_key),
-               f"hold no real action of the spec (actions must be {action_space.describe_valid()})")
+    check_rows(
+        action_space.invalid_rows(action),
+        repr(action_key),
+        f"hold no real action of the spec (actions must be {action_space.describe_valid()})",
+    )

@@ -5,6 +5,7 @@ disk yet), loads it back through :func:`~torchrl_sds.data.load_minari_transition
 the goal examples of the three tasks, saves them and draws each task as a PNG.
 ``--robot ant`` does the same for AntMaze, the ant driven by the shipped controller.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -67,8 +68,9 @@ def learner_transitions(raw: TensorDictBase, robot: str = "point") -> TensorDict
     )
 
 
-def load_or_record(maze: str, *, robot="point", kind="diverse", size="quick", root="data/minari",
-                   seed=0, progress=True) -> TensorDict:
+def load_or_record(
+    maze: str, *, robot="point", kind="diverse", size="quick", root="data/minari", seed=0, progress=True
+) -> TensorDict:
     """The learner transitions of our dataset, recorded first if it is not on disk.
 
     Processes asking for the same dataset (e.g. benchmark workers) take turns: one records,
@@ -94,14 +96,16 @@ def load_or_record(maze: str, *, robot="point", kind="diverse", size="quick", ro
         try:
             return load()
         except FileNotFoundError:
-            record_maze_dataset(name, maze=maze, robot=robot, kind=kind, num_steps=SIZES[size],
-                                seed=seed, root=root, progress=progress)
+            record_maze_dataset(
+                name, maze=maze, robot=robot, kind=kind, num_steps=SIZES[size], seed=seed, root=root, progress=progress
+            )
             write_manifest(folder)  # so that a later load detects a truncated or altered copy
             return load()
 
 
-def build_goal_examples(task: MazeTask, states: torch.Tensor, *, source: str = "dataset",
-                        seed: int = 0) -> ContextGoalDataset:
+def build_goal_examples(
+    task: MazeTask, states: torch.Tensor, *, source: str = "dataset", seed: int = 0
+) -> ContextGoalDataset:
     """Goal examples of ``task`` from dataset ``states`` (``"dataset"``) or the oracle (``"oracle"``)."""
     generator = torch.Generator().manual_seed(seed)
     if source == "dataset":
@@ -111,8 +115,9 @@ def build_goal_examples(task: MazeTask, states: torch.Tensor, *, source: str = "
     raise ValueError(f"source must be 'dataset' or 'oracle', got {source!r}.")
 
 
-def goal_examples_path(out: str | Path, maze: str, kind: str, size: str, task: str, source: str,
-                       robot: str = "point") -> Path:
+def goal_examples_path(
+    out: str | Path, maze: str, kind: str, size: str, task: str, source: str, robot: str = "point"
+) -> Path:
     return Path(out) / f"{robot}-{maze.lower()}-{kind}-{size}{_recorder(robot, kind)}" / f"{task}-{source}"
 
 
@@ -124,16 +129,23 @@ def main(argv=None) -> None:
     parser.add_argument("--size", default="quick", choices=sorted(SIZES))
     parser.add_argument("--root", default="data/minari", help="Minari datasets folder")
     parser.add_argument("--out", default="data/goals", help="goal examples and pictures")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seeds a new recording; existing datasets and goal folders are reused as they are")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seeds a new recording; existing datasets and goal folders are reused as they are",
+    )
     parser.add_argument("--no-pictures", action="store_true")
     args = parser.parse_args(argv)
 
-    transitions = load_or_record(args.maze, robot=args.robot, kind=args.kind, size=args.size, root=args.root,
-                                 seed=args.seed)
+    transitions = load_or_record(
+        args.maze, robot=args.robot, kind=args.kind, size=args.size, root=args.root, seed=args.seed
+    )
     states = transitions["observation"]
-    print(f"{dataset_id(args.maze, args.robot, args.kind, args.size)}: {len(states)} transitions, "
-          f"mean |state| {states.abs().mean():.3f} (non-zero: loaded for real)")
+    print(
+        f"{dataset_id(args.maze, args.robot, args.kind, args.size)}: {len(states)} transitions, "
+        f"mean |state| {states.abs().mean():.3f} (non-zero: loaded for real)"
+    )
     jobs = [(name, source) for name in TASKS for source in ("dataset", "oracle")]
     for name, source in tqdm(jobs, desc="goal examples"):
         path = goal_examples_path(args.out, args.maze, args.kind, args.size, name, source, args.robot)
@@ -157,8 +169,10 @@ def main(argv=None) -> None:
                 continue
             goal_data = ContextGoalDataset.load(path)
             robot = "" if args.robot == "point" else f"{args.robot}-"  # the point's pictures keep their names
-            picture = (Path(args.out) / f"{name}-{robot}{args.maze.lower()}-{args.kind}-{args.size}"
-                       f"{_recorder(args.robot, args.kind)}.png")
+            picture = (
+                Path(args.out) / f"{name}-{robot}{args.maze.lower()}-{args.kind}-{args.size}"
+                f"{_recorder(args.robot, args.kind)}.png"
+            )
             draw_task(task, states, goal_data, picture)
             print(f"picture: {picture}")
 

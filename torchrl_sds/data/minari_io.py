@@ -6,6 +6,7 @@ none of the content, so every entry it serves is zero. This module reads the dat
 Minari's reader instead and never downloads: it is meant for machines without internet, where
 the dataset was copied into the local Minari folder by hand.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,9 +25,7 @@ _MAIN_DATA_FILE = "main_data.hdf5"
 _METADATA_FILE = "metadata.json"
 
 
-def load_minari_transitions(
-    dataset: str | os.PathLike, *, root: str | os.PathLike | None = None
-) -> TensorDict:
+def load_minari_transitions(dataset: str | os.PathLike, *, root: str | os.PathLike | None = None) -> TensorDict:
     """Loads every transition of a local Minari dataset into one flat TensorDict.
 
     Minari stores ``T + 1`` observations for the ``T`` actions of an episode; transition ``t``
@@ -118,8 +117,7 @@ def load_minari_transitions(
             columns[("step",)].append(np.arange(num_steps, dtype=np.int64))
     except (OSError, KeyError) as err:  # h5py reports corrupt or truncated files as OSError
         raise ValueError(
-            f"{main_data_file} could not be read as Minari data (corrupt or truncated? copy the "
-            f"dataset again): {err}"
+            f"{main_data_file} could not be read as Minari data (corrupt or truncated? copy the dataset again): {err}"
         ) from err
     if not columns:
         raise ValueError(f"{main_data_file} holds no episodes.")
@@ -188,9 +186,7 @@ def minari_replay_buffer(
     elif getattr(storage, "max_size", num_transitions) < num_transitions:
         # A smaller storage would silently overwrite the first transitions with the last ones.
         raise ValueError(f"storage holds {storage.max_size} transitions, {dataset} has {num_transitions}.")
-    buffer = TensorDictReplayBuffer(
-        storage=storage, sampler=sampler, transform=transform, batch_size=batch_size
-    )
+    buffer = TensorDictReplayBuffer(storage=storage, sampler=sampler, transform=transform, batch_size=batch_size)
     buffer.extend(transitions)
     return buffer
 
@@ -246,9 +242,7 @@ def _leaves(value, key: tuple[str, ...]):
         yield key, value
     else:
         kind = f"an array of dtype {value.dtype}" if isinstance(value, np.ndarray) else type(value).__name__
-        raise NotImplementedError(
-            f"{'/'.join(key)} is {kind}: only numeric arrays and Dict spaces of them load."
-        )
+        raise NotImplementedError(f"{'/'.join(key)} is {kind}: only numeric arrays and Dict spaces of them load.")
 
 
 def _concatenate(arrays: list[np.ndarray]) -> np.ndarray:
@@ -260,7 +254,5 @@ def _import_minari():
     try:
         import minari
     except ImportError as err:
-        raise ImportError(
-            "Reading Minari datasets needs minari and h5py: pip install 'minari[hdf5]'."
-        ) from err
+        raise ImportError("Reading Minari datasets needs minari and h5py: pip install 'minari[hdf5]'.") from err
     return minari

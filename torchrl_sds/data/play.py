@@ -15,6 +15,7 @@ The data carry no context and no terminal flag: episodes end by time limit (or, 
 when it falls over or reaches no target for :data:`ANT_STUCK_STEPS` steps), and the
 environment's own reward (its built-in goal) is recorded by Minari but ignored by SDS.
 """
+
 from __future__ import annotations
 
 import contextlib

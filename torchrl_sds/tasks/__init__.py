@@ -1,4 +1,5 @@
 """Contextual goal-oriented tasks over gymnasium-robotics mazes: oracles, contexts, evaluation."""
+
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS, MazeGeometry, PDWaypointController
 from torchrl_sds.tasks.maze_tasks import (
     START_CELLS,

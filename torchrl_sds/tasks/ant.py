@@ -5,6 +5,7 @@
 how D4RL made its antmaze play data and how
 :func:`~torchrl_sds.data.play.record_maze_dataset` records ours for the ant.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -23,8 +24,20 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
 from torchrl_sds.tasks.maze import MazeGeometry
 
-__all__ = ["GoalReaching", "AntWaypointController", "goal_observation", "make_ant_actor", "load_ant_controller",
-           "shipped_controller_record", "controller_tag", "has_fallen", "GOAL_DISTANCE", "REACHED", "MAX_GOAL_OFFSET", "CONTROLLER_WEIGHTS"]
+__all__ = [
+    "GoalReaching",
+    "AntWaypointController",
+    "goal_observation",
+    "make_ant_actor",
+    "load_ant_controller",
+    "shipped_controller_record",
+    "controller_tag",
+    "has_fallen",
+    "GOAL_DISTANCE",
+    "REACHED",
+    "MAX_GOAL_OFFSET",
+    "CONTROLLER_WEIGHTS",
+]
 
 ARENA_CELLS = 7  # free cells per side of the training arena, walls around them
 GOAL_DISTANCE = (2.0, 4.0)  # metres from the ant
@@ -56,11 +69,16 @@ def make_ant_actor(action_spec: TensorSpec, hidden: int = 256) -> ProbabilisticA
     action_dim = action_spec.shape[-1]
     return ProbabilisticActor(
         TensorDictModule(
-            torch.nn.Sequential(MLP(in_features=ANT_OBSERVATION_DIM + 2, out_features=2 * action_dim,
-                                    num_cells=[hidden] * 2), NormalParamExtractor()),
-            in_keys=["observation"], out_keys=["loc", "scale"],
+            torch.nn.Sequential(
+                MLP(in_features=ANT_OBSERVATION_DIM + 2, out_features=2 * action_dim, num_cells=[hidden] * 2),
+                NormalParamExtractor(),
+            ),
+            in_keys=["observation"],
+            out_keys=["loc", "scale"],
         ),
-        in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
         distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
     )
 
@@ -100,7 +118,9 @@ def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
     """
     path = Path(path or CONTROLLER_WEIGHTS)
     if not path.exists():
-        raise FileNotFoundError(f"No ant controller weights at {path}; `python examples/ant_controller.py` trains them.")
+        raise FileNotFoundError(
+            f"No ant controller weights at {path}; `python examples/ant_controller.py` trains them."
+        )
     weights = torch.load(path, weights_only=True, map_location="cpu")
     hidden = weights["module.0.module.0.0.weight"].shape[0]
     actor = make_ant_actor(ANT_ACTION_SPEC, hidden)
@@ -134,8 +154,9 @@ class GoalReaching(gym.Wrapper):
     ``overspeed_cost`` per m/s of the torso's horizontal speed above ``max_speed``, plus
     ``alive_bonus``, minus ``ctrl_cost * |a|^2``: a steady gait beats a bounding one, which
     flips in long runs. The episode ends (``terminated``) when the ant falls or tilts past
-    ``max_tilt`` degrees (:func:`has_fallen`). With ``new_goal_on_success`` a target reached within ``REACHED`` is replaced by
-    a new one (training); otherwise reaching it ends the episode (evaluation).
+    ``max_tilt`` degrees (:func:`has_fallen`). With ``new_goal_on_success`` a target reached
+    within ``REACHED`` is replaced by a new one (training); otherwise reaching it ends the
+    episode (evaluation).
     ``info["success"]`` is True on the step a target is reached.
 
     Examples:
@@ -145,8 +166,18 @@ class GoalReaching(gym.Wrapper):
         ((29,), True)
     """
 
-    def __init__(self, *, maze: str | None = None, alive_bonus=0.5, ctrl_cost=0.05, max_speed=1.0,
-                 overspeed_cost=1.0, max_tilt=60.0, new_goal_on_success=True, max_episode_steps=10**6):
+    def __init__(
+        self,
+        *,
+        maze: str | None = None,
+        alive_bonus=0.5,
+        ctrl_cost=0.05,
+        max_speed=1.0,
+        overspeed_cost=1.0,
+        max_tilt=60.0,
+        new_goal_on_success=True,
+        max_episode_steps=10**6,
+    ):
         from torchrl_sds.data.play import make_maze_gym_env
 
         if maze is None:
@@ -189,7 +220,9 @@ class GoalReaching(gym.Wrapper):
         self.distance = np.linalg.norm(self.goal - xy)
 
     def _observe(self, obs):
-        return goal_observation(*(torch.as_tensor(x) for x in (obs["observation"], obs["achieved_goal"], self.goal))).numpy()
+        return goal_observation(
+            *(torch.as_tensor(x) for x in (obs["observation"], obs["achieved_goal"], self.goal))
+        ).numpy()
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -203,8 +236,9 @@ class GoalReaching(gym.Wrapper):
         distance = np.linalg.norm(self.goal - xy)  # to the goal the policy saw when it acted
         speed = min((self.distance - distance) / self.dt, self.max_speed)
         overspeed = max(float(np.linalg.norm(obs["observation"][TORSO_VELOCITY])) - self.max_speed, 0.0)
-        reward = (speed - self.overspeed_cost * overspeed + self.alive_bonus
-                  - self.ctrl_cost * float(np.square(action).sum()))
+        reward = (
+            speed - self.overspeed_cost * overspeed + self.alive_bonus - self.ctrl_cost * float(np.square(action).sum())
+        )
         fallen = has_fallen(obs["observation"], self.max_tilt)  # on its back, too: no alive bonus for lying there
         success = np.linalg.norm(self.target - xy) <= REACHED
         terminated = fallen or (success and not self.new_goal_on_success)

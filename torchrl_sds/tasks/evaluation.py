@@ -6,6 +6,7 @@ starting at the task's start cell, with the episode's context in the observation
 (:class:`~torchrl_sds.AugmentedActionTransform`), and :class:`GoalSetTermination`, which ends
 an episode when the oracle says the goal set is reached or the context's time limit is up.
 """
+
 from __future__ import annotations
 
 import copy
@@ -95,8 +96,16 @@ def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymWrap
     return GymWrapper(make_maze_gym_env(maze_name, task.robot, max_episode_steps, maze_map=layout))
 
 
-def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, context_sampler=None,
-                  augmented_actions: bool = True, base_env=None, transforms=()) -> TransformedEnv:
+def make_eval_env(
+    task: MazeTask,
+    maze_name: str | None,
+    *,
+    num_envs: int = 25,
+    context_sampler=None,
+    augmented_actions: bool = True,
+    base_env=None,
+    transforms=(),
+) -> TransformedEnv:
     """A batch of ``num_envs`` mazes for ``task``, contexts drawn per episode by ``context_sampler``.
 
     ``context_sampler(n) -> Tensor[n, *context_shape]`` defaults to the task's training
@@ -112,9 +121,7 @@ def make_eval_env(task: MazeTask, maze_name: str | None, *, num_envs: int = 25, 
         base = base_env(num_envs)
     task_transforms = [DoubleToFloat()]  # MuJoCo observes in float64; the learner's data are float32
     if task.robot == "ant":  # D4RL's 29-dim layout: (x, y) first, then the ant's own state
-        task_transforms.append(
-            CatTensors(["achieved_goal", "observation"], out_key="observation", del_keys=False)
-        )
+        task_transforms.append(CatTensors(["achieved_goal", "observation"], out_key="observation", del_keys=False))
     task_transforms += [
         ContextTransform(
             sampler=lambda shape: sampler(shape.numel()).reshape(*shape, *task.context_spec.shape),
@@ -177,8 +184,14 @@ class WanderingPolicy(TensorDictModuleBase):
     :class:`OraclePolicy`; the default one adds action noise ``noise`` (a given one keeps its own).
     """
 
-    def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None,
-                 noise: float = 0.3, seed: int = 0, controller=None):
+    def __init__(
+        self,
+        task: MazeTask,
+        action_space: AugmentedActionSpace | None = None,
+        noise: float = 0.3,
+        seed: int = 0,
+        controller=None,
+    ):
         super().__init__()
         self.in_keys, self.out_keys = ["observation", "step_count"], ["action"]
         self.task = task
@@ -205,9 +218,19 @@ class WanderingPolicy(TensorDictModuleBase):
 
 
 @torch.no_grad()
-def evaluate(task: MazeTask, maze_name: str | None, policy, *, test_set: str | None = None,
-             num_episodes: int = 100, num_envs: int = 25, seed: int = 0,
-             augmented_actions: bool = True, base_env=None, transforms=()) -> dict:
+def evaluate(
+    task: MazeTask,
+    maze_name: str | None,
+    policy,
+    *,
+    test_set: str | None = None,
+    num_episodes: int = 100,
+    num_envs: int = 25,
+    seed: int = 0,
+    augmented_actions: bool = True,
+    base_env=None,
+    transforms=(),
+) -> dict:
     """Success rate of ``policy`` over ``num_episodes`` episodes of ``task``.
 
     Each env's first episode counts; contexts come from ``task.test_sets[test_set]`` (the
@@ -220,9 +243,15 @@ def evaluate(task: MazeTask, maze_name: str | None, policy, *, test_set: str | N
     test_set = test_set or next(iter(task.test_sets))
     sampler = task.test_sets[test_set]
     generator = torch.Generator().manual_seed(seed)
-    env = make_eval_env(task, maze_name, num_envs=num_envs, augmented_actions=augmented_actions,
-                        context_sampler=lambda n: sampler(n, generator), base_env=base_env,
-                        transforms=transforms)
+    env = make_eval_env(
+        task,
+        maze_name,
+        num_envs=num_envs,
+        augmented_actions=augmented_actions,
+        context_sampler=lambda n: sampler(n, generator),
+        base_env=base_env,
+        transforms=transforms,
+    )
     env.set_seed(seed)
     horizon = task.max_time_limit()
     contexts, successes, lengths, paths = [], [], [], []
@@ -256,9 +285,7 @@ def evaluate(task: MazeTask, maze_name: str | None, policy, *, test_set: str | N
     labeller = getattr(task, "context_label", None)
     label = labeller(context) if labeller is not None else None if context.is_floating_point() else context
     if label is not None:
-        result["success_per_context"] = {
-            int(c): success[label == c].float().mean().item() for c in label.unique()
-        }
+        result["success_per_context"] = {int(c): success[label == c].float().mean().item() for c in label.unique()}
     return result
 
 

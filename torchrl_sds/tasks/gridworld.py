@@ -6,6 +6,7 @@ left, right as a one-hot; walls block). :class:`GridFourRoomsTask` is the maze
 evaluation episodes start in room 0 with a context among the other three. The play data are
 random walks (:func:`random_walks`); the goal examples are play states in each room.
 """
+
 from __future__ import annotations
 
 import torch
@@ -95,8 +96,12 @@ class GridWorldEnv(EnvBase):
             cells = self.free_cells[torch.randint(len(self.free_cells), (num,), generator=self._generator)]
         self._position = self._position.clone()
         self._position[mask] = cells
-        return TensorDict(observation=self.observe(self._position).to(self.device), **self._never_done(),
-                          batch_size=self.batch_size, device=self.device)
+        return TensorDict(
+            observation=self.observe(self._position).to(self.device),
+            **self._never_done(),
+            batch_size=self.batch_size,
+            device=self.device,
+        )
 
     def _never_done(self) -> dict:
         done = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
@@ -108,9 +113,13 @@ class GridWorldEnv(EnvBase):
         proposed = torch.minimum(proposed, self.grid_shape - 1)
         blocked = ~self.free[proposed[..., 0], proposed[..., 1]]
         self._position = torch.where(blocked.unsqueeze(-1), self._position, proposed)
-        return TensorDict(observation=self.observe(self._position).to(self.device),
-                          reward=torch.zeros(*self.batch_size, 1, device=self.device), **self._never_done(),
-                          batch_size=self.batch_size, device=self.device)
+        return TensorDict(
+            observation=self.observe(self._position).to(self.device),
+            reward=torch.zeros(*self.batch_size, 1, device=self.device),
+            **self._never_done(),
+            batch_size=self.batch_size,
+            device=self.device,
+        )
 
     def _set_seed(self, seed: int | None) -> None:
         self._generator = torch.Generator().manual_seed(0 if seed is None else seed)
@@ -162,8 +171,9 @@ class GridFourRoomsTask:
         """``num_envs`` grids starting at the start cell: ``evaluate(..., base_env=task.base_env)``."""
         return GridWorldEnv(start_cell=self.start_cell, batch_size=[num_envs])
 
-    def goal_examples(self, states: torch.Tensor, *, max_per_room: int = 2000,
-                      generator: torch.Generator | None = None) -> ContextGoalDataset:
+    def goal_examples(
+        self, states: torch.Tensor, *, max_per_room: int = 2000, generator: torch.Generator | None = None
+    ) -> ContextGoalDataset:
         """Play states in each room, at most ``max_per_room`` per room."""
         rooms = self.room(states)
         contexts, goals = [], []

@@ -13,6 +13,7 @@ place ("north-east room"). Training uses some frames and wordings; the test spli
 - ``unseen_paraphrases``: held-out frames around the training wordings;
 - ``unseen_wordings``: the training frames around held-out wordings of each place.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -36,27 +37,51 @@ FRAMES = (
 #: Room wordings of four_rooms (0 top-left, 1 top-right, 2 bottom-left, 3 bottom-right):
 #: (training, held out).
 ROOM_WORDINGS = {
-    0: (["north-west room", "top left room", "upper left part of the maze"],
-        ["room in the upper left corner", "north-western quarter"]),
-    1: (["north-east room", "top right room", "upper right part of the maze"],
-        ["room in the upper right corner", "north-eastern quarter"]),
-    2: (["south-west room", "bottom left room", "lower left part of the maze"],
-        ["room in the lower left corner", "south-western quarter"]),
-    3: (["south-east room", "bottom right room", "lower right part of the maze"],
-        ["room in the lower right corner", "south-eastern quarter"]),
+    0: (
+        ["north-west room", "top left room", "upper left part of the maze"],
+        ["room in the upper left corner", "north-western quarter"],
+    ),
+    1: (
+        ["north-east room", "top right room", "upper right part of the maze"],
+        ["room in the upper right corner", "north-eastern quarter"],
+    ),
+    2: (
+        ["south-west room", "bottom left room", "lower left part of the maze"],
+        ["room in the lower left corner", "south-western quarter"],
+    ),
+    3: (
+        ["south-east room", "bottom right room", "lower right part of the maze"],
+        ["room in the lower right corner", "south-eastern quarter"],
+    ),
 }
 _NUMBERS = ["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven"]
-_ORDINALS = ["first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth", "ninth", "tenth",
-             "eleventh", "twelfth"]
+_ORDINALS = [
+    "first",
+    "second",
+    "third",
+    "fourth",
+    "fifth",
+    "sixth",
+    "seventh",
+    "eighth",
+    "ninth",
+    "tenth",
+    "eleventh",
+    "twelfth",
+]
 
 
 def cell_wordings(row: int, col: int) -> tuple[list[str], list[str]]:
     """(training, held-out) wordings of the maze cell ``(row, col)``, coordinates in words."""
     return (
-        [f"cell in row {_NUMBERS[row]} and column {_NUMBERS[col]}",
-         f"square at row {_NUMBERS[row]}, column {_NUMBERS[col]}"],
-        [f"{_ORDINALS[col]} cell from the left in the {_ORDINALS[row]} row",
-         f"spot {_NUMBERS[row]} rows down and {_NUMBERS[col]} columns across"],
+        [
+            f"cell in row {_NUMBERS[row]} and column {_NUMBERS[col]}",
+            f"square at row {_NUMBERS[row]}, column {_NUMBERS[col]}",
+        ],
+        [
+            f"{_ORDINALS[col]} cell from the left in the {_ORDINALS[row]} row",
+            f"spot {_NUMBERS[row]} rows down and {_NUMBERS[col]} columns across",
+        ],
     )
 
 
@@ -145,8 +170,9 @@ class LanguageTask(MazeTask):
         return match.float().argmax(-1)
 
     def _rows_of(self, contexts: torch.Tensor) -> torch.Tensor:
-        distance = torch.cdist(contexts.reshape(-1, contexts.shape[-1]).cpu(), self.embeddings,
-                               compute_mode="donot_use_mm_for_euclid_dist")  # the mm shortcut errs by ~1e-2
+        distance = torch.cdist(
+            contexts.reshape(-1, contexts.shape[-1]).cpu(), self.embeddings, compute_mode="donot_use_mm_for_euclid_dist"
+        )  # the mm shortcut errs by ~1e-2
         nearest, rows = distance.min(-1)
         if (nearest > 1e-3).any():  # a sentence's embedding matches its row up to rounding
             raise ValueError("A context is not the embedding of one of this task's instructions.")
@@ -184,8 +210,11 @@ class LanguageTask(MazeTask):
         def sampler(base_sampler, split):
             return lambda n, generator=None: self.instruct(base_sampler(n, generator), split, generator)
 
-        return {f"{name}_{split}": sampler(base_sampler, split)
-                for name, base_sampler in self.base.test_sets.items() for split in TEST_SPLITS}
+        return {
+            f"{name}_{split}": sampler(base_sampler, split)
+            for name, base_sampler in self.base.test_sets.items()
+            for split in TEST_SPLITS
+        }
 
     def goal_examples(self, states, *, generator=None, **kwargs):
         """The base task's goal examples, each with a training instruction for its place."""
@@ -207,8 +236,10 @@ class CellCentresTask(RandomCellsTask):
 
     @property
     def test_sets(self):
-        return {"same": self.sample_train_contexts,
-                "shifted": lambda n, generator=None: self._centres(self.shifted_cells, n, generator)}
+        return {
+            "same": self.sample_train_contexts,
+            "shifted": lambda n, generator=None: self._centres(self.shifted_cells, n, generator),
+        }
 
     def _centres(self, cells, n, generator):
         return self.maze.cell_to_xy(cells[torch.randint(len(cells), (n,), generator=generator)])
@@ -231,4 +262,3 @@ def make_language_task(name: str, maze: str = "Medium", robot: str = "point", *,
         raise ValueError(f"Unknown language task {name!r}; expected 'four_rooms' or 'random_cells'.")
     sentences = [split_sentences(FRAMES, place_wordings) for place_wordings in wordings]
     return LanguageTask(base, places, sentences, encoder)
-

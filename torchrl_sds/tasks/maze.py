@@ -5,6 +5,7 @@ of wall (1) and free (0) cells, centred at the origin, each cell ``scaling`` uni
 the point, 4 for the ant). The planner is breadth-first search over free cells with 4-connected
 moves, precomputed for all pairs, so that waypoints for a whole batch are one table lookup.
 """
+
 from __future__ import annotations
 
 from collections import deque

@@ -9,6 +9,7 @@ States are learner observations whose first two entries are the robot's ``(x, y)
 point maze's own ``[x, y, vx, vy]``, or ``[x, y, *ant_observation]`` for the ant (D4RL's
 29-dim layout).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -215,10 +216,12 @@ class FourRoomsTask(MazeTask):
         start = self.maze.cell_index(self.start_cell)
         cell_rooms = self.room(self.maze.cell_to_xy(self.maze.free_cells))
         distance = self.maze.distance[start].clone()
-        self._room_targets = torch.stack([
-            self.maze.cell_to_xy(self.maze.free_cells[torch.where(cell_rooms == r, distance, 10**6).argmin()])
-            for r in range(self.num_rooms)
-        ])
+        self._room_targets = torch.stack(
+            [
+                self.maze.cell_to_xy(self.maze.free_cells[torch.where(cell_rooms == r, distance, 10**6).argmin()])
+                for r in range(self.num_rooms)
+            ]
+        )
 
     def room(self, xy: torch.Tensor) -> torch.Tensor:
         return (xy[..., 0] >= 0).long() + 2 * (xy[..., 1] < 0).long()
@@ -319,8 +322,9 @@ class RandomCellsTask(_BallTask):
             "shifted": lambda n, generator=None: self.maze.sample_free_xy(n, generator, self.shifted_cells),
         }
 
-    def goal_examples(self, states, *, num_contexts=4000, per_context=5, max_examples=20_000,
-                      noise=0.05, generator=None):
+    def goal_examples(
+        self, states, *, num_contexts=4000, per_context=5, max_examples=20_000, noise=0.05, generator=None
+    ):
         """For random training contexts, dataset states in their goal balls (non-xy noise)."""
         contexts = self.sample_train_contexts(num_contexts, generator)
         xy = states[:, :2]

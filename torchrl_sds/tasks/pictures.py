@@ -1,4 +1,5 @@
 """Pictures of maze CGO tasks: walls, dataset coverage, goal examples per context, test contexts."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -28,15 +29,26 @@ def draw_maze(ax, task: MazeTask) -> None:
     ax.set(xlim=(-extent[0], extent[0]), ylim=(-extent[1], extent[1]), aspect="equal")
 
 
-def draw_task(task: MazeTask, states: torch.Tensor, goal_data: ContextGoalDataset, path: str | Path,
-              num_test_contexts: int = 200, seed: int = 0) -> Path:
+def draw_task(
+    task: MazeTask,
+    states: torch.Tensor,
+    goal_data: ContextGoalDataset,
+    path: str | Path,
+    num_test_contexts: int = 200,
+    seed: int = 0,
+) -> Path:
     """Draws ``task`` as a PNG at ``path``: coverage of ``states``, goals, test contexts."""
     plt = _pyplot()
     fig, (ax_data, ax_goals) = plt.subplots(1, 2, figsize=(12, 6))
     extent = task.maze.half_extent.tolist()
     xy = states[:, :2]
-    ax_data.hist2d(xy[:, 0].numpy(), xy[:, 1].numpy(), bins=80, cmap="Blues",
-                   range=[[-extent[0], extent[0]], [-extent[1], extent[1]]])
+    ax_data.hist2d(
+        xy[:, 0].numpy(),
+        xy[:, 1].numpy(),
+        bins=80,
+        cmap="Blues",
+        range=[[-extent[0], extent[0]], [-extent[1], extent[1]]],
+    )
     draw_maze(ax_data, task)
     ax_data.set_title(f"dataset coverage ({len(states)} states)")
 
@@ -56,20 +68,30 @@ def draw_task(task: MazeTask, states: torch.Tensor, goal_data: ContextGoalDatase
     for name, sampler in task.test_sets.items():
         test = sampler(num_test_contexts, generator)
         if test.is_floating_point():
-            ax_goals.scatter(*task.oracle_target(test).T.numpy(), marker=next(markers), s=25,
-                             color="tab:red" if name == "shifted" else "tab:orange",
-                             label=f"test contexts: {name}")
+            ax_goals.scatter(
+                *task.oracle_target(test).T.numpy(),
+                marker=next(markers),
+                s=25,
+                color="tab:red" if name == "shifted" else "tab:orange",
+                label=f"test contexts: {name}",
+            )
         else:
             targets = task.oracle_target(test.unique())
-            ax_goals.scatter(*targets.T.numpy(), marker=next(markers), s=80, color="tab:red",
-                             label=f"test rooms ({name}): oracle targets")
+            ax_goals.scatter(
+                *targets.T.numpy(),
+                marker=next(markers),
+                s=80,
+                color="tab:red",
+                label=f"test rooms ({name}): oracle targets",
+            )
     ax_goals.legend(loc="upper right", fontsize=7, markerscale=2)
     ax_goals.set_title(f"{task.name}: {len(goal_data)} goal examples")
     return _save(fig, path)
 
 
-def draw_value_maps(task: MazeTask, value_fn, contexts: torch.Tensor, path: str | Path,
-                    resolution: int = 60, titles=None) -> Path:
+def draw_value_maps(
+    task: MazeTask, value_fn, contexts: torch.Tensor, path: str | Path, resolution: int = 60, titles=None
+) -> Path:
     """Heat maps of a learned state value over the maze, one panel per context.
 
     ``value_fn(xy, context) -> Tensor[n]`` evaluates the value at positions ``xy`` ``[n, 2]``
@@ -87,8 +109,12 @@ def draw_value_maps(task: MazeTask, value_fn, contexts: torch.Tensor, path: str 
         with torch.no_grad():
             value = value_fn(grid, context).float()
         value[~free] = float("nan")
-        image = ax.imshow(value.reshape(resolution, resolution).numpy(), origin="lower", cmap="viridis",
-                          extent=(-half[0], half[0], -half[1], half[1]))
+        image = ax.imshow(
+            value.reshape(resolution, resolution).numpy(),
+            origin="lower",
+            cmap="viridis",
+            extent=(-half[0], half[0], -half[1], half[1]),
+        )
         draw_maze(ax, task)
         ax.set_title(titles[k] if titles else f"context {context.tolist()}", fontsize=9)
         fig.colorbar(image, ax=ax, fraction=0.046)
