@@ -1,7 +1,7 @@
 """A dataset larger than RAM: AntMaze-sized transitions in memory-mapped storage, sampled through SDS.
 
-Writes ``--size`` transitions (29-float observation and next observation, 8-float action:
-264 bytes each, so 100M of them are 26.4 GB) into a memory-mapped TensorDict under
+Writes ``--size`` transitions (29-float observation and next observation, 8-float action and
+an int32 episode id: 268 bytes each, so 100M of them are 26.8 GB) into a memory-mapped TensorDict under
 ``--scratch-dir`` in chunks (the files ``LazyMemmapStorage`` keeps; built directly so that a
 rerun with ``--keep`` reuses them), then times sampling without SDS, through ``SDSTransform`` and through
 ``SDSReplayBuffer``, both with uniform draws of single rows and with a ``SliceSampler`` that

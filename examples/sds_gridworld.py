@@ -4,7 +4,7 @@ The play data are random walks with no reward; the goal examples are play states
 room, labelled with the room id. SDSTransform adds the fictitious action as a fifth one-hot
 entry, TorchRL's stock discrete losses train on its batches, and the greedy policy is
 evaluated from the top-left room toward each of the other three, with the context in the
-observation. About a minute on 2 CPU cores.
+observation. Its run time is in ``docs/examples.md``.
 
     python examples/sds_gridworld.py             # SDS + DiscreteIQLLoss
     python examples/sds_gridworld.py --loss cql  # SDS + DiscreteCQLLoss

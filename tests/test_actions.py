@@ -10,6 +10,7 @@ from torchrl.data import (
     OneHot,
     Unbounded,
 )
+from torchrl.modules import TanhNormal
 
 from torchrl_sds import FICTITIOUS_FLAG, AugmentedActionSpace
 
@@ -54,6 +55,15 @@ def test_continuous_layout():
     # real actions: 0 in the extra channel; a+: the zero action clamped into the bounds
     torch.testing.assert_close(space.embed(torch.tensor([1.0, 1.0])), torch.tensor([1.0, 1.0, 0.0]))
     torch.testing.assert_close(space.fictitious(), torch.tensor([0.0, 0.5, FICTITIOUS_FLAG]))
+
+
+def test_a_plus_has_a_finite_tanh_log_prob_where_a_bound_has_none():
+    """Why FICTITIOUS_FLAG sits inside the bounds: TorchRL clips TanhNormal.log_prob at a bound."""
+    actor = TanhNormal(loc=torch.zeros(3), scale=torch.full((3,), 0.5), low=-1.0, high=1.0)
+    at_flag = actor.log_prob(torch.tensor([FICTITIOUS_FLAG, 0.0, 0.0]))
+    at_bound = actor.log_prob(torch.tensor([1.0, 0.0, 0.0]))
+    assert -2.0 < at_flag.item() < 0.0
+    assert at_bound.item() < -50.0
 
 
 def test_discrete_layouts():

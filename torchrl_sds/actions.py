@@ -21,7 +21,7 @@ __all__ = ["AugmentedActionSpace", "FICTITIOUS_FLAG"]
 #: Value of the extra action channel that marks ``a+`` for continuous actions. Real actions
 #: carry ``0`` there. It sits strictly inside the channel's bounds ``[-1, 1]`` so that a
 #: tanh-squashed actor assigns it a finite log-probability (at a bound, TorchRL's
-#: ``TanhNormal.log_prob`` is clipped to about -15).
+#: ``TanhNormal.log_prob`` is clipped to a large negative value: ``docs/upstream.md``).
 FICTITIOUS_FLAG = 0.5
 # Augmented continuous actions above this flag value are read as ``a+``.
 _FLAG_THRESHOLD = FICTITIOUS_FLAG / 2

@@ -118,9 +118,9 @@ class SentenceEncoder:
         """An encoder whose outputs are centred on the ``reference`` sentences' mean embedding
         and scaled to unit variance over them (one scale for all dimensions).
 
-        Sentences that differ in one word have embeddings that are nearly parallel (cosine
-        0.88 for "go to the north-east room" and "go to the south-west room"), so raw
-        embeddings hand a network nearly equal inputs for different goals; centring on the
+        Sentences that differ in one word have embeddings that are nearly parallel (the cosines
+        are in ``docs/language.md``), so raw embeddings hand a network nearly equal inputs for
+        different goals; centring on the
         training instructions leaves what tells them apart. Fit it on training sentences only.
         It shares this encoder's model and cache.
 
