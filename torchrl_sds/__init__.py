@@ -10,7 +10,7 @@ from torchrl_sds.context import CatContext, ContextEncoder
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform, real_action_spec
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.loss import SDSLoss
-from torchrl_sds.transform import REWARD_SCHEMES, SDSTransform
+from torchrl_sds.transform import REWARD_SCHEMES, RewardScheme, SDSTransform
 
 __all__ = [
     "AugmentedActionSpace",
@@ -21,6 +21,7 @@ __all__ = [
     "ContextTransform",
     "FICTITIOUS_FLAG",
     "REWARD_SCHEMES",
+    "RewardScheme",
     "SDSLoss",
     "SDSReplayBuffer",
     "SDSTransform",

@@ -32,7 +32,7 @@ from torchrl.modules import MLP
 
 from torchrl_sds.context import ContextEncoder
 from torchrl_sds.goals import ContextGoalDataset
-from torchrl_sds.transform import REWARD_SCHEMES, ReplayBufferTransform, _under_next, draw_training_contexts
+from torchrl_sds.transform import REWARD_SCHEMES, ReplayBufferTransform, _under_next
 
 __all__ = [
     "GoalGenerator",
@@ -54,8 +54,9 @@ class RewardLabelTransform(ReplayBufferTransform):
     ``context_sampler``), at ``context_key`` and ``("next", context_key)``. Its next reward
     is the goal reward of ``reward_scheme`` when ``is_goal(next_observation, c)`` and the step
     reward otherwise, and next done and terminated are ``is_goal(...)`` (the episode ends in
-    the goal set), next truncated ``False``. Nothing is written in place: the sample may be a
-    view of the storage.
+    the goal set), next truncated ``False``; the reward and flags take their shapes from the
+    sample (:class:`~torchrl_sds.transform.ReplayBufferTransform`). Nothing is written in
+    place: the sample may be a view of the storage.
 
     Args:
         goal_data (ContextGoalDataset): its contexts are the training contexts.
@@ -105,57 +106,39 @@ class RewardLabelTransform(ReplayBufferTransform):
         truncated_key: NestedKey = "truncated",
         context_sampler: Callable[[int], torch.Tensor] | None = None,
     ):
-        if not isinstance(goal_data, ContextGoalDataset):
-            raise TypeError(f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}.")
-        if reward_scheme not in REWARD_SCHEMES:
-            raise ValueError(f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}.")
         if not callable(is_goal):
             raise TypeError("is_goal must be callable: is_goal(next_observation, context) -> BoolTensor.")
         self.observation_key = unravel_key(observation_key)
-        self.context_key = unravel_key(context_key)
-        self.reward_key = unravel_key(reward_key)
-        self.end_keys = [unravel_key(key) for key in (done_key, terminated_key, truncated_key)]
-        out_keys = [self.context_key, *map(_under_next, [self.context_key, self.reward_key, *self.end_keys])]
-        super().__init__(in_keys=[_under_next(self.observation_key)], out_keys=out_keys)
-        self.goal_data = goal_data
+        super().__init__(
+            goal_data,
+            in_keys=[_under_next(self.observation_key)],
+            reward_scheme=reward_scheme,
+            context_key=context_key,
+            reward_key=reward_key,
+            done_key=done_key,
+            terminated_key=terminated_key,
+            truncated_key=truncated_key,
+            context_sampler=context_sampler,
+        )
         self.is_goal = is_goal
-        self.reward_scheme = reward_scheme
-        self.context_sampler = context_sampler
-        self._contexts = {}  # per device
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        batch_shape = tensordict.batch_size
-        flat = tensordict.reshape(-1)
-        next_observation = flat.get(_under_next(self.observation_key), None)
-        if next_observation is None:
-            raise KeyError(
-                f"RewardLabelTransform: the sampled batch has no entry "
-                f"{_under_next(self.observation_key)!r}; it holds {sorted(flat.keys(True, True), key=str)}."
-            )
+    def _label(self, flat: TensorDictBase) -> TensorDictBase:
+        next_observation = self._get(flat, _under_next(self.observation_key))
         device = next_observation.device
-        contexts = self._contexts.get(device)
-        if contexts is None:
-            contexts = self._contexts[device] = self.goal_data.contexts.to(device)
         num = flat.batch_size[0]
-        context = draw_training_contexts(contexts, num, device, self.context_sampler)
+        context = self.draw_training_contexts(num, device)
         reached = torch.as_tensor(self.is_goal(next_observation, context), device=device)
         if reached.shape != (num,) or reached.dtype != torch.bool:
             raise ValueError(
                 f"is_goal must return a bool tensor of shape ({num},), got {reached.dtype} of "
                 f"shape {tuple(reached.shape)}."
             )
-        goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
-        terminal = reached.unsqueeze(-1)
-        out = flat.clone(recurse=False)
-        out.set("next", flat.get("next").clone(recurse=False))
+        out = flat.clone(recurse=False)  # new TensorDicts, nested ones too; the tensors shared
         out.set(self.context_key, context)
         out.set(_under_next(self.context_key), context)
-        out.set(_under_next(self.reward_key), torch.where(terminal, goal_reward, step_reward).float())
-        done, terminated, truncated = self.end_keys
-        out.set(_under_next(done), terminal)
-        out.set(_under_next(terminated), terminal)
-        out.set(_under_next(truncated), torch.zeros_like(terminal))
-        return out.reshape(batch_shape)
+        for key, label in self.reward_and_flags(flat, reached).items():
+            out.set(key, label)
+        return out
 
     def __repr__(self) -> str:
         return (

@@ -6,10 +6,15 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import PrioritizedSampler, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
+from torchrl.data.replay_buffers.storages.utils import _get_default_collate
+from torchrl.data.replay_buffers.utils import pin_memory_output
 
 from torchrl_sds.transform import SDSTransform
 
 __all__ = ["SDSReplayBuffer"]
+
+# The per-row info TensorDictReplayBuffer._sample itself records about the drawn rows.
+_BUFFER_INFO_KEYS = ("index", "index_generation")
 
 
 class SDSReplayBuffer(TensorDictReplayBuffer):
@@ -19,14 +24,17 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
     same random draws), but only the ``B - round(fictitious_ratio * B)`` relabelled rows are
     drawn from storage: the fictitious rows come from the goal examples, so sampling them from
     the dynamics data first, as a transform must, would be wasted work. On a one-dimensional
-    :class:`~torchrl.data.LazyTensorStorage` or :class:`~torchrl.data.LazyMemmapStorage` with
-    no other transform, the drawn rows are gathered straight into the batch: the fast path
-    (``docs/performance.md`` times it against sampling without SDS). Other storages, and other
-    transforms (applied to the drawn dynamics rows before labelling), go through the storage's
-    ``get``.
+    :class:`~torchrl.data.LazyTensorStorage` or :class:`~torchrl.data.LazyMemmapStorage`, with
+    the default collate function and no other transform, the drawn rows are gathered straight
+    into the batch: the fast path (``docs/performance.md`` times it against sampling without
+    SDS). Other storages, a ``collate_fn``, and other transforms (applied, after the collate
+    function, to the drawn dynamics rows before labelling, as in a buffer with
+    ``transform=Compose(*others, sds)``) go through the storage's ``get``. With
+    ``pin_memory=True`` the batch is pinned.
 
     Entries SDS does not write are zero in fictitious rows, ``"index"`` (the storage index of
-    each row, also in the info of ``sample(return_info=True)``) too: mask anything fed back to
+    each row, also in the info of ``sample(return_info=True)``) too, and so is
+    ``"index_generation"`` with a writer that tracks generations: mask anything fed back to
     the buffer with ``~batch["is_fictitious"]``. Prioritized samplers are refused, since their
     weights would be zero on the goal rows. Per-row information that a sampler returns
     besides the index (e.g. :class:`~torchrl.data.SliceSampler`'s trajectory ends) is dropped:
@@ -77,28 +85,43 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         self.sds.validate(data)
         return super().add(data)
 
+    # Replaces TensorDictReplayBuffer._sample, and keeps what it does besides drawing the rows
+    # (tests/test_buffer.py pins each against a stock buffer with transform=sds): the locks,
+    # the writer's index generations in the info, the collate function and the other
+    # transforms before labelling (on the storage-get path), pinned memory of the batch.
+    @pin_memory_output
     def _sample(self, batch_size: int) -> tuple[TensorDictBase, dict]:
         num_fictitious = self.sds.num_fictitious(batch_size)
         num_relabelled = batch_size - num_fictitious
         num_drawn = self._rows_to_draw(num_relabelled)
         storage_rows = self._gatherable_storage_rows()
         if storage_rows is None:
-            rows, info = super()._sample(num_drawn)
-            batch = self.sds.assemble(rows.reshape(-1)[:num_relabelled], num_fictitious)
-            index = info["index"]
+            # with pin_memory, upstream pins the drawn rows here too; the batch is pinned below
+            rows, drawn_info = super()._sample(num_drawn)
+            batch = self.sds.batch_from_sample(rows.reshape(-1)[:num_relabelled], num_fictitious)
         else:
             with self._replay_lock, self._write_lock:
                 index, _ = self._sampler.sample(self._storage, num_drawn)
-                if isinstance(index, tuple):  # e.g. SliceSampler's, even on a 1-D storage
-                    (index,) = index
-                batch = self.sds.assemble(storage_rows, num_fictitious, index=index[:num_relabelled])
+                drawn_info = {"index": index}
+                if self._writer.tracks_generations:
+                    drawn_info["index_generation"] = self._writer.generations_of(index)
+                flat_index = index[0] if isinstance(index, tuple) else index  # e.g. SliceSampler's, on 1-D
+                batch = self.sds.batch_from_storage(storage_rows, flat_index[:num_relabelled], num_fictitious)
 
         def with_fictitious_rows(drawn: torch.Tensor) -> torch.Tensor:
             drawn = drawn.reshape(-1)[:num_relabelled]
             return torch.cat([drawn.new_zeros(num_fictitious), drawn])
 
-        index = tuple(map(with_fictitious_rows, index)) if isinstance(index, tuple) else with_fictitious_rows(index)
-        return batch, {"index": index}
+        # The sampler's own per-row info (e.g. a slice sampler's trajectory ends) is dropped: SDS
+        # sets the done flags. The buffer's (index, generations) get zero rows for the goal rows.
+        info = {}
+        for key in _BUFFER_INFO_KEYS:
+            drawn = drawn_info.get(key)
+            if drawn is not None:
+                info[key] = (
+                    tuple(map(with_fictitious_rows, drawn)) if isinstance(drawn, tuple) else with_fictitious_rows(drawn)
+                )
+        return batch, info
 
     def _rows_to_draw(self, num_relabelled: int) -> int:
         """How many rows to ask the sampler for: at least one (for the batch's structure), and a
@@ -107,11 +130,15 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         return -(-max(num_relabelled, 1) // multiple) * multiple
 
     def _gatherable_storage_rows(self) -> TensorDictBase | None:
-        """The storage's data when drawn rows can be gathered from it directly, else None."""
+        """The storage's rows, as a view, when drawn rows can be gathered from it directly: a
+        one-dimensional tensor storage, the default collate function, no sample unit and no
+        other transform. Else None (the storage-get path)."""
         storage = self._storage
         if len(self._transform) or self._sample_unit is not None:
             return None
+        if self._collate_fn is not _get_default_collate(storage):
+            return None
         if not isinstance(storage, TensorStorage) or not storage.initialized or storage.ndim != 1:
             return None
-        rows = storage._storage  # LazyTensorStorage's and LazyMemmapStorage's data
+        rows = storage.get(slice(None))  # a view of the stored rows (LazyTensorStorage, LazyMemmapStorage)
         return rows if isinstance(rows, TensorDictBase) else None

@@ -1,11 +1,12 @@
-"""SDSTransform: replay-buffer batches of the action-augmented MDP."""
+"""SDSTransform: replay-buffer batches of the action-augmented MDP, and the base of such labellings."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import torch
-from tensordict import NestedKey, TensorDict, TensorDictBase, unravel_key
+from tensordict import NestedKey, TensorDict, TensorDictBase, is_tensor_collection, unravel_key
 from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
 from torchrl.envs.transforms import Transform
@@ -15,11 +16,28 @@ from torchrl_sds.env import real_action_spec
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.validation import check_transitions
 
-__all__ = ["SDSTransform", "REWARD_SCHEMES", "ReplayBufferTransform", "draw_training_contexts"]
+__all__ = ["SDSTransform", "REWARD_SCHEMES", "RewardScheme", "ReplayBufferTransform"]
 
-#: ``reward_scheme`` -> (reward of a fictitious row, reward of a relabelled row). Both give the
-#: same optimal policy; ``"minus_one_zero"`` is the shifted scheme the paper uses in practice.
-REWARD_SCHEMES = {"zero_one": (1.0, 0.0), "minus_one_zero": (0.0, -1.0)}
+
+class RewardScheme(NamedTuple):
+    """The two rewards of a labelling.
+
+    ``goal_reward`` is the reward of a transition that ends in the goal set of its context
+    (for SDS, ``a+`` taken in a goal example: the fictitious rows; that transition is
+    terminal); ``step_reward`` is the reward of every other transition.
+    """
+
+    goal_reward: float
+    step_reward: float
+
+
+#: ``reward_scheme`` -> its :class:`RewardScheme`. Both give the same optimal policy (the second
+#: is the first minus one on every transition); ``"minus_one_zero"`` is the shifted scheme the
+#: paper uses in practice.
+REWARD_SCHEMES = {
+    "zero_one": RewardScheme(goal_reward=1.0, step_reward=0.0),
+    "minus_one_zero": RewardScheme(goal_reward=0.0, step_reward=-1.0),
+}
 
 
 def _under_next(key: NestedKey) -> tuple:
@@ -27,23 +45,195 @@ def _under_next(key: NestedKey) -> tuple:
     return ("next", *key) if isinstance(key, tuple) else ("next", key)
 
 
-def draw_training_contexts(contexts: torch.Tensor, num: int, device, context_sampler=None) -> torch.Tensor:
-    """``num`` training contexts: uniform over the rows of ``contexts``, or from ``context_sampler``."""
-    if context_sampler is None:
-        return contexts.index_select(0, torch.randint(len(contexts), (num,), device=device))
-    sampled = torch.as_tensor(context_sampler(num), device=device)
-    expected = torch.Size([num, *contexts.shape[1:]])
-    if sampled.shape != expected or sampled.dtype != contexts.dtype:
-        raise ValueError(
-            f"context_sampler({num}) returned shape {tuple(sampled.shape)} and dtype "
-            f"{sampled.dtype}; expected shape {tuple(expected)} and dtype "
-            f"{contexts.dtype}, like goal_data.contexts."
-        )
-    return sampled
-
-
 class ReplayBufferTransform(Transform):
-    """Base of the transforms that label replay-buffer samples: appending one to an env raises."""
+    """Base of the transforms that label replay-buffer samples with training contexts and rewards.
+
+    A labelling gives each sampled transition a context, at ``context_key`` and
+    ``("next", context_key)``, and, under ``"next"``, the reward of ``reward_scheme`` and done
+    flags: the goal reward, done and terminated where the transition ends in the goal set of
+    its context, the step reward and not done elsewhere; truncated is ``False``
+    (:meth:`reward_and_flags`). The subclass decides which transitions those are and implements
+    ``_label`` on flat samples; :meth:`forward` takes any batch shape. The base holds what the
+    labellings share: the goal data and their per-device copies, the draw of training contexts
+    (:meth:`draw_training_contexts`), the keys, and the errors.
+
+    The reward and each flag take the per-row shape of the entry at their key in the sample
+    (``[B, 1]``, ``[B]``, a multi-agent ``[B, A, 1]``...), and the reward its floating dtype;
+    an entry the sample lacks takes the per-row shape of the first of them it holds (reward,
+    done, terminated, truncated), or ``[B, 1]`` when it holds none.
+
+    Appending a replay-buffer transform to an environment raises: it labels stored data.
+
+    Args:
+        goal_data (ContextGoalDataset): the positive context-goal examples; their contexts are
+            the training contexts unless ``context_sampler`` draws them.
+
+    Keyword Args:
+        in_keys (list of NestedKey): the entries the subclass reads.
+        out_keys (list of NestedKey, optional): the entries it writes besides the context,
+            reward and flags, which are added.
+        reward_scheme (str, optional): a key of :data:`REWARD_SCHEMES`. Defaults to ``"zero_one"``.
+        context_key (NestedKey, optional): where the context is written. Defaults to ``"context"``.
+        reward_key, done_key, terminated_key, truncated_key (NestedKey, optional): written
+            under ``"next"``. Default to TorchRL's ``"reward"``, ``"done"``, ``"terminated"``,
+            ``"truncated"``.
+        context_sampler (callable, optional): ``context_sampler(n) -> Tensor[n, *context_shape]``
+            draws training contexts, e.g. from a continuous distribution, of the dtype of
+            ``goal_data.contexts``. Defaults to a uniform draw over the rows of ``goal_data``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> from torchrl_sds import ContextGoalDataset, SDSTransform
+        >>> sds = SDSTransform(ContextGoalDataset(torch.arange(2), torch.randn(2, 3)),
+        ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,)), reward_key=("agents", "reward"))
+        >>> sample = TensorDict(next=TensorDict(agents=TensorDict(reward=torch.zeros(2, 4, 1), batch_size=[2, 4]),
+        ...                                     batch_size=[2]), batch_size=[2])
+        >>> labels = sds.reward_and_flags(sample, torch.tensor([True, False]))
+        >>> labels["next", "agents", "reward"].shape, labels["next", "agents", "reward"][:, 0, 0]
+        (torch.Size([2, 4, 1]), tensor([1., 0.]))
+        >>> labels["next", "done"].shape  # absent from the sample: the reward's per-row shape
+        torch.Size([2, 4, 1])
+        >>> TransformedEnv(GymEnv("Pendulum-v1"), sds)
+        Traceback (most recent call last):
+            ...
+        RuntimeError: SDSTransform is a replay-buffer transform and cannot be used in an environment. Use ...
+    """
+
+    def __init__(
+        self,
+        goal_data: ContextGoalDataset,
+        *,
+        in_keys: Sequence[NestedKey],
+        out_keys: Sequence[NestedKey] = (),
+        reward_scheme: str = "zero_one",
+        context_key: NestedKey = "context",
+        reward_key: NestedKey = "reward",
+        done_key: NestedKey = "done",
+        terminated_key: NestedKey = "terminated",
+        truncated_key: NestedKey = "truncated",
+        context_sampler: Callable[[int], torch.Tensor] | None = None,
+    ):
+        if not isinstance(goal_data, ContextGoalDataset):
+            raise TypeError(f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}.")
+        if reward_scheme not in REWARD_SCHEMES:
+            raise ValueError(f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}.")
+        self.context_key = unravel_key(context_key)
+        self.reward_key = unravel_key(reward_key)
+        self.end_keys = {
+            name: unravel_key(key)
+            for name, key in (("done", done_key), ("terminated", terminated_key), ("truncated", truncated_key))
+        }
+        labels = [self.context_key, *map(_under_next, [self.context_key, self.reward_key, *self.end_keys.values()])]
+        super().__init__(in_keys=list(in_keys), out_keys=[*out_keys, *labels])
+        self.reward_scheme = reward_scheme
+        self.context_sampler = context_sampler
+        self._goal_data = goal_data
+        self._goal_data_per_device = {}
+
+    @property
+    def goal_data(self) -> ContextGoalDataset:
+        """The positive examples, on the device they were given on."""
+        return self._goal_data
+
+    @property
+    def rewards(self) -> RewardScheme:
+        """The goal and step rewards of :attr:`reward_scheme`."""
+        return REWARD_SCHEMES[self.reward_scheme]
+
+    def goal_data_on(self, device: torch.device) -> ContextGoalDataset:
+        """The goal data on ``device``, copied there once."""
+        goal_data = self._goal_data_per_device.get(device)
+        if goal_data is None:
+            goal_data = self._goal_data_per_device[device] = self._goal_data.to(device)
+        return goal_data
+
+    def draw_training_contexts(self, num: int, device: torch.device) -> torch.Tensor:
+        """``num`` training contexts on ``device``: uniform over the rows of the goal data, or
+        from ``context_sampler``, whose output is checked against the goal data's contexts."""
+        contexts = self.goal_data_on(device).contexts
+        if self.context_sampler is None:
+            return contexts.index_select(0, torch.randint(len(contexts), (num,), device=device))
+        sampled = torch.as_tensor(self.context_sampler(num), device=device)
+        expected = torch.Size([num, *contexts.shape[1:]])
+        if sampled.shape != expected or sampled.dtype != contexts.dtype:
+            raise ValueError(
+                f"context_sampler({num}) returned shape {tuple(sampled.shape)} and dtype "
+                f"{sampled.dtype}; expected shape {tuple(expected)} and dtype "
+                f"{contexts.dtype}, like goal_data.contexts."
+            )
+        return sampled
+
+    def reward_and_flags(self, sample: TensorDictBase, reaches_goal: torch.Tensor) -> dict:
+        """The next reward, done, terminated and truncated of transitions, by their nested key.
+
+        Args:
+            sample (TensorDictBase): the sampled transitions (or a storage of them): only the
+                per-row shapes and dtypes of its entries at the four keys under ``"next"`` are
+                read (see the class docstring).
+            reaches_goal (torch.Tensor): ``BoolTensor[N]``, the transitions that end in the goal
+                set of their context.
+
+        Returns:
+            A dict from the four keys under ``"next"`` to tensors of ``N`` rows.
+        """
+        num = reaches_goal.shape[0]
+        next_sample = sample.get("next", None)
+        keys = {"reward": self.reward_key, **self.end_keys}
+        stored = {name: None if next_sample is None else next_sample.get(key, None) for name, key in keys.items()}
+        held = [value.shape[1:] for value in stored.values() if value is not None]
+        default_row_shape = held[0] if held else torch.Size([1])
+
+        def rows_like(name: str) -> torch.Size:
+            value = stored[name]
+            return torch.Size([num, *(default_row_shape if value is None else value.shape[1:])])
+
+        def broadcast(mask: torch.Tensor, shape: torch.Size) -> torch.Tensor:
+            return mask.reshape(num, *[1] * (len(shape) - 1)).expand(shape)
+
+        stored_reward = stored["reward"]
+        reward_dtype = (
+            stored_reward.dtype
+            if stored_reward is not None and stored_reward.is_floating_point()
+            else torch.get_default_dtype()
+        )
+        shape = rows_like("reward")
+        reward = torch.full(shape, self.rewards.step_reward, dtype=reward_dtype, device=reaches_goal.device)
+        labels = {
+            _under_next(self.reward_key): reward.masked_fill_(broadcast(reaches_goal, shape), self.rewards.goal_reward)
+        }
+        for name, key in self.end_keys.items():
+            shape = rows_like(name)
+            labels[_under_next(key)] = (
+                torch.zeros(shape, dtype=torch.bool, device=reaches_goal.device)
+                if name == "truncated"
+                else broadcast(reaches_goal, shape).clone()
+            )
+        return labels
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The labelled batch of a sample, of the sample's batch shape (any).
+
+        A replay buffer calls it on each sample; the rows are labelled as the class docstring
+        says, on the flattened batch.
+        """
+        if tensordict.batch_dims == 1:
+            return self._label(tensordict)
+        return self._label(tensordict.reshape(-1)).reshape(tensordict.batch_size)
+
+    def _label(self, flat: TensorDictBase) -> TensorDictBase:
+        raise NotImplementedError
+
+    def _get(self, tensordict: TensorDictBase, key: NestedKey, shown: NestedKey | None = None) -> torch.Tensor:
+        value = tensordict.get(key, None)
+        if value is None:
+            raise KeyError(
+                f"{type(self).__name__}: the sampled batch has no entry {shown or key!r}; it holds "
+                f"{sorted(tensordict.keys(True, True), key=str)}."
+            )
+        return value
 
     def _env_error(self) -> RuntimeError:
         return RuntimeError(
@@ -72,7 +262,7 @@ class SDSTransform(ReplayBufferTransform):
 
     SDS (Simple Data Sharing, a.k.a. CODA) solves a contextual goal-oriented (CGO) problem
     from unlabeled transitions ``(s, a, s')`` and positive examples ``(c, g)`` by adding one
-    fictitious action ``a+``: taken in ``g`` under ``c`` it earns reward 1 and ends the
+    fictitious action ``a+``: taken in ``g`` under ``c`` it earns the goal reward and ends the
     episode. Stock offline-RL losses trained on batches of that MDP learn a
     context-conditioned policy with no reward model.
 
@@ -82,23 +272,29 @@ class SDSTransform(ReplayBufferTransform):
     ones of the flattened batch) are *fictitious*:
 
     - the observation keys hold a goal example drawn uniformly from ``goal_data``, the
-      context is that example's context, the action is ``a+``, the next reward is ``1``
-      (``"zero_one"``) or ``0`` (``"minus_one_zero"``), next done and terminated are ``True``
-      and next truncated ``False``. The next observation (the absorbing state ``s+``, which
-      is never bootstrapped from because the row is terminal) is a copy of the goal
-      observation, which keeps it finite and in the range networks have seen.
+      context is that example's context, the action is ``a+``, the next reward is the goal
+      reward of ``reward_scheme`` (:data:`REWARD_SCHEMES`: ``1`` for ``"zero_one"``, ``0`` for
+      ``"minus_one_zero"``), next done and terminated are ``True`` and next truncated
+      ``False``. The next observation (the absorbing state ``s+``, which is never
+      bootstrapped from because the row is terminal) is a copy of the goal observation,
+      which keeps it finite and in the range networks have seen.
 
     The other elements are *relabelled*: the sampled observation, action and next observation
     are kept, the context is drawn from the training contexts (uniformly over the rows of
-    ``goal_data`` by default, or from ``context_sampler``), the next reward is ``0`` or ``-1``
-    and next done, terminated and truncated are ``False``. Rewards and done flags stored with
-    the dynamics data are discarded (root done flags, when present, are set to ``False``: only
-    ``s+`` is terminal).
+    ``goal_data`` by default, or from ``context_sampler``), the next reward is the step reward
+    (``0`` for ``"zero_one"``, ``-1`` for ``"minus_one_zero"``) and next done, terminated and
+    truncated are ``False``. Rewards and done flags stored with the dynamics data are
+    discarded (root done flags, when present, are set to ``False``: only ``s+`` is terminal),
+    but their shapes are kept: the next reward and flags take the per-row shape of the
+    sample's entries at their keys (``[B, 1]``, ``[B]``, a multi-agent ``[B, A, 1]``...),
+    and ``[B, 1]`` where the sample has none (see :class:`ReplayBufferTransform`).
 
     The context is written at ``context_key`` and ``("next", context_key)``, and a boolean
     mask of the fictitious elements, of the batch's shape, at ``fictitious_key``. Actions are
     mapped into the augmented action space (see :class:`~torchrl_sds.AugmentedActionSpace`);
-    build networks from :attr:`augmented_action_spec`.
+    build networks from :attr:`augmented_action_spec`. Nested TensorDicts of the sample keep
+    their batch dimensions beyond the first (a multi-agent ``"agents"`` entry stays
+    ``[B, A]``); the context, one per transition, must sit outside such a per-agent entry.
 
     With ``separate_actor_batch=True`` (the authors' layout), a sample of ``2B`` elements holds
     two batches of ``B``: the first ``B`` elements are the critic's batch, of which exactly
@@ -108,9 +304,9 @@ class SDSTransform(ReplayBufferTransform):
     .. warning:: The actor must not train on the fictitious rows: there the data action is
         ``a+``. A stock update that averages the actor term over every row of the batch
         (TorchRL's ``iql_offline.py`` as it is) trains an actor that emits ``a+``, and a
-        policy that scored 0.00 success on ``four_rooms`` in every seed tried, where the
-        same runs through :class:`~torchrl_sds.SDSLoss` did well (``docs/drop_in.md``).
-        Wrap the loss in ``SDSLoss``, which reduces each term over its own rows.
+        policy that fails the task where the same runs through :class:`~torchrl_sds.SDSLoss`
+        succeed (measured in ``docs/drop_in.md``). Wrap the loss in ``SDSLoss``, which
+        reduces each term over its own rows.
 
     Args:
         goal_data (ContextGoalDataset): the positive context-goal examples.
@@ -124,7 +320,8 @@ class SDSTransform(ReplayBufferTransform):
             of ``action_spec`` and ``env``.
         fictitious_ratio (float, optional): share of fictitious elements per batch, in
             ``[0, 1]``. Defaults to ``0.5`` (the paper's choice).
-        reward_scheme (str, optional): ``"zero_one"`` (default) or ``"minus_one_zero"``.
+        reward_scheme (str, optional): a key of :data:`REWARD_SCHEMES`: ``"zero_one"``
+            (default) or ``"minus_one_zero"``.
         context_key (NestedKey, optional): where the context is written. Defaults to
             ``"context"``.
         observation_keys (list of NestedKey, optional): the keys of the state that the goal
@@ -206,62 +403,41 @@ class SDSTransform(ReplayBufferTransform):
         separate_actor_batch: bool = False,
         actor_batch_key: NestedKey = "is_actor_batch",
     ):
-        if not isinstance(goal_data, ContextGoalDataset):
-            raise TypeError(f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}.")
         if (action_spec is None) == (env is None):
             raise TypeError("Pass exactly one of action_spec (the real action spec) and env.")
         if env is not None:
             action_spec = real_action_spec(env)
-        if reward_scheme not in REWARD_SCHEMES:
-            raise ValueError(f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}.")
         if isinstance(observation_keys, str):
             observation_keys = [observation_keys]
         observation_keys = [unravel_key(key) for key in observation_keys]
         if not observation_keys:
             raise ValueError("observation_keys is empty.")
+        self.action_space = AugmentedActionSpace(action_spec, action_key=action_key)
+        self.observation_keys = observation_keys
+        self.action_key = unravel_key(action_key)
+        self.fictitious_key = unravel_key(fictitious_key)
+        self.separate_actor_batch = bool(separate_actor_batch)
+        self.actor_batch_key = unravel_key(actor_batch_key)
+        in_keys = [*observation_keys, *map(_under_next, observation_keys), self.action_key]
+        super().__init__(
+            goal_data,
+            in_keys=in_keys,
+            out_keys=[*([self.actor_batch_key] if self.separate_actor_batch else []), *in_keys, self.fictitious_key],
+            reward_scheme=reward_scheme,
+            context_key=context_key,
+            reward_key=reward_key,
+            done_key=done_key,
+            terminated_key=terminated_key,
+            truncated_key=truncated_key,
+            context_sampler=context_sampler,
+        )
         goal_keys = set(goal_data.goals.keys(True, True))
         missing = [key for key in observation_keys if key not in goal_keys]
         if missing:
             raise KeyError(
                 f"goal_data.goals lacks the observation key(s) {missing}; it holds {sorted(goal_keys, key=str)}."
             )
-        self.action_space = AugmentedActionSpace(action_spec, action_key=action_key)
-        self.observation_keys = observation_keys
-        self.action_key = unravel_key(action_key)
-        self.context_key = unravel_key(context_key)
-        self.fictitious_key = unravel_key(fictitious_key)
-        self.reward_key = unravel_key(reward_key)
-        self.end_keys = {
-            name: unravel_key(key)
-            for name, key in (
-                ("done", done_key),
-                ("terminated", terminated_key),
-                ("truncated", truncated_key),
-            )
-        }
-        self.separate_actor_batch = bool(separate_actor_batch)
-        self.actor_batch_key = unravel_key(actor_batch_key)
-        in_keys = [*observation_keys, *map(_under_next, observation_keys), self.action_key]
-        out_keys = [
-            *([self.actor_batch_key] if self.separate_actor_batch else []),
-            *in_keys,
-            self.context_key,
-            _under_next(self.context_key),
-            self.fictitious_key,
-            _under_next(self.reward_key),
-            *(_under_next(key) for key in self.end_keys.values()),
-        ]
-        super().__init__(in_keys=in_keys, out_keys=out_keys)
         self.fictitious_ratio = fictitious_ratio
-        self.reward_scheme = reward_scheme
-        self.context_sampler = context_sampler
-        self._goal_data = goal_data
-        self._goal_tensors = {}
-
-    @property
-    def goal_data(self) -> ContextGoalDataset:
-        """The positive examples, on the device they were given on."""
-        return self._goal_data
 
     @property
     def augmented_action_spec(self) -> TensorSpec:
@@ -292,15 +468,6 @@ class SDSTransform(ReplayBufferTransform):
             )
         return round(self._fictitious_ratio * (batch_numel // 2))
 
-    def _goal_tensors_on(self, device: torch.device) -> tuple[torch.Tensor, dict]:
-        """``(contexts, {observation key: goals})`` on ``device``, cached per device."""
-        cached = self._goal_tensors.get(device)
-        if cached is None:
-            goal_data = self.goal_data.to(device)
-            goals = {key: goal_data.goals.get(key) for key in self.observation_keys}
-            cached = self._goal_tensors[device] = (goal_data.contexts, goals)
-        return cached
-
     def validate(self, dynamics: TensorDictBase) -> None:
         """Raises ``ValueError`` unless every entry SDS reads of ``dynamics`` is valid.
 
@@ -319,54 +486,70 @@ class SDSTransform(ReplayBufferTransform):
         self.validate(tensordict)
         return tensordict
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """The SDS batch of a sample of dynamics transitions, of the sample's batch shape.
-
-        A replay buffer calls it on each sample. Its first ``num_fictitious(B)`` elements (of
-        the flattened batch) become fictitious and the others are relabelled, as the class
-        docstring says; the sampled rows that become fictitious are dropped.
-        """
-        batch_shape = tensordict.batch_size
-        flat = tensordict.reshape(-1) if tensordict.batch_dims != 1 else tensordict
+    def _label(self, flat: TensorDictBase) -> TensorDictBase:
+        # The first rows become fictitious: the sampled rows there are dropped.
         num_fictitious = self.num_fictitious(flat.batch_size[0])
-        batch = self.assemble(flat[num_fictitious:], num_fictitious)
-        return batch if tensordict.batch_dims == 1 else batch.reshape(batch_shape)
+        return self.batch_from_sample(flat[num_fictitious:], num_fictitious)
 
-    def assemble(
-        self, relabelled: TensorDictBase, num_fictitious: int, index: torch.Tensor | None = None
-    ) -> TensorDictBase:
-        """``num_fictitious`` goal-example rows followed by the relabelled rows, labelled.
+    def batch_from_sample(self, relabelled: TensorDictBase, num_fictitious: int) -> TensorDictBase:
+        """``num_fictitious`` goal-example rows followed by the rows of ``relabelled``, labelled.
 
-        The result has ``num_fictitious`` + (number of relabelled rows) rows with the semantics
-        of the class docstring. Entries that SDS does not write are zero in the fictitious rows.
-        :meth:`forward` calls it on the sampled rows it keeps;
-        :class:`~torchrl_sds.SDSReplayBuffer` calls it on a storage and the indices it drew.
+        The batch has the semantics of the class docstring; entries SDS does not write are zero
+        in the fictitious rows. :meth:`forward` calls it on the sampled rows it keeps.
 
         Args:
             relabelled (TensorDictBase): a flat batch of sampled dynamics transitions, all of
-                them relabelled; or, with ``index``, a flat storage of dynamics transitions.
+                them to be relabelled.
             num_fictitious (int): how many goal-example rows come first.
-            index (torch.Tensor, optional): 1-D indices of the rows of ``relabelled`` to
-                relabel, gathered straight into the batch (no intermediate copy of the rows).
         """
-        action = self._get(relabelled, self.action_key)
+        return self._labelled_batch(
+            relabelled,
+            num_fictitious,
+            relabelled.batch_size[0],
+            rows_of=lambda value: value,
+            write_rows=lambda value, out: out.copy_(value),
+        )
+
+    def batch_from_storage(
+        self, storage_rows: TensorDictBase, index: torch.Tensor, num_fictitious: int
+    ) -> TensorDictBase:
+        """``num_fictitious`` goal-example rows followed by the rows ``index`` of a storage, labelled.
+
+        As :meth:`batch_from_sample` on ``storage_rows[index]``, but the rows are gathered
+        straight into the batch, with no intermediate copy of them.
+        :class:`~torchrl_sds.SDSReplayBuffer` calls it on its storage and the indices it drew.
+
+        Args:
+            storage_rows (TensorDictBase): a flat storage of dynamics transitions.
+            index (torch.Tensor): 1-D indices of the rows to relabel.
+            num_fictitious (int): how many goal-example rows come first.
+        """
+        index = index.to(self._get(storage_rows, self.action_key).device)
+        return self._labelled_batch(
+            storage_rows,
+            num_fictitious,
+            index.numel(),
+            rows_of=lambda value: value.index_select(0, index),
+            # index_select is faster than advanced indexing on the CPU (docs/performance.md)
+            write_rows=lambda value, out: torch.index_select(value, 0, index, out=out),
+        )
+
+    def _labelled_batch(
+        self,
+        source: TensorDictBase,
+        num_fictitious: int,
+        num_relabelled: int,
+        rows_of: Callable[[torch.Tensor], torch.Tensor],
+        write_rows: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    ) -> TensorDictBase:
+        """The batch of the two public builders: ``rows_of(value)`` gives the relabelled rows of
+        an entry of ``source``, ``write_rows(value, out)`` writes them into ``out``."""
+        action = self._get(source, self.action_key)
         device = action.device
-        if index is None:
-            num_relabelled = relabelled.batch_size[0]
-
-            def take(value, out):
-                return out.copy_(value)
-        else:
-            index = index.to(device)
-            num_relabelled = index.numel()
-
-            def take(value, out):
-                return torch.index_select(value, 0, index, out=out)
-
         num = num_fictitious + num_relabelled
-        contexts, goals = self._goal_tensors_on(device)
-        goal_index = torch.randint(len(contexts), (num_fictitious,), device=device)
-        next_relabelled = self._get(relabelled, "next")
+        goal_data = self.goal_data_on(device)
+        goal_index = torch.randint(len(goal_data), (num_fictitious,), device=device)
+        next_source = self._get(source, "next")
         labelled = {}  # full-batch entries, by nested key
 
         def full_batch_of(value: torch.Tensor) -> torch.Tensor:
@@ -374,9 +557,9 @@ class SDSTransform(ReplayBufferTransform):
             return torch.empty((num, *value.shape[1:]), dtype=value.dtype, device=device)
 
         for key in self.observation_keys:
-            goal = goals[key]
-            for source, where in ((relabelled, key), (next_relabelled, _under_next(key))):
-                observation = self._get(source, key, where)
+            goal = goal_data.goals.get(key)
+            for part, where in ((source, key), (next_source, _under_next(key))):
+                observation = self._get(part, key, where)
                 if observation.shape[1:] != goal.shape[1:] or observation.dtype != goal.dtype:
                     raise ValueError(
                         f"Goal examples at {key!r} have shape {tuple(goal.shape[1:])} and dtype "
@@ -384,62 +567,65 @@ class SDSTransform(ReplayBufferTransform):
                         f"{tuple(observation.shape[1:])} and dtype {observation.dtype}."
                     )
                 batch_observation = labelled[where] = full_batch_of(observation)
-                # index_select is several times faster than advanced indexing on the CPU
                 torch.index_select(goal, 0, goal_index, out=batch_observation[:num_fictitious])
-                take(observation, batch_observation[num_fictitious:])
+                write_rows(observation, batch_observation[num_fictitious:])
 
         self.action_space.check(action, self.action_key)
         batch_action = labelled[self.action_key] = torch.empty(
             (num, *self.action_space.spec.shape), dtype=self.action_space.spec.dtype, device=device
         )
         batch_action[:num_fictitious] = self.action_space.fictitious((), device)
-        real_action = action if index is None else action.index_select(0, index)
-        self.action_space.embed(real_action, out=batch_action[num_fictitious:])
-        training_contexts = draw_training_contexts(contexts, num_relabelled, device, self.context_sampler)
-        context = torch.cat([contexts.index_select(0, goal_index), training_contexts])
+        self.action_space.embed(rows_of(action), out=batch_action[num_fictitious:])
+        training_contexts = self.draw_training_contexts(num_relabelled, device)
+        context = torch.cat([goal_data.contexts.index_select(0, goal_index), training_contexts])
         labelled[self.context_key] = labelled[_under_next(self.context_key)] = context
 
         is_fictitious = torch.arange(num, device=device) < num_fictitious
         labelled[self.fictitious_key] = is_fictitious
         if self.separate_actor_batch:
             labelled[self.actor_batch_key] = torch.arange(num, device=device) >= num // 2
-        goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
-        reward = torch.full((num, 1), step_reward, device=device)
-        reward[:num_fictitious] = goal_reward
-        labelled[_under_next(self.reward_key)] = reward
-        terminal = is_fictitious.unsqueeze(-1)
-        next_flags = {"done": terminal, "terminated": terminal, "truncated": torch.zeros_like(terminal)}
-        for name, key in self.end_keys.items():
-            labelled[_under_next(key)] = next_flags[name]
-            stale = relabelled.get(key, None)  # only s+ is terminal: root flags are cleared
+        labelled.update(self.reward_and_flags(source, is_fictitious))
+        for key in self.end_keys.values():
+            stale = source.get(key, None)  # only s+ is terminal: root flags are cleared
             if stale is not None:
                 labelled[key] = torch.zeros((num, *stale.shape[1:]), dtype=torch.bool, device=device)
 
-        for key, value in relabelled.items(True, True):
+        for key, value in source.items(True, True):
             if key not in labelled:
                 batch_value = labelled[key] = full_batch_of(value)
                 batch_value[:num_fictitious] = 0
-                take(value, batch_value[num_fictitious:])
+                write_rows(value, batch_value[num_fictitious:])
+        return self._tensordict_of(labelled, source, num)
+
+    def _tensordict_of(self, entries: dict, source: TensorDictBase, num: int) -> TensorDictBase:
+        """The TensorDict of ``entries`` (by nested key, each of ``num`` rows); each nested
+        TensorDict keeps the batch dimensions beyond the first of its counterpart in ``source``
+        (e.g. the ``[B, A]`` of a multi-agent ``"agents"`` entry)."""
         tree = {}
-        for key, value in labelled.items():
+        for key, value in entries.items():
             *parents, leaf = key if isinstance(key, tuple) else (key,)
             node = tree
             for parent in parents:
                 node = node.setdefault(parent, {})
             node[leaf] = value
-        # Every entry was built above with ``num`` rows on ``device``: TensorDict's per-entry
-        # validation would only repeat that, at about a third of this method's time.
-        return TensorDict._new_unsafe(tree, batch_size=torch.Size([num]), device=relabelled.device)
 
-    @staticmethod
-    def _get(tensordict: TensorDictBase, key: NestedKey, shown: NestedKey | None = None):
-        value = tensordict.get(key, None)
-        if value is None:
-            raise KeyError(
-                f"SDSTransform: the sampled batch has no entry {shown or key!r}; it holds "
-                f"{sorted(tensordict.keys(True, True), key=str)}."
-            )
-        return value
+        def build(node: dict, path: tuple) -> TensorDictBase:
+            counterpart = source.get(path, None) if path else source
+            batch_size = torch.Size([num, *counterpart.batch_size[1:]]) if is_tensor_collection(counterpart) else (num,)
+            fields = {
+                name: build(value, (*path, name)) if isinstance(value, dict) else value for name, value in node.items()
+            }
+            for name, value in fields.items():
+                if value.shape[: len(batch_size)] != batch_size:
+                    raise ValueError(
+                        f"SDSTransform writes {(*path, name)!r} of shape {tuple(value.shape)}, which does not "
+                        f"begin with the batch shape {tuple(batch_size)} of the TensorDict that holds it."
+                    )
+            # Every entry was built with its rows on one device: TensorDict's per-entry validation
+            # would only repeat that, at a cost docs/performance.md accounts for.
+            return TensorDict._new_unsafe(fields, batch_size=torch.Size(batch_size), device=source.device)
+
+        return build(tree, ())
 
     def __repr__(self) -> str:
         return (
