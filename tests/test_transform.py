@@ -1,162 +1,78 @@
-"""SDSTransform tests, after TorchRL's TransformBase template, plus its documented semantics."""
+"""SDSTransform: TorchRL's transform-test template (``TransformBase`` of its test suite), then the
+documented semantics, shapes taken from the data, and the errors."""
 
 from __future__ import annotations
 
 import pytest
 import torch
+from sds_testing import (
+    ACTION_SPECS,
+    GOAL_CONTEXTS,
+    NUM_ACTIONS,
+    NUM_AGENTS,
+    NUM_GOALS,
+    assert_multi_agent_semantics,
+    assert_sds_semantics,
+    batched_env,
+    corrupt,
+    make_buffer,
+    make_dynamics,
+    make_goal_data,
+    make_multi_agent_dynamics,
+    make_multi_agent_transform,
+    make_transform,
+    pendulum,
+    transformed,
+)
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import (
     Bounded,
-    Categorical,
     LazyMemmapStorage,
     LazyTensorStorage,
     MultiCategorical,
     OneHot,
     ReplayBuffer,
     TensorDictReplayBuffer,
-    Unbounded,
 )
-from torchrl.envs import Compose, GymEnv, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import Compose, GymEnv, TransformedEnv
 from torchrl.envs.transforms import RenameTransform
+from torchrl.modules import MLP
 
-from torchrl_sds import REWARD_SCHEMES, AugmentedActionSpace, ContextGoalDataset, SDSReplayBuffer, SDSTransform
+from torchrl_sds import REWARD_SCHEMES, ContextGoalDataset, RewardScheme, SDSTransform
+from torchrl_sds.transform import ReplayBufferTransform
 
-NUM_ACTIONS = 4
-ACTION_SPECS = {
-    "bounded": lambda: Bounded(-1.0, 1.0, shape=(2,)),
-    "unbounded": lambda: Unbounded(shape=(2,)),
-    "categorical": lambda: Categorical(NUM_ACTIONS),
-    "one_hot": lambda: OneHot(NUM_ACTIONS),
-}
-NUM_GOALS = 5
-GOAL_CONTEXTS = torch.tensor([0, 1, 1, 2, 2])
-
-
-def actions_for(row_id: torch.Tensor, kind: str) -> torch.Tensor:
-    """A real action that is a function of the row, so relabelled rows can be checked."""
-    if kind in ("bounded", "unbounded"):
-        return torch.stack([row_id.sin(), row_id.cos()], -1) * 0.9
-    index = row_id.long() % NUM_ACTIONS
-    return index if kind == "categorical" else torch.nn.functional.one_hot(index, NUM_ACTIONS).bool()
-
-
-def make_dynamics(n: int, kind: str) -> TensorDict:
-    """Rows whose first observation entry is the row id; stale rewards and done flags."""
-    row_id = torch.arange(n, dtype=torch.float32)
-    observation = torch.randn(n, 3)
-    observation[:, 0] = row_id
-    next_observation = torch.randn(n, 3)
-    next_observation[:, 0] = row_id + 0.5
-    return TensorDict(
-        observation=observation,
-        action=actions_for(row_id, kind),
-        done=torch.ones(n, 1, dtype=torch.bool),
-        next=TensorDict(
-            observation=next_observation,
-            reward=torch.full((n, 1), 5.0),
-            done=torch.ones(n, 1, dtype=torch.bool),
-            terminated=torch.ones(n, 1, dtype=torch.bool),
-            truncated=torch.ones(n, 1, dtype=torch.bool),
-            batch_size=[n],
-        ),
-        batch_size=[n],
-    )
-
-
-def make_goal_data(contexts=GOAL_CONTEXTS, dtype=torch.float32) -> ContextGoalDataset:
-    """Goal rows whose first observation entry is ``-1 - goal index``."""
-    goals = torch.randn(len(contexts), 3, dtype=dtype)
-    goals[:, 0] = -1.0 - torch.arange(len(contexts), dtype=dtype)
-    return ContextGoalDataset(contexts, goals)
-
-
-def make_transform(kind="bounded", **kwargs) -> SDSTransform:
-    return SDSTransform(make_goal_data(), action_spec=ACTION_SPECS[kind](), **kwargs)
-
-
-def make_buffer(transform, kind="bounded", n=64, storage=LazyTensorStorage, rb=TensorDictReplayBuffer, ndim=1):
-    data = make_dynamics(n, kind)
-    if ndim == 2:
-        data = data.reshape(8, n // 8)
-    buffer = rb(storage=storage(n, ndim=ndim), transform=transform)
-    buffer.extend(data)
-    return buffer, data
-
-
-def assert_sds_semantics(batch, transform, kind, expected_shape):
-    """Checks every documented property of an SDS batch against the dynamics data."""
-    assert batch.batch_size == torch.Size(expected_shape)
-    flat = batch.reshape(-1)
-    num = flat.numel()
-    fict = flat["is_fictitious"]
-    critic_rows = num // 2 if transform.separate_actor_batch else num
-    num_fict = round(transform.fictitious_ratio * critic_rows)
-    assert fict.dtype == torch.bool and int(fict.sum()) == num_fict
-    assert fict[:num_fict].all()
-    if transform.separate_actor_batch:  # the actor's batch: the last half, all relabelled
-        assert (flat["is_actor_batch"] == (torch.arange(num) >= critic_rows)).all()
-    else:
-        assert "is_actor_batch" not in flat.keys()
-    space = AugmentedActionSpace(ACTION_SPECS[kind]())
-    goal_reward, step_reward = REWARD_SCHEMES[transform.reward_scheme]
-    goal_data = transform.goal_data
-
-    # fictitious rows: a goal example, its context, a+, terminal reward
-    goal_index = (-1 - flat["observation"][fict, 0]).long()
-    assert ((goal_index >= 0) & (goal_index < NUM_GOALS)).all()
-    torch.testing.assert_close(flat["observation"][fict], goal_data.goals["observation"][goal_index])
-    torch.testing.assert_close(flat["next", "observation"][fict], flat["observation"][fict])
-    assert (flat["context"][fict] == goal_data.contexts[goal_index]).all()
-    assert (flat["action"][fict] == space.fictitious((num_fict,))).all()
-    assert (flat["next", "reward"][fict] == goal_reward).all()
-    assert flat["next", "done"][fict].all() and flat["next", "terminated"][fict].all()
-    assert not flat["next", "truncated"][fict].any()
-
-    # relabelled rows: the sampled transition untouched, a training context, step reward
-    rel = ~fict
-    row_id = flat["observation"][rel, 0]
-    assert (row_id >= 0).all()
-    torch.testing.assert_close(flat["next", "observation"][rel, 0], row_id + 0.5)
-    expected_action = space.embed(actions_for(row_id.float(), kind))  # ids were float32 in make_dynamics
-    assert (flat["action"][rel] == expected_action).all()
-    assert torch.isin(flat["context"][rel], goal_data.contexts).all()
-    assert (flat["next", "reward"][rel] == step_reward).all()
-    for flag in ("done", "terminated", "truncated"):
-        assert not flat["next", flag][rel].any()
-    assert not flat["done"].any()  # stale root flag discarded
-    assert (flat["next", "context"] == flat["context"]).all()
-    assert flat["next", "reward"].shape == torch.Size([num, 1])
-    assert flat["next", "reward"].dtype == torch.float32
+ENV_ERROR = "SDSTransform is a replay-buffer transform.*ContextTransform and AugmentedActionTransform"
 
 
 class TestSDSTransform:
-    """The TransformBase template of TorchRL's test suite."""
-
-    @staticmethod
-    def _env():
-        return GymEnv("Pendulum-v1")
-
-    ENV_ERR = "replay-buffer transform.*ContextTransform and AugmentedActionTransform"
+    """TorchRL's template. SDSTransform labels stored data: its contract in an env, alone, in a
+    batched env, or appended later inside a Compose, is a clear error before anything runs."""
 
     def test_single_trans_env_check(self):
-        with pytest.raises(RuntimeError, match=self.ENV_ERR):
-            TransformedEnv(self._env(), make_transform())
+        with pytest.raises(RuntimeError, match=ENV_ERROR):
+            TransformedEnv(pendulum(), make_transform())
 
     def test_serial_trans_env_check(self):
-        with pytest.raises(RuntimeError, match=self.ENV_ERR):
-            SerialEnv(2, lambda: TransformedEnv(self._env(), make_transform())).reset()
+        with pytest.raises(RuntimeError, match=ENV_ERROR):
+            batched_env("serial", transformed(pendulum, make_transform)).reset()
 
     def test_parallel_trans_env_check(self):
-        env = ParallelEnv(2, self._env)
-        try:
-            with pytest.raises(RuntimeError, match=self.ENV_ERR):
-                TransformedEnv(env, make_transform())
-        finally:
-            env.close(raise_if_closed=False)
+        # the first worker env is built in this process, to read the specs: it raises there
+        with pytest.raises(RuntimeError, match=ENV_ERROR):
+            batched_env("parallel", transformed(pendulum, make_transform)).reset()
 
     def test_trans_serial_env_check(self):
-        with pytest.raises(RuntimeError, match=self.ENV_ERR):
-            TransformedEnv(SerialEnv(2, self._env), make_transform())
+        with pytest.raises(RuntimeError, match=ENV_ERROR):
+            TransformedEnv(batched_env("serial"), make_transform())
+
+    def test_trans_parallel_env_check(self):
+        env = batched_env("parallel")
+        try:
+            with pytest.raises(RuntimeError, match=ENV_ERROR):
+                TransformedEnv(env, Compose(make_transform()))
+        finally:
+            env.close(raise_if_closed=False)
 
     @pytest.mark.parametrize("kind", list(ACTION_SPECS))
     @pytest.mark.parametrize("batch_shape", [(8,), (7,), (3, 5), ()])
@@ -175,11 +91,29 @@ class TestSDSTransform:
         assert (batch["task"] == batch["context"]).all()
 
     def test_transform_env(self):
-        # documented: inside an env (even nested in a Compose) it raises, never runs silently
-        env = TransformedEnv(self._env(), Compose())
-        with pytest.raises(RuntimeError, match=self.ENV_ERR):
+        # appended to an env's Compose after the env was built: it raises, never runs silently
+        env = TransformedEnv(pendulum(), Compose())
+        with pytest.raises(RuntimeError, match=ENV_ERROR):
             env.transform.append(Compose(make_transform()))
             env.rollout(2)
+
+    @pytest.mark.parametrize("kind", ["bounded", "categorical"])
+    def test_transform_model(self, kind):
+        """Before a critic that reads the labelled batch: it sees the augmented action and the context."""
+        transform = make_transform(kind)
+        net = MLP(out_features=1, num_cells=[8])  # lazy: its input size is read from the batch
+
+        def q_value(observation, action, context):
+            return net(torch.cat([observation, action.float().reshape(len(action), -1), context.float()[:, None]], -1))
+
+        critic = TensorDictModule(
+            q_value, in_keys=["observation", "action", "context"], out_keys=["state_action_value"]
+        )
+        model = TensorDictSequential(transform, critic)
+        batch = model(make_dynamics(10, kind))
+        assert batch["state_action_value"].shape == (10, 1)
+        assert batch["action"].shape[1:] == transform.augmented_action_spec.shape
+        assert_sds_semantics(batch.exclude("state_action_value"), transform, kind, (10,))
 
     @pytest.mark.parametrize("rb", [ReplayBuffer, TensorDictReplayBuffer])
     @pytest.mark.parametrize("storage", [LazyTensorStorage, LazyMemmapStorage])
@@ -198,11 +132,77 @@ class TestSDSTransform:
         assert "context" not in after.keys()
 
     def test_transform_inverse(self):
+        """The inverse, run as data enter a buffer, stores them unchanged after checking them."""
         transform = make_transform()
         buffer, data = make_buffer(transform)
         stored = buffer.storage[:].exclude("index")  # TensorDictReplayBuffer's own entry
         assert set(stored.keys(True, True)) == set(data.keys(True, True))
         assert (stored == data).all()
+        assert (transform.inv(data) == data).all()
+        with pytest.raises(ValueError, match="non-finite"):
+            transform.inv(corrupt("bounded", "observation"))
+
+
+def test_reward_schemes_name_their_values():
+    assert REWARD_SCHEMES == {
+        "zero_one": RewardScheme(goal_reward=1.0, step_reward=0.0),
+        "minus_one_zero": RewardScheme(goal_reward=0.0, step_reward=-1.0),
+    }
+    for name, rewards in REWARD_SCHEMES.items():
+        transform = make_transform(reward_scheme=name)
+        assert transform.rewards is rewards
+        batch = transform(make_dynamics(4, "bounded"))
+        assert batch["next", "reward"].squeeze(-1).tolist() == [rewards.goal_reward] * 2 + [rewards.step_reward] * 2
+
+
+@pytest.mark.parametrize(
+    "stored, row_shape, dtype",
+    [
+        ({}, (1,), torch.float32),  # nothing stored: TorchRL's [B, 1]
+        ({"reward": torch.zeros(8, 1)}, (1,), torch.float32),
+        ({"reward": torch.zeros(8, dtype=torch.float64), "done": torch.zeros(8, dtype=torch.bool)}, (), torch.float64),
+        ({"done": torch.zeros(8, 2, 1, dtype=torch.bool)}, (2, 1), torch.float32),  # the reward takes done's
+    ],
+    ids=["none", "b_1", "b", "from_done"],
+)
+def test_reward_and_flag_shapes_follow_the_data(stored, row_shape, dtype):
+    data = make_dynamics(8, "bounded").exclude(
+        *[("next", key) for key in ("reward", "done", "terminated", "truncated")]
+    )
+    data["next"].update(stored)
+    transform = make_transform()
+    batch = transform(data)
+    fict = batch["is_fictitious"].reshape(8, *[1] * len(row_shape))
+    reward = batch["next", "reward"]
+    assert reward.shape == (8, *row_shape) and reward.dtype == dtype
+    assert (reward == torch.where(fict, 1.0, 0.0).to(dtype)).all()
+    for flag in ("done", "terminated", "truncated"):
+        value = batch["next", flag]
+        assert value.shape == (8, *row_shape) and value.dtype == torch.bool
+        assert (value == (fict & (flag != "truncated"))).all()
+
+
+@pytest.mark.parametrize("batch_shape", [(10,), (2, 5)])
+def test_multi_agent_layout(batch_shape):
+    transform = make_multi_agent_transform()
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(32), transform=transform)
+    buffer.extend(make_multi_agent_dynamics(32))
+    assert_multi_agent_semantics(buffer.sample(10), transform, 10)
+    batch = transform(make_multi_agent_dynamics(10).reshape(batch_shape))
+    assert batch.batch_size == batch_shape and batch["agents"].batch_size == (*batch_shape, NUM_AGENTS)
+    assert_multi_agent_semantics(batch.reshape(-1), transform, 10)
+
+
+def test_a_context_inside_a_per_agent_entry_is_refused():
+    transform = make_multi_agent_transform(context_key=("agents", "context"))
+    with pytest.raises(ValueError, match="\\('agents', 'context'\\) of shape \\(4,\\).*batch shape \\(4, 3\\)"):
+        transform(make_multi_agent_dynamics(4))
+
+
+def test_is_a_replay_buffer_transform():
+    transform = make_transform()
+    assert isinstance(transform, ReplayBufferTransform)
+    assert transform.goal_data_on(torch.device("cpu")) is transform.goal_data_on(torch.device("cpu"))
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -290,14 +290,9 @@ def test_goal_data_follows_batch_device(device):
 @pytest.mark.parametrize("kind", list(ACTION_SPECS))
 @pytest.mark.parametrize("ratio", [0.0, 0.3, 0.5, 1.0])
 @pytest.mark.parametrize("batch_size", [2, 10, 64])
-@pytest.mark.parametrize("fast_path", [False, True], ids=["transform", "sds_replay_buffer"])
-def test_separate_actor_batch_is_an_exact_split(kind, ratio, batch_size, fast_path):
+def test_separate_actor_batch_is_an_exact_split(kind, ratio, batch_size):
     transform = make_transform(kind, fictitious_ratio=ratio, separate_actor_batch=True)
-    if fast_path:
-        buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(64))
-        buffer.extend(make_dynamics(64, kind))
-    else:
-        buffer, _ = make_buffer(transform, kind)
+    buffer, _ = make_buffer(transform, kind)
     assert_sds_semantics(buffer.sample(batch_size), transform, kind, (batch_size,))
     with pytest.raises(ValueError, match="must be even, got 7"):
         buffer.sample(7)
@@ -383,26 +378,6 @@ class TestBadInput:
             transform(make_dynamics(8, "bounded"))
 
 
-def corrupt(kind, entry):
-    """Dynamics data with rows 3 and 5 of ``entry`` broken the way users' data break."""
-    data = make_dynamics(16, kind)
-    if entry == "action":
-        action = data["action"]
-        if kind in ("bounded", "unbounded"):
-            action[3] = float("inf") if kind == "unbounded" else 5.0  # five times outside the bounds
-            action[5, 0] = float("nan")
-        elif kind == "categorical":
-            action[3] = action[5] = NUM_ACTIONS  # would pass for a+
-        else:
-            action[3] = True  # every entry hot
-            action[5] = False  # none
-    else:
-        data[entry][3, 1] = float("nan")
-        data[entry][5, 0] = float("inf")
-    return data
-
-
-@pytest.mark.parametrize("path", ["transform", "sds_replay_buffer"])
 @pytest.mark.parametrize(
     "kind, entry, message",
     [
@@ -414,116 +389,12 @@ def corrupt(kind, entry):
         ("one_hot", "action", "'action': 2 of 16 rows.*one-hot vectors of 4 entries"),
     ],
 )
-def test_bad_data_is_refused_when_it_enters_the_buffer(path, kind, entry, message):
+def test_bad_data_is_refused_when_it_enters_the_buffer(kind, entry, message):
     """Nothing trains on NaN states, infinite actions, or actions outside the spec."""
     transform = make_transform(kind)
-    if path == "transform":
-        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(16), transform=transform)
-    else:
-        buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(16))
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(16), transform=transform)
     with pytest.raises(ValueError, match=message + ".*the first: \\[3, 5\\]"):
         buffer.extend(corrupt(kind, entry))
     assert len(buffer) == 0
     with pytest.raises(ValueError, match=message.split(":")[0]):
         buffer.add(corrupt(kind, entry)[3])
-
-
-class TestSDSReplayBuffer:
-    """The buffer that draws only the relabelled rows from storage gives SDS batches."""
-
-    @staticmethod
-    def make(kind="bounded", storage=LazyTensorStorage, ndim=1, n=64, **kwargs):
-        transform = make_transform(kind, fictitious_ratio=kwargs.pop("fictitious_ratio", 0.5))
-        buffer = SDSReplayBuffer(transform, storage=storage(n, ndim=ndim), **kwargs)
-        data = make_dynamics(n, kind)
-        buffer.extend(data if ndim == 1 else data.reshape(8, n // 8))
-        return buffer, transform
-
-    @pytest.mark.parametrize("kind", list(ACTION_SPECS))
-    @pytest.mark.parametrize("ratio", [0.0, 0.3, 0.5, 1.0])
-    @pytest.mark.parametrize("storage", [LazyTensorStorage, LazyMemmapStorage])
-    @pytest.mark.parametrize("ndim", [1, 2])
-    def test_semantics(self, kind, ratio, storage, ndim):
-        buffer, transform = self.make(kind, storage, ndim, fictitious_ratio=ratio, batch_size=20)
-        before = buffer.storage[:].clone()
-        assert (buffer._gatherable_storage_rows() is not None) == (ndim == 1)  # the fast path
-        batch = buffer.sample()
-        assert_sds_semantics(batch, transform, kind, (20,))
-        fict = batch["is_fictitious"]
-        assert (batch["index"][fict] == 0).all()  # entries SDS does not write: zero
-        # the index of each relabelled row points at its storage row ((i, j) in a 2-D storage)
-        stored = buffer.storage._storage["observation"][tuple(batch["index"][~fict].reshape(-1, ndim).T)]
-        assert (stored == batch["observation"][~fict]).all()
-        assert (buffer.storage[:] == before).all(), "sampling modified the stored dynamics data"
-
-    @pytest.mark.parametrize("kind", ["bounded", "one_hot"])
-    @pytest.mark.parametrize("storage", [LazyTensorStorage, LazyMemmapStorage])
-    def test_fast_path_gives_the_batches_of_the_storage_get_path(self, kind, storage):
-        buffer, _ = self.make(kind, storage)
-        batches = []
-        for gather in (buffer._gatherable_storage_rows, lambda: None):
-            buffer._gatherable_storage_rows = gather
-            torch.manual_seed(3)
-            batches.append(buffer.sample(33))
-        assert set(batches[0].keys(True, True)) == set(batches[1].keys(True, True))
-        assert (batches[0] == batches[1]).all()
-
-    @pytest.mark.parametrize("fast_path", [True, False])
-    def test_draws_only_the_relabelled_rows(self, fast_path):
-        buffer, _ = self.make(fictitious_ratio=0.75)
-        if not fast_path:
-            buffer._gatherable_storage_rows = lambda: None
-        drawn = []
-        sample = buffer._sampler.sample
-        buffer._sampler.sample = lambda storage, n: drawn.append(n) or sample(storage, n)
-        assert buffer.sample(40).shape == (40,)
-        assert drawn == [10]
-
-    def test_other_transforms_run_on_the_drawn_rows(self):
-        buffer, transform = self.make()
-        buffer.append_transform(RenameTransform([("next", "reward")], ["stored_reward"], create_copy=True))
-        assert buffer._gatherable_storage_rows() is None
-        batch = buffer.sample(16)
-        assert_sds_semantics(batch, transform, "bounded", (16,))
-        # the copy was made from the drawn rows (stored reward 5), zero in the goal rows
-        assert (batch["stored_reward"][~batch["is_fictitious"]] == 5.0).all()
-        assert (batch["stored_reward"][batch["is_fictitious"]] == 0.0).all()
-
-    def test_return_info(self):
-        buffer, _ = self.make()
-        batch, info = buffer.sample(16, return_info=True)
-        assert (info["index"] == batch["index"]).all() and (info["index"][:8] == 0).all()
-
-    def test_slice_sampler_ends_are_not_sds_flags(self):
-        from torchrl.data import SliceSampler
-
-        buffer, transform = self.make(sampler=SliceSampler(slice_len=4, traj_key="episode"), n=64)
-        buffer.storage._storage["episode"] = torch.arange(64) // 16
-        assert_sds_semantics(buffer.sample(16), transform, "bounded", (16,))
-
-    @pytest.mark.parametrize("slices", [{"slice_len": 5}, {"num_slices": 4}], ids=["slice_len", "num_slices"])
-    @pytest.mark.parametrize("batch_size, ratio", [(20, 0.3), (20, 0.5), (7, 0.0), (12, 0.9)])
-    def test_slice_samplers_take_any_batch_size_with_the_exact_split(self, slices, batch_size, ratio):
-        """The relabelled count need not divide the slice length: the surplus rows are dropped."""
-        from torchrl.data import SliceSampler
-
-        buffer, transform = self.make(sampler=SliceSampler(traj_key="episode", **slices), n=64, fictitious_ratio=ratio)
-        buffer.storage._storage["episode"] = torch.arange(64) // 16
-        assert_sds_semantics(buffer.sample(batch_size), transform, "bounded", (batch_size,))
-
-    def test_bad_input(self):
-        with pytest.raises(TypeError, match="sds must be an SDSTransform"):
-            SDSReplayBuffer(Compose(), storage=LazyTensorStorage(8))
-        buffer = SDSReplayBuffer(make_transform(), storage=LazyTensorStorage(8))
-        buffer.extend(make_dynamics(8, "bounded"))
-        with pytest.raises(RuntimeError, match="batch_size not specified"):
-            buffer.sample()
-
-
-def test_sds_replay_buffer_refuses_prioritized_sampling():
-    from torchrl.data import PrioritizedSampler
-
-    with pytest.raises(ValueError, match="prioritized"):
-        # not constructed: this torchrl build may lack the segment trees PrioritizedSampler needs
-        sampler = PrioritizedSampler.__new__(PrioritizedSampler)
-        SDSReplayBuffer(make_transform(), storage=LazyTensorStorage(8), sampler=sampler)
