@@ -2,17 +2,37 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import pytest
 import torch
+from sds_testing import batched_env, pendulum, transformed
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Unbounded
+from tensordict.nn import TensorDictModule
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, Unbounded
 from torchrl.envs import Compose, GymEnv, SerialEnv, TransformedEnv
 from torchrl.envs.transforms import Transform
 from torchrl.envs.utils import check_env_specs
+from torchrl.modules import MLP
 
 from torchrl_sds import AugmentedActionSpace, AugmentedActionTransform, ContextTransform
+
+CONTEXT = torch.tensor([0.5, -0.5])
+OUTSIDE_AN_ENV = "ContextTransform chooses the context at each reset.*SDSTransform writes the context"
+NO_ENV_SPEC = "AugmentedActionTransform reads its action spec from the env.*append it to a TransformedEnv"
+
+
+def fixed_context() -> ContextTransform:
+    return ContextTransform(CONTEXT)
+
+
+def checked(env) -> None:
+    """check_env_specs, then the env's workers closed."""
+    try:
+        check_env_specs(env)
+    finally:
+        env.close(raise_if_closed=False)
 
 
 class _RecordBaseAction(Transform):
@@ -39,6 +59,60 @@ def counting_sampler():
 
 
 class TestContextTransform:
+    """TorchRL's template, then the context's life cycle. An env transform: outside an env it raises."""
+
+    def test_single_trans_env_check(self):
+        checked(TransformedEnv(pendulum(), fixed_context()))
+
+    def test_serial_trans_env_check(self):
+        checked(batched_env("serial", transformed(pendulum, fixed_context)))
+
+    def test_parallel_trans_env_check(self):
+        checked(batched_env("parallel", transformed(pendulum, fixed_context)))
+
+    def test_trans_serial_env_check(self):
+        checked(TransformedEnv(batched_env("serial"), fixed_context()))
+
+    def test_trans_parallel_env_check(self):
+        checked(TransformedEnv(batched_env("parallel"), fixed_context()))
+
+    def test_transform_no_env(self):
+        transform = fixed_context()
+        reset = transform._reset(TensorDict(batch_size=[3]), TensorDict(batch_size=[3]))
+        assert (reset["context"] == CONTEXT).all() and reset["context"].shape == (3, 2)
+        with pytest.raises(RuntimeError, match=OUTSIDE_AN_ENV):
+            transform(TensorDict(observation=torch.zeros(3, 2), batch_size=[3]))
+
+    def test_transform_compose(self):
+        transform = Compose(fixed_context())
+        reset = transform._reset(TensorDict(batch_size=[3]), TensorDict(batch_size=[3]))
+        assert (reset["context"] == CONTEXT).all()
+        with pytest.raises(RuntimeError, match=OUTSIDE_AN_ENV):
+            transform(TensorDict(batch_size=[3]))
+
+    def test_transform_env(self):
+        env = TransformedEnv(pendulum(), fixed_context())
+        assert (env.reset()["context"] == CONTEXT).all()
+        step = env.rand_step(env.reset())
+        assert (step["next", "context"] == CONTEXT).all()
+
+    def test_transform_model(self):
+        """A policy that reads the context: a constant action of the context's first entry."""
+        env = TransformedEnv(pendulum(), fixed_context())
+        policy = TensorDictModule(lambda context: context[..., :1] * 2, in_keys=["context"], out_keys=["action"])
+        rollout = env.rollout(3, policy)
+        assert (rollout["action"] == 1.0).all()
+
+    def test_transform_rb(self):
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(8), transform=fixed_context())
+        buffer.extend(TensorDict(observation=torch.zeros(8, 3), batch_size=[8]))  # no inverse: stored as is
+        with pytest.raises(RuntimeError, match=OUTSIDE_AN_ENV):
+            buffer.sample(4)
+
+    def test_transform_inverse(self):
+        data = TensorDict(action=torch.zeros(3, 1), batch_size=[3])
+        assert (fixed_context().inv(data.clone()) == data).all()  # nothing to map back
+
     def test_fixed_context(self):
         env = TransformedEnv(GymEnv("Pendulum-v1"), ContextTransform(torch.tensor([0.5, -0.5])))
         check_env_specs(env)
@@ -95,6 +169,67 @@ class TestContextTransform:
     ids=["bounded", "categorical", "one_hot"],
 )
 class TestAugmentedActionTransform:
+    """TorchRL's template, then the mapping of a+. Its spec comes from the env: outside one it raises."""
+
+    @staticmethod
+    def env_of(env_name, kwargs):
+        return functools.partial(GymEnv, env_name, **kwargs)
+
+    def test_single_trans_env_check(self, env_name, kwargs, a_plus, placeholder):
+        checked(TransformedEnv(GymEnv(env_name, **kwargs), AugmentedActionTransform()))
+
+    def test_serial_trans_env_check(self, env_name, kwargs, a_plus, placeholder):
+        checked(batched_env("serial", transformed(self.env_of(env_name, kwargs), AugmentedActionTransform)))
+
+    def test_parallel_trans_env_check(self, env_name, kwargs, a_plus, placeholder):
+        checked(batched_env("parallel", transformed(self.env_of(env_name, kwargs), AugmentedActionTransform)))
+
+    def test_trans_serial_env_check(self, env_name, kwargs, a_plus, placeholder):
+        checked(TransformedEnv(batched_env("serial", self.env_of(env_name, kwargs)), AugmentedActionTransform()))
+
+    def test_trans_parallel_env_check(self, env_name, kwargs, a_plus, placeholder):
+        checked(TransformedEnv(batched_env("parallel", self.env_of(env_name, kwargs)), AugmentedActionTransform()))
+
+    def test_transform_no_env(self, env_name, kwargs, a_plus, placeholder):
+        transform = AugmentedActionTransform()
+        data = TensorDict(action=a_plus.expand(2, *a_plus.shape).clone(), batch_size=[2])
+        assert (transform(data.clone()) == data).all()  # forward: nothing to do
+        with pytest.raises(RuntimeError, match=NO_ENV_SPEC):
+            transform.inv(data)
+
+    def test_transform_compose(self, env_name, kwargs, a_plus, placeholder):
+        data = TensorDict(action=a_plus.expand(2, *a_plus.shape).clone(), batch_size=[2])
+        with pytest.raises(RuntimeError, match=NO_ENV_SPEC):
+            Compose(AugmentedActionTransform()).inv(data)
+
+    def test_transform_model(self, env_name, kwargs, a_plus, placeholder):
+        """A policy network built from the env's (augmented) action spec runs in it."""
+        env = TransformedEnv(GymEnv(env_name, **kwargs), AugmentedActionTransform())
+        spec = env.action_spec
+        kind = AugmentedActionSpace(GymEnv(env_name, **kwargs).action_spec).kind
+        net = MLP(out_features=spec.shape[-1] if kind == "continuous" else spec.space.n, num_cells=[8])
+
+        def act(observation):
+            out = net(observation)
+            if kind == "continuous":
+                return out.tanh()  # inside the bounds of every channel
+            index = out.argmax(-1)
+            return index if kind == "categorical" else torch.nn.functional.one_hot(index, spec.space.n).to(spec.dtype)
+
+        rollout = env.rollout(3, TensorDictModule(act, in_keys=["observation"], out_keys=["action"]))
+        assert rollout["action"].shape[1:] == spec.shape and spec.is_in(rollout["action"])
+
+    def test_transform_rb(self, env_name, kwargs, a_plus, placeholder):
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(8), transform=AugmentedActionTransform())
+        with pytest.raises(RuntimeError, match=NO_ENV_SPEC):  # extend maps actions back: it needs the env's spec
+            buffer.extend(TensorDict(action=a_plus.expand(8, *a_plus.shape).clone(), batch_size=[8]))
+
+    def test_transform_inverse(self, env_name, kwargs, a_plus, placeholder):
+        env = TransformedEnv(GymEnv(env_name, **kwargs), AugmentedActionTransform())
+        actions = torch.stack([a_plus, AugmentedActionSpace(GymEnv(env_name, **kwargs).action_spec).embed(placeholder)])
+        mapped = env.transform.inv(TensorDict(action=actions, batch_size=[2]))
+        assert (mapped["action"] == placeholder.to(mapped["action"].dtype)).all()  # a+ and the placeholder
+
     def test_env_specs(self, env_name, kwargs, a_plus, placeholder):
         env = TransformedEnv(GymEnv(env_name, **kwargs), AugmentedActionTransform())
         check_env_specs(env)

@@ -31,6 +31,9 @@ class ContextTransform(Transform):
     or a fixed context, every reset must be given the context (so a rollout that resets
     itself, ``break_when_any_done=False``, needs a sampler).
 
+    It is an env transform: called on a TensorDict outside an env (in a replay buffer, or as
+    a module) it raises.
+
     Args:
         context (torch.Tensor, optional): a fixed context, ``[*context_shape]``.
 
@@ -115,6 +118,14 @@ class ContextTransform(Transform):
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         next_tensordict.set(self.context_key, tensordict.get(self.context_key))
         return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Raises: the context is chosen at an env's reset, so outside an env (a replay buffer's
+        samples, a module's input) there is nothing to hold; in a buffer, SDSTransform writes it."""
+        raise RuntimeError(
+            "ContextTransform chooses the context at each reset of the env it is appended to and "
+            "cannot run outside an env; in a replay buffer, SDSTransform writes the context."
+        )
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         spec = self.context_spec.expand(*observation_spec.shape, *self.context_spec.shape)
