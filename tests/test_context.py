@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from sds_testing import batched_env, pendulum, transformed
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import Bounded, Categorical, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
 from torchrl.envs import Compose, GymEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
+from torchrl.modules import MLP
 
 from torchrl_sds import CatContext, ContextEncoder, ContextGoalDataset, ContextTransform, SDSTransform
 
@@ -93,3 +96,86 @@ def test_bad_input_is_refused_with_our_errors():
         CatContext(torch.zeros(3))
     with pytest.raises(KeyError, match="no entry 'context' to join"):
         CatContext(spec)(TensorDict(observation=torch.zeros(2, 3), batch_size=[2]))
+
+
+ROOM = Categorical(3, dtype=torch.int64)
+
+
+def context_then_join() -> Compose:
+    """CatContext as it runs in an env: after the ContextTransform that sets the context."""
+    return Compose(ContextTransform(sampler=lambda shape: torch.full(shape, 2), context_spec=ROOM), CatContext(ROOM))
+
+
+def joined_batch(n: int = 4) -> TensorDict:
+    context = torch.tensor([0, 2, 1, 2])[:n]
+    return TensorDict(
+        observation=torch.zeros(n, 3),
+        context=context,
+        next=TensorDict(observation=torch.ones(n, 3), context=context, batch_size=[n]),
+        batch_size=[n],
+    )
+
+
+def assert_joined(td, where=()):
+    expected = torch.cat([td[(*where, "observation")], encoded(td[(*where, "context")], ROOM)], -1)
+    torch.testing.assert_close(td[(*where, "observation_context")], expected)
+
+
+class TestCatContext:
+    """TorchRL's template: in envs (after ContextTransform), alone, in a Compose, before a network,
+    in a buffer (after SDSTransform, tested above); it has no inverse."""
+
+    def checked(self, env):
+        try:
+            check_env_specs(env)
+            assert env.observation_spec["observation_context"].shape[-1] == 3 + 3
+        finally:
+            env.close(raise_if_closed=False)
+
+    def test_single_trans_env_check(self):
+        self.checked(TransformedEnv(pendulum(), context_then_join()))
+
+    def test_serial_trans_env_check(self):
+        self.checked(batched_env("serial", transformed(pendulum, context_then_join)))
+
+    def test_parallel_trans_env_check(self):
+        self.checked(batched_env("parallel", transformed(pendulum, context_then_join)))
+
+    def test_trans_serial_env_check(self):
+        self.checked(TransformedEnv(batched_env("serial"), context_then_join()))
+
+    def test_trans_parallel_env_check(self):
+        self.checked(TransformedEnv(batched_env("parallel"), context_then_join()))
+
+    def test_transform_no_env(self):
+        batch = CatContext(ROOM)(joined_batch())
+        assert_joined(batch)
+        assert_joined(batch, ("next",))
+
+    def test_transform_compose(self):
+        batch = Compose(CatContext(ROOM))(joined_batch())
+        assert_joined(batch)
+        assert_joined(batch, ("next",))
+
+    def test_transform_env(self):
+        env = TransformedEnv(pendulum(), context_then_join())
+        assert_joined(env.reset())
+        assert_joined(env.rand_step(env.reset()), ("next",))
+
+    def test_transform_model(self):
+        net = TensorDictModule(MLP(out_features=1, num_cells=[8]), in_keys=["observation_context"], out_keys=["value"])
+        batch = TensorDictSequential(CatContext(ROOM), net)(joined_batch())
+        assert batch["value"].shape == (4, 1)
+        assert_joined(batch)
+
+    def test_transform_rb(self):
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(4), transform=CatContext(ROOM))
+        buffer.extend(joined_batch())
+        assert "observation_context" not in buffer.storage[:].keys()  # joined when sampled, not stored
+        sample = buffer.sample(6)
+        assert_joined(sample)
+        assert_joined(sample, ("next",))
+
+    def test_transform_inverse(self):
+        data = joined_batch()
+        assert (CatContext(ROOM).inv(data.clone()) == data).all()  # nothing to undo
