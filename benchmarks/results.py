@@ -45,7 +45,7 @@ from scipy import stats
 from torchrl_sds.checkpoint import write_text_atomically
 from torchrl_sds.data.maze_data import dataset_id
 from torchrl_sds.tasks.evaluation import wilson_interval
-from torchrl_sds.tasks.maze_tasks import LANGUAGE_TASK_NAMES, TASKS
+from torchrl_sds.tasks.registry import LANGUAGE_TASK_NAMES, TASKS
 from torchrl_sds.validation import positive_int
 
 matplotlib.use("Agg")

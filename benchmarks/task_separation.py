@@ -17,7 +17,7 @@ from torchrl.data import Bounded
 
 from torchrl_sds import AugmentedActionSpace
 from torchrl_sds.tasks.evaluation import OraclePolicy, WanderingPolicy, evaluate
-from torchrl_sds.tasks.maze_tasks import TASKS, make_task
+from torchrl_sds.tasks.registry import TASKS, make_task
 from torchrl_sds.validation import non_negative_int, positive_int
 
 

@@ -56,7 +56,7 @@ from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
-from torchrl_sds.tasks.maze_tasks import make_task
+from torchrl_sds.tasks.registry import make_task
 from torchrl_sds.validation import check_settings, parse_bool
 
 

@@ -16,7 +16,8 @@ from torchrl_sds.data.maze_data import build_goal_examples, load_or_record
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.ant import ANT_ACTION_SPEC
 from torchrl_sds.tasks.evaluation import evaluate, make_eval_env
-from torchrl_sds.tasks.maze_tasks import MazeTask, make_task
+from torchrl_sds.tasks.maze_tasks import MazeTask
+from torchrl_sds.tasks.registry import make_task
 from torchrl_sds.validation import check_transitions
 
 __all__ = ["ACTION_SPECS", "LoadedTask", "load_task"]

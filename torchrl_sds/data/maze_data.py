@@ -20,7 +20,10 @@ from torchrl_sds.checkpoint import verify_manifest, write_manifest
 from torchrl_sds.data.minari_io import load_minari_transitions
 from torchrl_sds.data.play import record_maze_dataset
 from torchrl_sds.goals import ContextGoalDataset
-from torchrl_sds.tasks.maze_tasks import TASKS, MazeTask, UncoveredGoalError, make_task
+from torchrl_sds.tasks.ant import controller_tag
+from torchrl_sds.tasks.maze_tasks import MazeTask, UncoveredGoalError
+from torchrl_sds.tasks.pictures import draw_task
+from torchrl_sds.tasks.registry import TASKS, make_task
 
 __all__ = ["SIZES", "dataset_id", "learner_transitions", "load_or_record", "build_goal_examples", "main"]
 
@@ -31,8 +34,6 @@ SIZES = {"tiny": 2_000, "quick": 100_000, "full": 1_000_000}
 def _recorder(robot: str, kind: str) -> str:
     """``"-<hash>"`` of the ant controller that records the data, so new weights mean new data."""
     if robot == "ant" and kind != "random":
-        from torchrl_sds.tasks.ant import controller_tag
-
         return f"-{controller_tag()}"
     return ""
 
@@ -160,8 +161,6 @@ def main(argv=None) -> None:
         goal_data.save(path)
         tqdm.write(f"{name} ({source}): {len(goal_data)} goal examples -> {path}")
     if not args.no_pictures:
-        from torchrl_sds.tasks.pictures import draw_task
-
         for name in TASKS:
             task = make_task(name, args.maze, args.robot)
             path = goal_examples_path(args.out, args.maze, args.kind, args.size, name, "dataset", args.robot)

@@ -22,48 +22,22 @@ import contextlib
 import os
 from pathlib import Path
 
-import gymnasium as gym
 import torch
 from tqdm import tqdm
 
 from torchrl_sds.tasks.ant import has_fallen
-from torchrl_sds.tasks.maze import MazeGeometry, waypoint_controller
-from torchrl_sds.tasks.maze_tasks import make_task
+from torchrl_sds.tasks.controllers import waypoint_controller
+from torchrl_sds.tasks.gym_mazes import env_id, make_maze_gym_env
+from torchrl_sds.tasks.maze import MazeGeometry
+from torchrl_sds.tasks.registry import make_task
 
-__all__ = ["KINDS", "NOISE", "ANT_STUCK_STEPS", "env_id", "make_maze_gym_env", "play_cells", "record_maze_dataset"]
+__all__ = ["KINDS", "NOISE", "ANT_STUCK_STEPS", "play_cells", "record_maze_dataset"]
 
 KINDS = ("play", "diverse", "random")
 #: Default action noise per robot; the ant's is that of Minari's re-creation of D4RL's antmaze data.
 NOISE = {"point": 0.3, "ant": 0.2}
 #: An ant that reaches no target for this many steps is stuck (on a wall, say): a new episode starts.
 ANT_STUCK_STEPS = 500
-_ENV_IDS = {"point": "PointMaze_{}-v3", "ant": "AntMaze_{}-v5"}
-
-
-def env_id(maze: str, robot: str) -> str:
-    """The gymnasium-robotics id, e.g. ``env_id("Medium", "point") == "PointMaze_Medium-v3"``."""
-    if robot not in _ENV_IDS:
-        raise ValueError(f"Unknown robot {robot!r}; expected one of {sorted(_ENV_IDS)}.")
-    return _ENV_IDS[robot].format(maze)
-
-
-def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -> gym.Env:
-    """A gymnasium-robotics maze that never ends on its own built-in goal.
-
-    The ant's observation leaves out contact forces, as D4RL's antmaze does (27 dims).
-    """
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
-    if robot == "ant":
-        kwargs.setdefault("include_cfrc_ext_in_observation", False)
-    return gym.make(
-        env_id(maze, robot),
-        continuing_task=True,
-        reset_target=False,
-        max_episode_steps=max_episode_steps,
-        **kwargs,
-    )
 
 
 def play_cells(maze: str, seed: int = 1234) -> torch.Tensor:
@@ -133,7 +107,7 @@ def record_maze_dataset(
         progress: show a progress bar.
         controller: what follows the planner's waypoints, called as
             ``controller(xy, rest_of_state, target_xy, generator)``; by default
-            :func:`~torchrl_sds.tasks.maze.waypoint_controller` for the robot, with ``noise``
+            :func:`~torchrl_sds.tasks.controllers.waypoint_controller` for the robot, with ``noise``
             (for the ant: the trained policy shipped with the package).
 
     Returns:

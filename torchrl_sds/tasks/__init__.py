@@ -1,15 +1,8 @@
 """Contextual goal-oriented tasks over gymnasium-robotics mazes: oracles, contexts, evaluation."""
 
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS, MazeGeometry, PDWaypointController
-from torchrl_sds.tasks.maze_tasks import (
-    START_CELLS,
-    TASKS,
-    FourRoomsTask,
-    MazeTask,
-    OriginalTask,
-    RandomCellsTask,
-    make_task,
-)
+from torchrl_sds.tasks.maze_tasks import START_CELLS, FourRoomsTask, MazeTask, OriginalTask, RandomCellsTask
+from torchrl_sds.tasks.registry import TASKS, make_task
 
 __all__ = [
     "MAZE_LAYOUTS",

@@ -22,6 +22,7 @@ from torchrl.data import Bounded, TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
+from torchrl_sds.tasks.gym_mazes import make_maze_gym_env
 from torchrl_sds.tasks.maze import MazeGeometry
 
 __all__ = [
@@ -178,8 +179,6 @@ class GoalReaching(gym.Wrapper):
         new_goal_on_success=True,
         max_episode_steps=10**6,
     ):
-        from torchrl_sds.data.play import make_maze_gym_env
-
         if maze is None:
             layout = [[1] * (ARENA_CELLS + 2)] + [[1] + [0] * ARENA_CELLS + [1] for _ in range(ARENA_CELLS)]
             layout.append([1] * (ARENA_CELLS + 2))

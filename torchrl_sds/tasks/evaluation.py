@@ -22,7 +22,8 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform
-from torchrl_sds.tasks.maze import waypoint_controller
+from torchrl_sds.tasks.controllers import waypoint_controller
+from torchrl_sds.tasks.gym_mazes import make_maze_gym_env
 from torchrl_sds.tasks.maze_tasks import MazeTask
 
 __all__ = [
@@ -88,8 +89,6 @@ class GoalSetTermination(Transform):
 
 
 def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymWrapper:
-    from torchrl_sds.data.play import make_maze_gym_env
-
     layout = copy.deepcopy(task.maze.layout)
     row, col = task.start_cell.tolist()
     layout[row][col] = "r"  # gymnasium-robotics resets the robot in the cell marked "r"
@@ -157,7 +156,7 @@ class OraclePolicy(TensorDictModuleBase):
         task (MazeTask): the task whose oracle targets it follows.
         action_space (AugmentedActionSpace, optional): if given, actions are embedded in it.
         controller (optional): what follows the waypoints; defaults to
-            :func:`~torchrl_sds.tasks.maze.waypoint_controller` for the task's robot.
+            :func:`~torchrl_sds.tasks.controllers.waypoint_controller` for the task's robot.
     """
 
     def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None, controller=None):

@@ -188,22 +188,3 @@ class PDWaypointController:
         if self.noise:
             action = action + self.noise * torch.randn(action.shape, generator=generator)
         return action.clamp(-1.0, 1.0)
-
-
-def waypoint_controller(maze: MazeGeometry, robot: str, noise: float = 0.0):
-    """What follows the planner's waypoints in ``maze`` for ``robot``.
-
-    The point mass's :class:`PDWaypointController`, or the ant's
-    :class:`~torchrl_sds.tasks.ant.AntWaypointController` with the trained policy shipped with
-    the package. Either is called as ``controller(xy, rest_of_state, target_xy, generator)``
-    and adds N(0, noise^2) to its actions.
-
-    Examples:
-        >>> type(waypoint_controller(MazeGeometry.named("UMaze", "point"), "point")).__name__
-        'PDWaypointController'
-    """
-    if robot == "ant":
-        from torchrl_sds.tasks.ant import AntWaypointController, load_ant_controller
-
-        return AntWaypointController(maze, load_ant_controller(), noise=noise)
-    return PDWaypointController(maze, noise=noise)

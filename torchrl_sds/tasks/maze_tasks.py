@@ -3,7 +3,8 @@
 A task holds what the *benchmark* knows and the learner never sees: the goal-set oracle, the
 training and test context distributions, the evaluation start, per-context time limits and
 the scripted oracle's targets. It builds goal examples from dataset states (as in the paper)
-and evaluates policies (see :mod:`torchrl_sds.tasks.evaluation`).
+and evaluates policies (see :mod:`torchrl_sds.tasks.evaluation`);
+:func:`~torchrl_sds.tasks.registry.make_task` builds one by name.
 
 States are learner observations whose first two entries are the robot's ``(x, y)``: the
 point maze's own ``[x, y, vx, vy]``, or ``[x, y, *ant_observation]`` for the ant (D4RL's
@@ -20,7 +21,7 @@ from torchrl.data import Categorical, TensorSpec, Unbounded
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.maze import MazeGeometry
 
-__all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "make_task", "TASKS", "UncoveredGoalError"]
+__all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "START_CELLS", "UncoveredGoalError"]
 
 #: Steps the planner + waypoint controller needs per maze cell, rounded up from what the point
 #: and the shipped ant controller take (docs/mazes.md has the measurements).
@@ -345,34 +346,11 @@ class RandomCellsTask(_BallTask):
         return ContextGoalDataset(contexts[keep], goals)
 
 
-TASKS = {task.name: task for task in (OriginalTask, FourRoomsTask, RandomCellsTask)}
-
 #: Evaluation start cells: a central junction of each maze. From a corner (D4RL's start) the
-#: maze's corridors funnel a context-blind wanderer toward some rooms: on Medium, the
-#: play-data behaviour scored 0.42 on four_rooms from cell (1, 1) and 0.32 (chance: 1/3) from
-#: (3, 3); 0.46 vs 0.10 on random_cells (50 episodes each). Each lies inside one room
-#: (UMaze's middle row straddles the rooms' boundary, so its start is the corner cell).
+#: maze's corridors funnel a context-blind wanderer toward some rooms (docs/mazes.md shows by
+#: how much). Each lies inside one room (UMaze's middle row straddles the rooms' boundary, so
+#: its start is the corner cell).
 START_CELLS = {"UMaze": (1, 3), "Medium": (3, 3), "Large": (3, 6)}
-
-
-#: Language versions (:mod:`torchrl_sds.tasks.language_tasks`; the ``language`` extra).
-LANGUAGE_TASK_NAMES = ("four_rooms_language", "random_cells_language")
-
-
-def make_task(name: str, maze: str = "Medium", robot: str = "point") -> MazeTask:
-    """``make_task("four_rooms", "Medium", "point")``: a task with the maze's start cell.
-
-    ``"four_rooms_language"`` and ``"random_cells_language"`` give the language versions,
-    with all-MiniLM-L6-v2 encoding the instructions.
-    """
-    if name in LANGUAGE_TASK_NAMES:
-        from torchrl_sds.language import SentenceEncoder
-        from torchrl_sds.tasks.language_tasks import make_language_task
-
-        return make_language_task(name.removesuffix("_language"), maze, robot, encoder=SentenceEncoder())
-    if name not in TASKS:
-        raise ValueError(f"Unknown task {name!r}; expected one of {sorted(TASKS) + list(LANGUAGE_TASK_NAMES)}.")
-    return TASKS[name](MazeGeometry.named(maze, robot), robot, torch.tensor(START_CELLS[maze]))
 
 
 class UncoveredGoalError(ValueError):

@@ -1,16 +1,15 @@
-"""The paper's baselines: their labellings say what the paper says, on any batch shape."""
+"""The baselines' pieces: labels, reward models and goal prediction say what the paper says, on any batch shape."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import Categorical, HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
+from torchrl.data import Categorical, HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import GymEnv, TransformedEnv
 
-from torchrl_sds import REWARD_SCHEMES, ContextGoalDataset
+from torchrl_sds import REWARD_SCHEMES, ContextEncoder, ContextGoalDataset
 from torchrl_sds.baselines import (
-    ContextEncoder,
     GoalGenerator,
     GoalReachedReward,
     PredictedGoalSet,
@@ -43,25 +42,6 @@ def dynamics(num_rows=NUM_ROWS, dim=2, device="cpu"):
 def right_half(observation, context):
     """Context 1's goal set is x > 0, context 0's is x <= 0."""
     return (observation[:, 0] > 0) == context.bool()
-
-
-class TestContextEncoder:
-    def test_one_hot(self):
-        encoder = ContextEncoder(Categorical(4, dtype=torch.int64))
-        features = encoder(torch.tensor([[3, 1]]))
-        assert features.shape == (1, 2, 4) and encoder.out_features == 4
-        torch.testing.assert_close(features[0, 0], torch.tensor([0.0, 0.0, 0.0, 1.0]))
-
-    def test_float_contexts_pass_through(self):
-        encoder = ContextEncoder(Unbounded(shape=(2,)))
-        context = torch.randn(3, 5, 2)
-        torch.testing.assert_close(encoder(context), context)
-
-    @pytest.mark.parametrize("spec", [Categorical(3, dtype=torch.int64), Unbounded(shape=(2,))], ids=["cat", "float"])
-    def test_blind_has_the_same_shape_and_no_information(self, spec):
-        context = spec.rand((6,))
-        seeing, blind = ContextEncoder(spec)(context), ContextEncoder(spec, blind=True)(context)
-        assert blind.shape == seeing.shape and not blind.any()
 
 
 class TestRewardLabelTransform:

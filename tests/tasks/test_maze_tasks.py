@@ -9,7 +9,8 @@ from torchrl.data import Bounded
 from torchrl_sds import AugmentedActionSpace
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, make_eval_env, wilson_interval
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS, MazeGeometry
-from torchrl_sds.tasks.maze_tasks import FourRoomsTask, OriginalTask, RandomCellsTask, make_task
+from torchrl_sds.tasks.maze_tasks import FourRoomsTask, OriginalTask, RandomCellsTask
+from torchrl_sds.tasks.registry import make_task
 
 MAZES = ["UMaze", "Medium", "Large"]
 

@@ -11,7 +11,7 @@ from torchrl_sds.data.minari_io import load_minari_transitions
 from torchrl_sds.data.play import play_cells, record_maze_dataset
 from torchrl_sds.tasks.evaluation import make_eval_env
 from torchrl_sds.tasks.maze import MazeGeometry
-from torchrl_sds.tasks.maze_tasks import make_task
+from torchrl_sds.tasks.registry import make_task
 
 
 class _TappedCollector(minari.DataCollector):
@@ -133,7 +133,8 @@ def test_bad_arguments():
 
 def test_tasks_the_data_do_not_cover_are_skipped(tmp_path, monkeypatch, capsys):
     from torchrl_sds.data import maze_data
-    from torchrl_sds.tasks.maze_tasks import TASKS, OriginalTask, UncoveredGoalError
+    from torchrl_sds.tasks.maze_tasks import OriginalTask, UncoveredGoalError
+    from torchrl_sds.tasks.registry import TASKS
 
     far = torch.full((10, 4), 100.0)  # no state in any goal set
     with pytest.raises(UncoveredGoalError, match="do not cover"):

@@ -1,0 +1,135 @@
+"""Labels sampled transitions with a training context and the reward of any goal test.
+
+The labelling that the oracle and the reward-model baselines share: they differ only in the
+goal test they hand to :class:`RewardLabelTransform`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import NestedKey, TensorDictBase, unravel_key
+
+from torchrl_sds.goals import ContextGoalDataset
+from torchrl_sds.transform import REWARD_SCHEMES, ReplayBufferTransform, _under_next, draw_training_contexts
+
+__all__ = ["RewardLabelTransform"]
+
+
+class RewardLabelTransform(ReplayBufferTransform):
+    """Labels sampled transitions with a training context and the reward of a goal test.
+
+    Each sampled transition keeps its observation, action and next observation. It gets a
+    training context ``c`` (uniform over the rows of ``goal_data``, or from
+    ``context_sampler``), at ``context_key`` and ``("next", context_key)``. Its next reward
+    is the goal reward of ``reward_scheme`` when ``is_goal(next_observation, c)`` and the step
+    reward otherwise, and next done and terminated are ``is_goal(...)`` (the episode ends in
+    the goal set), next truncated ``False``. Nothing is written in place: the sample may be a
+    view of the storage.
+
+    Args:
+        goal_data (ContextGoalDataset): its contexts are the training contexts.
+        is_goal (callable): ``is_goal(next_observation, context) -> BoolTensor[N]`` on flat
+            batches: the task's oracle, or a :class:`PredictedGoalSet`.
+
+    Keyword Args:
+        reward_scheme (str, optional): as in :class:`~torchrl_sds.SDSTransform`. Defaults to
+            ``"zero_one"``.
+        context_key, observation_key, reward_key, done_key, terminated_key, truncated_key
+            (NestedKey, optional): TorchRL's usual keys by default.
+        context_sampler (callable, optional): as in :class:`~torchrl_sds.SDSTransform`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl_sds import ContextGoalDataset
+        >>> _ = torch.manual_seed(0)
+        >>> dynamics = TensorDict(
+        ...     observation=torch.randn(100, 2), action=torch.zeros(100, 2),
+        ...     next=TensorDict(observation=torch.randn(100, 2), batch_size=[100]), batch_size=[100])
+        >>> goal_data = ContextGoalDataset(torch.tensor([0, 1]), torch.randn(2, 2))
+        >>> right_half = lambda observation, context: (observation[:, 0] > 0) == context.bool()
+        >>> labels = RewardLabelTransform(goal_data, right_half)
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), transform=labels, batch_size=6)
+        >>> _ = rb.extend(dynamics)
+        >>> batch = rb.sample()
+        >>> reached = (batch["next", "observation"][:, 0] > 0) == batch["context"].bool()
+        >>> bool((batch["next", "reward"].squeeze(-1) == reached.float()).all())
+        True
+        >>> bool((batch["next", "terminated"].squeeze(-1) == reached).all())
+        True
+    """
+
+    def __init__(
+        self,
+        goal_data: ContextGoalDataset,
+        is_goal: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+        *,
+        reward_scheme: str = "zero_one",
+        context_key: NestedKey = "context",
+        observation_key: NestedKey = "observation",
+        reward_key: NestedKey = "reward",
+        done_key: NestedKey = "done",
+        terminated_key: NestedKey = "terminated",
+        truncated_key: NestedKey = "truncated",
+        context_sampler: Callable[[int], torch.Tensor] | None = None,
+    ):
+        if not isinstance(goal_data, ContextGoalDataset):
+            raise TypeError(f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}.")
+        if reward_scheme not in REWARD_SCHEMES:
+            raise ValueError(f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}.")
+        if not callable(is_goal):
+            raise TypeError("is_goal must be callable: is_goal(next_observation, context) -> BoolTensor.")
+        self.observation_key = unravel_key(observation_key)
+        self.context_key = unravel_key(context_key)
+        self.reward_key = unravel_key(reward_key)
+        self.end_keys = [unravel_key(key) for key in (done_key, terminated_key, truncated_key)]
+        out_keys = [self.context_key, *map(_under_next, [self.context_key, self.reward_key, *self.end_keys])]
+        super().__init__(in_keys=[_under_next(self.observation_key)], out_keys=out_keys)
+        self.goal_data = goal_data
+        self.is_goal = is_goal
+        self.reward_scheme = reward_scheme
+        self.context_sampler = context_sampler
+        self._contexts = {}  # per device
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch_shape = tensordict.batch_size
+        flat = tensordict.reshape(-1)
+        next_observation = flat.get(_under_next(self.observation_key), None)
+        if next_observation is None:
+            raise KeyError(
+                f"RewardLabelTransform: the sampled batch has no entry "
+                f"{_under_next(self.observation_key)!r}; it holds {sorted(flat.keys(True, True), key=str)}."
+            )
+        device = next_observation.device
+        contexts = self._contexts.get(device)
+        if contexts is None:
+            contexts = self._contexts[device] = self.goal_data.contexts.to(device)
+        num = flat.batch_size[0]
+        context = draw_training_contexts(contexts, num, device, self.context_sampler)
+        reached = torch.as_tensor(self.is_goal(next_observation, context), device=device)
+        if reached.shape != (num,) or reached.dtype != torch.bool:
+            raise ValueError(
+                f"is_goal must return a bool tensor of shape ({num},), got {reached.dtype} of "
+                f"shape {tuple(reached.shape)}."
+            )
+        goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
+        terminal = reached.unsqueeze(-1)
+        out = flat.clone(recurse=False)
+        out.set("next", flat.get("next").clone(recurse=False))
+        out.set(self.context_key, context)
+        out.set(_under_next(self.context_key), context)
+        out.set(_under_next(self.reward_key), torch.where(terminal, goal_reward, step_reward).float())
+        done, terminated, truncated = self.end_keys
+        out.set(_under_next(done), terminal)
+        out.set(_under_next(terminated), terminal)
+        out.set(_under_next(truncated), torch.zeros_like(terminal))
+        return out.reshape(batch_shape)
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(is_goal={self.is_goal!r}, reward_scheme={self.reward_scheme!r}, "
+            f"context_key={self.context_key!r})"
+        )

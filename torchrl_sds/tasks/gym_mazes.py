@@ -1,0 +1,40 @@
+"""gymnasium-robotics' PointMaze and AntMaze: their ids and the env factory the tasks and data use.
+
+The bottom of :mod:`torchrl_sds.tasks`: it imports nothing of the package, so the ant's task,
+the evaluation envs and the data recorder (:mod:`torchrl_sds.data.play`) all build their
+mazes here.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+__all__ = ["env_id", "make_maze_gym_env"]
+
+_ENV_IDS = {"point": "PointMaze_{}-v3", "ant": "AntMaze_{}-v5"}
+
+
+def env_id(maze: str, robot: str) -> str:
+    """The gymnasium-robotics id, e.g. ``env_id("Medium", "point") == "PointMaze_Medium-v3"``."""
+    if robot not in _ENV_IDS:
+        raise ValueError(f"Unknown robot {robot!r}; expected one of {sorted(_ENV_IDS)}.")
+    return _ENV_IDS[robot].format(maze)
+
+
+def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -> gym.Env:
+    """A gymnasium-robotics maze that never ends on its own built-in goal.
+
+    The ant's observation leaves out contact forces, as D4RL's antmaze does (27 dims).
+    """
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    if robot == "ant":
+        kwargs.setdefault("include_cfrc_ext_in_observation", False)
+    return gym.make(
+        env_id(maze, robot),
+        continuing_task=True,
+        reset_target=False,
+        max_episode_steps=max_episode_steps,
+        **kwargs,
+    )
