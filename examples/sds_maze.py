@@ -31,48 +31,25 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
 import torch
-from tensordict import TensorDict
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
-from torchrl.data import HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import CQLLoss, IQLLoss, SoftUpdate
+from tensordict.nn import TensorDictSequential
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from torchrl_sds import ContextEncoder, SDSLoss, SDSTransform
-from torchrl_sds.baselines import (
-    GoalGenerator,
-    GoalReachedReward,
-    PredictedGoalSet,
-    RewardLabelTransform,
-    RewardModel,
-    fit_goal_generator,
-    fit_reward_model,
-    hindsight_transitions,
-)
-from torchrl_sds.checkpoint import (
-    cuda_rng_state,
-    drop_logged_after,
-    load_checkpoint,
-    save_atomically,
-    set_cuda_rng_state,
-    write_text_atomically,
-)
+from torchrl_sds import SDSLoss
+from torchrl_sds.backbones import LOSS_TERMS, make_loss
+from torchrl_sds.baselines import LABELLINGS, make_labelling
+from torchrl_sds.checkpoint import TrainingCheckpoint, write_text_atomically
 from torchrl_sds.data.maze_data import SIZES, dataset_id
 from torchrl_sds.data.play import KINDS
+from torchrl_sds.networks import make_networks
 from torchrl_sds.suite import load_task
-from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate, on_cpu
+from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate_test_sets, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
-from torchrl_sds.tasks.maze_tasks import LANGUAGE_TASK_NAMES, TASKS
-from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
+from torchrl_sds.tasks.registry import LANGUAGE_TASK_NAMES, TASKS
+from torchrl_sds.tasks.training_plots import plot_training_run, plot_value_maps
 from torchrl_sds.transform import REWARD_SCHEMES
 from torchrl_sds.validation import check_settings, parse_bool
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 
 @dataclass
@@ -133,17 +110,10 @@ HOW_IT_RUNS = {"device", "compile"}
 NOT_LEARNED = {"output_dir", "logger", *HOW_IT_RUNS}
 # Settings a resumed run may change besides: how long it goes on and how often it reports.
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", *NOT_LEARNED}
-# The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
-LOSS_TERMS = {
-    "iql": ("loss_actor", "loss_qvalue", "loss_value"),
-    "cql": ("loss_actor", "loss_qvalue", "loss_cql", "loss_alpha"),
-}
-# Goal tests of the reward-model baselines: (ensemble size, pessimism k, percentile), as in arXiv 2408.07753
-REWARD_MODELS = {"rp": (1, 0.0, 5.0), "uds_rp": (1, 0.0, 5.0), "pds": (10, 15.0, 15.0)}
 # What each setting may be; check_config refuses anything else before any work.
 CHOICES = {
     "task": (*TASKS, *LANGUAGE_TASK_NAMES),
-    "labels": ("sds", "oracle", "context_agnostic", *REWARD_MODELS, "goal_prediction"),
+    "labels": tuple(LABELLINGS),
     "loss": ("iql", "cql"),
     "maze": tuple(MAZE_LAYOUTS),
     "robot": ("point", "ant"),
@@ -175,109 +145,21 @@ def check_config(cfg: Config) -> None:
     check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=["seed"], unit_interval=IN_UNIT_INTERVAL)
 
 
-def make_buffer(cfg, task, play, goal_data, real_action_spec):
-    """The replay buffer, labelled by SDS or by a baseline, and what the networks condition on.
-
-    Returns the buffer; SDS's augmented action space (``None`` where actions stay real); a
-    module writing the networks' ``"context_features"``; and, for goal prediction, the module
-    that writes its predicted goal from the context (``None`` otherwise).
-    """
-    storage = LazyTensorStorage(play.numel())
-    context = TensorDictModule(
-        ContextEncoder(task.context_spec, blind=cfg.labels == "context_agnostic"),
-        in_keys=["context"],
-        out_keys=["context_features"],
-    )
-    if cfg.labels in ("sds", "context_agnostic"):
-        separate = cfg.actor_rows == "separate"  # then each sample is the critic's batch and the actor's
-        sds = SDSTransform(
-            goal_data,
-            action_spec=real_action_spec,
-            fictitious_ratio=cfg.fictitious_ratio,
-            reward_scheme=cfg.reward_scheme,
-            separate_actor_batch=separate,
-        )
-        buffer = TensorDictReplayBuffer(storage=storage, transform=sds, batch_size=cfg.batch_size * (1 + separate))
-        buffer.extend(play.exclude("episode", "step"))
-        return buffer, sds.action_space, context, None
-    if cfg.labels == "goal_prediction":  # goals are positions; "reached" is within half a cell
-        position = lambda observation: observation[..., :2]  # noqa: E731
-        generator = GoalGenerator(ContextEncoder(task.context_spec), goal_dim=2, hidden=cfg.hidden)
-        fit_goal_generator(
-            generator,
-            goal_data.contexts,
-            position(goal_data.goals["observation"]),
-            steps=cfg.reward_model_steps,
-            seed=cfg.seed,
-        )
-        reward = GoalReachedReward(0.5 * task.maze.scaling, reward_scheme=cfg.reward_scheme)
-        buffer = HERReplayBuffer(reward, her_ratio=1.0, strategy="future", storage=storage, batch_size=cfg.batch_size)
-        buffer.extend(hindsight_transitions(play, position).exclude("episode", "step"))
-        goal = TensorDictModule(generator, in_keys=["context"], out_keys=["desired_goal"])
-        goal_features = ContextEncoder(Unbounded(shape=(2,)))  # the goal as it is
-        return (
-            buffer,
-            None,
-            TensorDictModule(goal_features, in_keys=["desired_goal"], out_keys=["context_features"]),
-            goal,
-        )
-    if cfg.labels == "oracle":
-
-        def is_goal(observation, context):
-            return task.success(observation[:, :2], context)
-    elif cfg.labels in REWARD_MODELS:
-        members, pessimism, percentile = REWARD_MODELS[cfg.labels]
-        model = RewardModel(
-            play["observation"].shape[-1], ContextEncoder(task.context_spec), ensemble_size=members, hidden=cfg.hidden
-        )
-        negatives = None if cfg.labels == "rp" else play["next", "observation"]
-        fit_reward_model(model, goal_data, negatives=negatives, steps=cfg.reward_model_steps, seed=cfg.seed)
-        is_goal = PredictedGoalSet(model, goal_data, percentile=percentile, pessimism=pessimism)
-        share = is_goal(play["next", "observation"], goal_data.contexts[torch.randint(len(goal_data), (play.numel(),))])
-        print(f"{is_goal}: labels {share.float().mean():.1%} of relabelled play transitions as goals")
-    else:
-        raise ValueError(f"unknown --labels {cfg.labels!r}")
-    labels = RewardLabelTransform(goal_data, is_goal, reward_scheme=cfg.reward_scheme)
-    buffer = TensorDictReplayBuffer(storage=storage, transform=labels, batch_size=cfg.batch_size)
-    buffer.extend(play.exclude("episode", "step"))
-    return buffer, None, context, None
-
-
-def make_networks(conditioning, observation_dim, action_spec, hidden, depth):
-    """Actor, Q and V, each reading the observation and ``conditioning``'s features."""
-    state_keys = ["observation", "context_features"]
-    state_dim = observation_dim + conditioning.module.out_features
-    action_dim = action_spec.shape[-1]
-
-    def mlp(in_features, out_features):
-        return MLP(in_features=in_features, out_features=out_features, num_cells=[hidden] * depth)
-
-    actor = ProbabilisticActor(
-        TensorDictSequential(
-            conditioning,
-            TensorDictModule(mlp(state_dim, 2 * action_dim), in_keys=state_keys, out_keys=["params"]),
-            TensorDictModule(NormalParamExtractor(), in_keys=["params"], out_keys=["loc", "scale"]),
-        ),
-        in_keys=["loc", "scale"],
-        spec=action_spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
-    )
-    qvalue = TensorDictSequential(
-        conditioning, ValueOperator(mlp(state_dim + action_dim, 1), in_keys=[*state_keys, "action"])
-    )
-    value = TensorDictSequential(conditioning, ValueOperator(mlp(state_dim, 1), in_keys=state_keys))
-    return actor, qvalue, value
-
-
 def main(cfg: Config) -> dict:
     check_config(cfg)
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
-    checkpoint = out / "checkpoint.pt"
     dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)  # the ant's carry the controller's hash
     # a checkpoint to resume from is read and checked before any work: a damaged or foreign one stops here
-    state = resumable_state(checkpoint, cfg, dataset) if checkpoint.exists() else None
+    run = TrainingCheckpoint(
+        out / "checkpoint.pt",
+        dataclasses.asdict(cfg),
+        may_change=_FREE_ON_RESUME,
+        defaults=dataclasses.asdict(Config()),
+        identity={"dataset": dataset},
+        map_location=cfg.device,
+    )
+    state = run.load()
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. Data: the task, its play transitions (a local Minari dataset) and its goal examples.
@@ -291,65 +173,76 @@ def main(cfg: Config) -> dict:
         data_root=cfg.data_root,
         seed=cfg.seed,
     )
-    task, play, goal_data = loaded.task, loaded.play, loaded.goal_data
-    print(f"play data: {play.numel()} transitions; goal examples: {len(goal_data)}")
+    task, play = loaded.task, loaded.play
+    print(f"play data: {play.numel()} transitions; goal examples: {len(loaded.goal_data)}")
 
-    # 2. SDSTransform (or a baseline's labelling) labels every sample of the replay buffer.
-    buffer, action_space, conditioning, goal_module = make_buffer(cfg, task, play, goal_data, loaded.action_spec)
-    augmented = action_space is not None
-    action_spec = action_space.spec if augmented else loaded.action_spec
+    # 2. The replay buffer, labelled by SDSTransform (or by a baseline's labelling).
+    labelling = make_labelling(
+        cfg.labels,
+        loaded,
+        batch_size=cfg.batch_size,
+        reward_scheme=cfg.reward_scheme,
+        fictitious_ratio=cfg.fictitious_ratio,
+        separate_actor_batch=cfg.actor_rows == "separate",  # then each sample is the critic's batch and the actor's
+        hidden=cfg.hidden,
+        fit_steps=cfg.reward_model_steps,
+        seed=cfg.seed,
+    )
+    print(f"labels: {labelling.description}")
+    augmented = labelling.action_space is not None
 
-    # 3. A stock TorchRL loss on the augmented action space; SDSLoss keeps its actor off a+.
+    # 3. Networks on the observation and the context features, acting in the augmented action space.
     actor, qvalue, value = (
         net.to(cfg.device)
-        for net in make_networks(conditioning, play["observation"].shape[-1], action_spec, cfg.hidden, cfg.depth)
+        for net in make_networks(
+            labelling.conditioning,
+            play["observation"].shape[-1],
+            labelling.action_spec(loaded.action_spec),
+            hidden=cfg.hidden,
+            depth=cfg.depth,
+        )
     )
-    policy = actor if goal_module is None else TensorDictSequential(goal_module, actor)
-    if cfg.loss == "iql":
-        loss_module = IQLLoss(actor, qvalue, value, expectile=cfg.expectile, temperature=cfg.temperature)
-    elif cfg.loss == "cql":  # no state-value network; torchrl's defaults otherwise
-        loss_module = CQLLoss(actor, qvalue)
-    else:
-        raise ValueError(f"unknown --loss {cfg.loss!r}")
-    loss_module.make_value_estimator(gamma=cfg.gamma)
-    target_updater = SoftUpdate(loss_module, tau=cfg.tau)
+    policy = actor if labelling.goal_module is None else TensorDictSequential(labelling.goal_module, actor)
+
+    # 4. A stock TorchRL loss; SDSLoss keeps its actor off a+.
+    loss_module, target_updater = make_loss(
+        cfg.loss,
+        actor,
+        qvalue,
+        value,
+        gamma=cfg.gamma,
+        tau=cfg.tau,
+        expectile=cfg.expectile,
+        temperature=cfg.temperature,
+    )
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
     if cfg.compile:  # a fresh cache: in a process training run after run (benchmarks/results.py),
         torch.compiler.reset()  # the old runs' graphs would reach the recompile limit and fall back to eager
     losses_of = torch.compile(losses_of) if cfg.compile else losses_of
 
-    def evaluate_all(policy):
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return {
-                name: evaluate(
-                    task,
-                    cfg.maze,
-                    on_cpu(policy),
-                    test_set=name,
-                    num_episodes=cfg.eval_episodes,
-                    num_envs=min(50, cfg.eval_episodes),
-                    seed=cfg.seed + 1,
-                    augmented_actions=augmented,
-                )
-                for name in task.test_sets
-            }
+    def evaluate_policy(policy):
+        return evaluate_test_sets(
+            task,
+            cfg.maze,
+            on_cpu(policy),
+            num_episodes=cfg.eval_episodes,
+            seed=cfg.seed + 1,
+            augmented_actions=augmented,
+        )
 
-    blind = evaluate_all(WanderingPolicy(task, action_space, seed=cfg.seed))
+    blind = evaluate_policy(WanderingPolicy(task, labelling.action_space, seed=cfg.seed))  # the context-blind reference
     logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs")
     first_step, history, earlier_seconds = 1, [], 0.0
-    if state is not None:  # resume exactly: weights, optimizer, RNG, curve so far
-        loss_module.load_state_dict(state["loss_module"])
-        optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["rng"].cpu())
-        set_cuda_rng_state(state.get("cuda_rng"))
-        first_step, history = state["step"] + 1, state["history"]
-        drop_logged_after(out / "logs" / "scalars", state["step"])  # they are logged again from here
-        earlier_seconds = state.get("train_seconds", 0.0)  # the loop's time before this resume
-        print(f"resumed from {checkpoint} at step {state['step']}")
+    if state is not None:  # resume exactly: weights, optimizer, RNG, curve so far; logs after it are logged again
+        first_step = run.restore(state, loss_module, optimizer, scalars_dir=out / "logs" / "scalars") + 1
+        history, earlier_seconds = state["history"], state.get("train_seconds", 0.0)
+        print(f"resumed from {run.path} at step {first_step - 1}")
+
+    # 5. The training loop: sample, minimize the backbone's terms, update the targets; log, evaluate, checkpoint.
     start = time.perf_counter()
     for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
-        batch = buffer.sample().to(cfg.device)
+        batch = labelling.buffer.sample().to(cfg.device)
         losses = losses_of(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
         optimizer.zero_grad()
         sum(losses.values()).backward()
@@ -366,31 +259,19 @@ def main(cfg: Config) -> dict:
                 if logger is not None:
                     logger.log_scalar(key, value, step=step)
         if step % cfg.eval_every == 0 or step == cfg.steps:
-            results = evaluate_all(policy)
+            results = evaluate_policy(policy)
             history.append((step, {name: r["success"] for name, r in results.items()}))
             tqdm.write(f"step {step}: " + ", ".join(f"{n} {r['success']:.2f}" for n, r in results.items()))
             for name, r in results.items():
                 if logger is not None:
                     logger.log_scalar(f"success/{name}", r["success"], step=step)
         if step % cfg.checkpoint_every == 0 or step == cfg.steps:  # evaluation leaves the RNG alone
-            save_atomically(
-                checkpoint,
-                {
-                    "step": step,
-                    "loss_module": loss_module.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "rng": torch.get_rng_state(),
-                    "cuda_rng": cuda_rng_state(),
-                    "history": history,
-                    "config": dataclasses.asdict(cfg),
-                    "dataset": dataset,
-                    "train_seconds": earlier_seconds + time.perf_counter() - start,
-                },
-            )
+            run.save(step, loss_module, optimizer, history, train_seconds=earlier_seconds + time.perf_counter() - start)
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
-        results = evaluate_all(policy)
+        results = evaluate_policy(policy)
     train_seconds = earlier_seconds + time.perf_counter() - start
 
+    # 6. The evaluation's record, the weights and the plots; the summary last, which marks the run finished.
     summary = {
         "success": {name: r["success"] for name, r in results.items()},
         "ci95": {name: r["ci95"] for name, r in results.items()},
@@ -400,14 +281,25 @@ def main(cfg: Config) -> dict:
         "train_seconds": round(train_seconds, 1),
         "dataset": dataset,
         "dataset_transitions": play.numel(),
-        "goal_examples": len(goal_data),
+        "goal_examples": len(loaded.goal_data),
         "config": dataclasses.asdict(cfg),
     }
     torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
-    if cfg.loss == "iql":  # CQL has no state-value network
-        plot_value_maps(out / "value_maps.png", task, on_cpu(loss_module), play["observation"], goal_module)
-    plot_results(out / "sds_maze.png", task, results, history, blind, cfg)
-    # last and whole (a rename): a summary is what marks a run finished for benchmarks/results.py
+    plots = [out / "sds_maze.png"]
+    if hasattr(loss_module, "value_network"):  # CQL has no state-value network
+        plots.append(out / "value_maps.png")
+        plot_value_maps(plots[-1], task, on_cpu(loss_module), play["observation"], labelling.goal_module)
+    plot_training_run(
+        plots[0],
+        task,
+        results,
+        history,
+        blind,
+        task_name=cfg.task,
+        method=f"{cfg.labels} + {cfg.loss}",
+        setting=f"{cfg.robot.capitalize()}Maze_{cfg.maze}, {cfg.data_kind} data",
+    )
+    # whole or not at all (a rename): a summary is what marks a run finished for benchmarks/results.py
     write_text_atomically(out / "summary.json", json.dumps(summary, indent=2))
     for name, r in results.items():
         low, high = r["ci95"]
@@ -417,75 +309,8 @@ def main(cfg: Config) -> dict:
         )
         for context, value in (r.get("success_per_context") or {}).items():
             print(f"    context {context}: {value:.2f}")
-    print(f"plots: {out / 'sds_maze.png'}" + (f", {out / 'value_maps.png'}" if cfg.loss == "iql" else ""))
+    print("plots: " + ", ".join(map(str, plots)))
     return summary
-
-
-def resumable_state(checkpoint: Path, cfg: Config, dataset: str) -> dict:
-    """The checkpoint's state, if it is whole and was written by a run of this configuration and dataset."""
-    state = load_checkpoint(
-        checkpoint, map_location=cfg.device, required=("step", "loss_module", "optimizer", "rng", "history", "config")
-    )
-    # a setting added to Config after the checkpoint was written must be at its default
-    recorded = {**dataclasses.asdict(Config()), **state["config"]}
-    resumable = lambda c: {k: v for k, v in c.items() if k not in _FREE_ON_RESUME}  # noqa: E731
-    start_over = f"pass another --output-dir or delete {checkpoint.parent} to start over."
-    if resumable(recorded) != resumable(dataclasses.asdict(cfg)):
-        raise RuntimeError(f"{checkpoint} comes from a run with another configuration; {start_over}")
-    if state.get("dataset", dataset) != dataset:
-        raise RuntimeError(f"{checkpoint} was trained on {state['dataset']}, not {dataset}; {start_over}")
-    return state
-
-
-def plot_results(path, task, results, history, blind, cfg):
-    """Left: evaluation episodes on the maze, by context. Right: success over training."""
-    fig, (ax_map, ax_curve) = plt.subplots(1, 2, figsize=(12, 5))
-    draw_maze(ax_map, task)
-    first = next(iter(results.values()))
-    contexts = first["episode_context"]
-    keys = contexts.tolist() if not contexts.is_floating_point() else [0] * len(contexts)
-    colors = {key: plt.cm.tab10(k) for k, key in enumerate(sorted(set(keys)))}
-    for key, xy, success in list(zip(keys, first["episode_xy"], first["episode_success"]))[:40]:
-        ax_map.plot(xy[:, 0], xy[:, 1], color=colors[key], lw=1, alpha=0.8, ls="-" if success else ":")
-    ax_map.set_title(f"{cfg.task}: 40 evaluation episodes (colour: context, dotted: failed)", fontsize=9)
-    steps = [s for s, _ in history]
-    for k, name in enumerate(blind):
-        color = plt.cm.tab10(k)
-        ax_curve.plot(
-            steps, [h[name] for _, h in history], marker="o", color=color, label=f"{cfg.labels} + {cfg.loss} ({name})"
-        )
-        ax_curve.axhline(blind[name]["success"], color=color, ls="--", label=f"context-blind ({name})")
-    ax_curve.set(
-        xlabel="gradient steps",
-        ylabel="success rate",
-        ylim=(0, 1.02),
-        title=f"{cfg.robot.capitalize()}Maze_{cfg.maze}, {cfg.data_kind} data",
-    )
-    ax_curve.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def plot_value_maps(path, task, loss_module, states, goal_module=None):
-    """V(s, c) over the maze, for a few test contexts (GP: V(s, its goal for c)).
-
-    Positions vary; the rest of the state is fixed: the point at rest, the ant in the data's
-    mean posture.
-    """
-    contexts = next(iter(task.test_sets.values()))(512, torch.Generator().manual_seed(0))
-    contexts = contexts[:4] if contexts.is_floating_point() else contexts.unique()[:4]
-    rest = states.new_zeros(states.shape[-1] - 2) if task.robot == "point" else states[:, 2:].mean(0)
-
-    def value_fn(xy, context):
-        observation = torch.cat([xy, rest.expand(len(xy), -1)], -1)
-        td = TensorDict(observation=observation, context=context.expand(len(xy), *context.shape), batch_size=[len(xy)])
-        if goal_module is not None:
-            td = goal_module(td)
-        with loss_module.value_network_params.to_module(loss_module.value_network):
-            return loss_module.value_network(td)["state_value"].squeeze(-1)
-
-    draw_value_maps(task, value_fn, contexts, path)
 
 
 def parse_args(argv=None) -> Config:

@@ -13,6 +13,9 @@ import pytest
 import torch
 from conftest import load_script
 
+from torchrl_sds.backbones import LOSS_TERMS
+from torchrl_sds.checkpoint import save_atomically
+
 
 @pytest.fixture(scope="module")
 def example():
@@ -101,10 +104,10 @@ save_atomically(Path(sys.argv[1]), {"step": 2, "weights": torch.zeros(10_000)})
 """
 
 
-def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(example, tmp_path):
+def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(tmp_path):
     checkpoint = tmp_path / "checkpoint.pt"
     good = {"step": 1, "weights": torch.arange(10_000.0)}
-    example.save_atomically(checkpoint, good)
+    save_atomically(checkpoint, good)
     writer = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(checkpoint)], capture_output=True, text=True)
     assert writer.returncode == -signal.SIGKILL, writer.stderr
     partial = checkpoint.with_name(checkpoint.name + ".partial")
@@ -116,7 +119,7 @@ def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(example, tmp_p
     kept = torch.load(checkpoint)
     assert kept["step"] == 1 and torch.equal(kept["weights"], good["weights"])
     # the next save replaces both the good checkpoint and the leftover
-    example.save_atomically(checkpoint, {"step": 3, "weights": torch.ones(3)})
+    save_atomically(checkpoint, {"step": 3, "weights": torch.ones(3)})
     assert torch.load(checkpoint)["step"] == 3 and not partial.exists()
 
 
@@ -209,7 +212,7 @@ def test_every_labelling_and_loss_trains_and_logs(example, data_root, tmp_path, 
     )
     assert summary["config"]["labels"] == labels and 0.0 <= summary["success"]["other_rooms"] <= 1.0
     scalars = tmp_path / "logs" / "scalars"
-    for term in example.LOSS_TERMS[loss]:
+    for term in LOSS_TERMS[loss]:
         steps, values = zip(*(map(float, line.split(",")) for line in (scalars / f"{term}.csv").read_text().split()))
         assert steps == (5.0, 10.0) and all(torch.isfinite(torch.tensor(values)))
     assert (scalars / "success" / "other_rooms.csv").read_text().startswith("10,")

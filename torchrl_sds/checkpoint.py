@@ -1,11 +1,11 @@
-"""Checkpoints: writes that an interruption cannot corrupt, and the random states to resume exactly."""
+"""Checkpoints: writes that an interruption cannot corrupt, and a training run's state to resume it exactly."""
 
 from __future__ import annotations
 
 import hashlib
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import BinaryIO
 
@@ -13,6 +13,7 @@ import torch
 
 __all__ = [
     "MANIFEST",
+    "TrainingCheckpoint",
     "cuda_rng_state",
     "drop_logged_after",
     "load_checkpoint",
@@ -25,6 +26,7 @@ __all__ = [
 
 #: The file, in a saved folder, that lists its other files' sizes and SHA-256 digests.
 MANIFEST = "manifest.json"
+_MISSING = object()
 
 
 def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
@@ -158,3 +160,127 @@ def load_checkpoint(path: str | Path, *, required: tuple[str, ...] = (), map_loc
     if missing:
         raise RuntimeError(f"{str(path)!r} is not a checkpoint of this script (it lacks {missing}); {remedy}.")
     return state
+
+
+class TrainingCheckpoint:
+    """A training run's checkpoint: saved atomically, resumed exactly, refused when it is not this run's.
+
+    A rerun of the same command resumes where the last checkpoint left off: the loss module's
+    weights, the optimizer's state, the CPU and GPU random states, the run's history (an
+    evaluation curve, say) and its progress counter come back as they were, so the resumed run
+    computes what the uninterrupted one would have. :meth:`load` reads and checks the file
+    before any other work: an empty, truncated or garbage file, one of another script, or one
+    of a run with other settings raises a ``RuntimeError`` naming the file and the remedy.
+
+    Args:
+        path (str or Path): the checkpoint file.
+        config (dict): this run's settings, recorded with every save.
+
+    Keyword Args:
+        may_change (collection of str, optional): the settings a resumed run may change (how
+            long it goes on, where it computes); every other setting must be the recorded
+            one. Defaults to none.
+        defaults (dict, optional): the value of each setting a checkpoint does not record
+            (one added since it was written). Defaults to none: then such a setting differs.
+        identity (dict, optional): more entries a resumed run must share with the checkpoint,
+            each saved with it (e.g. ``{"dataset": ...}``, the id of the data it trains on).
+        counter (str, optional): the entry counting the run's progress. Defaults to ``"step"``.
+        map_location (optional): as in :func:`torch.load`.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> net = torch.nn.Linear(2, 1)
+        >>> optimizer = torch.optim.Adam(net.parameters())
+        >>> path = Path(tempfile.mkdtemp()) / "checkpoint.pt"
+        >>> run = TrainingCheckpoint(path, {"lr": 1e-3, "steps": 10}, may_change={"steps"})
+        >>> run.load() is None  # nothing to resume yet
+        True
+        >>> run.save(10, net, optimizer, history=[(10, 0.5)])
+        >>> longer = TrainingCheckpoint(path, {"lr": 1e-3, "steps": 20}, may_change={"steps"})
+        >>> state = longer.load()
+        >>> longer.restore(state, net, optimizer), state["history"]
+        (10, [(10, 0.5)])
+        >>> TrainingCheckpoint(path, {"lr": 1e-2, "steps": 20}, may_change={"steps"}).load()
+        Traceback (most recent call last):
+        ...
+        RuntimeError: ... comes from a run with another configuration (lr: 0.001, not 0.01); ...
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        config: dict,
+        *,
+        may_change: Collection[str] = (),
+        defaults: dict | None = None,
+        identity: dict | None = None,
+        counter: str = "step",
+        map_location=None,
+    ):
+        self.path = Path(path)
+        self.config = dict(config)
+        self.may_change = set(may_change)
+        self.defaults = dict(defaults or {})
+        self.identity = dict(identity or {})
+        self.counter = counter
+        self.map_location = map_location
+
+    def load(self) -> dict | None:
+        """The checkpoint's state if there is one and it is this run's; ``None`` if there is none."""
+        if not self.path.exists():
+            return None
+        state = load_checkpoint(
+            self.path,
+            map_location=self.map_location,
+            required=(self.counter, "loss_module", "optimizer", "rng", "history", "config"),
+        )
+        start_over = f"pass another output directory or delete {self.path.parent} to start over."
+        recorded = {**self.defaults, **state["config"]}
+        changed = sorted(
+            key
+            for key in {*recorded, *self.config} - self.may_change
+            if recorded.get(key, _MISSING) != self.config.get(key, _MISSING)
+        )
+        if changed:
+            differences = ", ".join(
+                f"{key}: {recorded.get(key, 'unset')!r}, not {self.config.get(key, 'unset')!r}" for key in changed
+            )
+            raise RuntimeError(f"{self.path} comes from a run with another configuration ({differences}); {start_over}")
+        for key, value in self.identity.items():
+            if state.get(key, value) != value:
+                raise RuntimeError(f"{self.path} was trained on {key} {state[key]!r}, not {value!r}; {start_over}")
+        return state
+
+    def restore(
+        self, state: dict, loss_module: torch.nn.Module, optimizer: torch.optim.Optimizer, *, scalars_dir=None
+    ) -> int:
+        """Puts ``state``'s weights, optimizer state and random states back; returns its counter.
+
+        With ``scalars_dir`` (a CSV logger's ``scalars/``), the rows logged after the
+        checkpoint by the interrupted run go (:func:`drop_logged_after`): the resumed run logs
+        them again.
+        """
+        loss_module.load_state_dict(state["loss_module"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["rng"].cpu())
+        set_cuda_rng_state(state.get("cuda_rng"))
+        if scalars_dir is not None:
+            drop_logged_after(scalars_dir, state[self.counter])
+        return state[self.counter]
+
+    def save(
+        self, count: int, loss_module: torch.nn.Module, optimizer: torch.optim.Optimizer, history: list, **extra
+    ) -> None:
+        """Saves the run at ``count`` (:func:`save_atomically`), with its settings, identity and ``extra`` entries."""
+        state = {
+            self.counter: count,
+            "loss_module": loss_module.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "rng": torch.get_rng_state(),
+            "cuda_rng": cuda_rng_state(),
+            "history": history,
+            "config": self.config,
+            **self.identity,
+            **extra,
+        }
+        save_atomically(self.path, state)

@@ -19,6 +19,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Composite
 from torchrl.envs import CatTensors, Compose, DoubleToFloat, GymWrapper, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.transforms import Transform
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform
@@ -31,6 +32,7 @@ __all__ = [
     "OraclePolicy",
     "WanderingPolicy",
     "evaluate",
+    "evaluate_test_sets",
     "make_eval_env",
     "on_cpu",
 ]
@@ -286,6 +288,35 @@ def evaluate(
     if label is not None:
         result["success_per_context"] = {int(c): success[label == c].float().mean().item() for c in label.unique()}
     return result
+
+
+def evaluate_test_sets(
+    task: MazeTask,
+    maze_name: str,
+    policy,
+    *,
+    num_episodes: int = 100,
+    seed: int = 0,
+    augmented_actions: bool = True,
+) -> dict[str, dict]:
+    """``{test set: result}``: :func:`evaluate` on each of ``task``'s test sets, the policy deterministic.
+
+    Up to 50 envs run side by side; every test set's episodes start from the same ``seed``.
+    """
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        return {
+            name: evaluate(
+                task,
+                maze_name,
+                policy,
+                test_set=name,
+                num_episodes=num_episodes,
+                num_envs=min(50, num_episodes),
+                seed=seed,
+                augmented_actions=augmented_actions,
+            )
+            for name in task.test_sets
+        }
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
