@@ -16,7 +16,7 @@ planner's waypoints with the trained policy to record AntMaze play data.
 
 Training checkpoints everything it needs to go on (networks, optimizers, the replay buffer on
 disk, the frame count and RNG), so a rerun of the same command resumes; it can run in the
-background over as many hours as it takes on 2 CPU cores (minutes on a GPU). At the end it
+background for as long as it takes (docs/mazes.md says how long the shipped run took). At the end it
 measures the policy on 100 open-space goals and on 100 traversals of AntMaze_Medium through
 the planner's waypoints (start to the farthest cell), and writes the weights with a record of
 both (``ant_controller.pt``, ``ant_controller.json``); copied into ``torchrl_sds/tasks/``
@@ -52,7 +52,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from torchrl_sds.checkpoint import cuda_rng_state, save_atomically, set_cuda_rng_state
+from torchrl_sds.checkpoint import TrainingCheckpoint
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
@@ -218,6 +218,16 @@ NON_NEGATIVE = ("init_random_frames", "alive_bonus", "ctrl_cost", "overspeed_cos
 def main(cfg: Config) -> dict:
     check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=NON_NEGATIVE, unit_interval=["gamma", "tau"])
     out = Path(cfg.output_dir)
+    # read and checked before any work; a resumed run may change any setting but the networks' width (the
+    # shipped controller's reward was reshaped along the way: Config's comments say when)
+    run = TrainingCheckpoint(
+        out / "checkpoint.pt",
+        dataclasses.asdict(cfg),
+        may_change={f.name for f in dataclasses.fields(Config)} - {"hidden"},
+        counter="frames",
+        map_location=cfg.device,
+    )
+    state = run.load()
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     env = make_env(cfg)
@@ -230,16 +240,12 @@ def main(cfg: Config) -> dict:
     losses_of = torch.compile(loss_module) if cfg.compile else loss_module
     # the live buffer is memory-mapped in a temporary folder; checkpoints copy it to out/buffer
     buffer = ReplayBuffer(storage=LazyMemmapStorage(cfg.buffer_size), batch_size=cfg.batch_size)
-    checkpoint, frames, history = out / "checkpoint.pt", 0, []
+    frames, history = 0, []
     logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs") if cfg.logger else None
 
-    if checkpoint.exists():
-        state = torch.load(checkpoint, weights_only=False, map_location=cfg.device)
-        loss_module.load_state_dict(state["loss_module"])
-        optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["rng"].cpu())
-        set_cuda_rng_state(state.get("cuda_rng"))
-        frames, history = state["frames"], state["history"]
+    if state is not None:  # weights, optimizer, RNG, curve and buffer as they were; logs after it are logged again
+        frames = run.restore(state, loss_module, optimizer, scalars_dir=out / "logs" / "scalars")
+        history = state["history"]
         buffer.loads(out / "buffer")
         print(f"resumed at {frames:,} frames, {len(buffer):,} transitions in the buffer")
 
@@ -289,18 +295,7 @@ def main(cfg: Config) -> dict:
                 buffer.dumps(out / "buffer.partial")
                 shutil.rmtree(out / "buffer", ignore_errors=True)
                 os.replace(out / "buffer.partial", out / "buffer")
-                save_atomically(
-                    checkpoint,
-                    {
-                        "frames": frames,
-                        "loss_module": loss_module.state_dict(),
-                        "optimizer": optimizer.state_dict(),
-                        "rng": torch.get_rng_state(),
-                        "cuda_rng": cuda_rng_state(),
-                        "history": history,
-                        "config": dataclasses.asdict(cfg),
-                    },
-                )
+                run.save(frames, loss_module, optimizer, history)
         collector.shutdown()
         progress.close()
 

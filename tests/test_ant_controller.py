@@ -72,3 +72,19 @@ def test_a_wrong_setting_is_refused_before_any_work(ant, tmp_path, setting, valu
     with pytest.raises(ValueError, match=message):
         ant.main(ant.Config(output_dir=str(tmp_path / "run"), **{setting: value}))
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("damage", ["garbage", "another_width"])
+def test_a_checkpoint_it_cannot_resume_is_refused_before_any_work(ant, tmp_path, monkeypatch, damage):
+    checkpoint = tmp_path / "checkpoint.pt"
+    if damage == "garbage":
+        checkpoint.write_bytes(b"not a checkpoint" * 9)
+    else:  # a run of networks 64 wide; this one's are 32
+        state = {key: None for key in ("frames", "loss_module", "optimizer", "rng", "history")}
+        torch.save({**state, "config": {**ant.dataclasses.asdict(ant.Config()), "hidden": 64}}, checkpoint)
+    monkeypatch.setattr(ant, "make_env", lambda *a, **k: pytest.fail("an env was built before the check"))
+    message = (
+        "is not a readable checkpoint" if damage == "garbage" else "another configuration \\(hidden: 64, not 32\\)"
+    )
+    with pytest.raises(RuntimeError, match=message):
+        ant.main(ant.Config(hidden=32, logger="", output_dir=str(tmp_path)))
