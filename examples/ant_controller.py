@@ -16,7 +16,7 @@ planner's waypoints with the trained policy to record AntMaze play data.
 
 Training checkpoints everything it needs to go on (networks, optimizers, the replay buffer on
 disk, the frame count and RNG), so a rerun of the same command resumes; it can run in the
-background for as long as it takes (docs/mazes.md says how long the shipped run took). At the end it
+background for as long as it takes (docs/mazes.md has its pace and the shipped run's history). At the end it
 measures the policy on 100 open-space goals and on 100 traversals of AntMaze_Medium through
 the planner's waypoints (start to the farthest cell), and writes the weights with a record of
 both (``ant_controller.pt``, ``ant_controller.json``); copied into ``torchrl_sds/tasks/``

@@ -172,7 +172,7 @@ class LanguageTask(MazeTask):
     def _rows_of(self, contexts: torch.Tensor) -> torch.Tensor:
         distance = torch.cdist(
             contexts.reshape(-1, contexts.shape[-1]).cpu(), self.embeddings, compute_mode="donot_use_mm_for_euclid_dist"
-        )  # the mm shortcut errs by ~1e-2
+        )  # the mm shortcut is too coarse at a ball's boundary
         nearest, rows = distance.min(-1)
         if (nearest > 1e-3).any():  # a sentence's embedding matches its row up to rounding
             raise ValueError("A context is not the embedding of one of this task's instructions.")

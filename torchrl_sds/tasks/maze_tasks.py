@@ -28,7 +28,7 @@ __all__ = ["MazeTask", "OriginalTask", "FourRoomsTask", "RandomCellsTask", "STAR
 STEPS_PER_CELL = {"point": 20, "ant": 100}
 #: Time limit = this factor x the oracle's shortest-path time from the start.
 TIME_LIMIT_FACTOR = 1.5
-# cdist's matmul shortcut errs by ~1e-3: too coarse at a goal ball's boundary
+# cdist's matmul shortcut is too coarse at a goal ball's boundary
 _EXACT = "donot_use_mm_for_euclid_dist"
 
 
