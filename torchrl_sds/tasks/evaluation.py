@@ -19,10 +19,12 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Composite
 from torchrl.envs import CatTensors, Compose, DoubleToFloat, GymWrapper, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.transforms import Transform
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform
-from torchrl_sds.tasks.maze import waypoint_controller
+from torchrl_sds.tasks.controllers import waypoint_controller
+from torchrl_sds.tasks.gym_mazes import make_maze_gym_env
 from torchrl_sds.tasks.maze_tasks import MazeTask
 
 __all__ = [
@@ -30,6 +32,7 @@ __all__ = [
     "OraclePolicy",
     "WanderingPolicy",
     "evaluate",
+    "evaluate_test_sets",
     "make_eval_env",
     "on_cpu",
 ]
@@ -88,8 +91,6 @@ class GoalSetTermination(Transform):
 
 
 def _gym_maze(maze_name: str, task: MazeTask, max_episode_steps: int) -> GymWrapper:
-    from torchrl_sds.data.play import make_maze_gym_env
-
     layout = copy.deepcopy(task.maze.layout)
     row, col = task.start_cell.tolist()
     layout[row][col] = "r"  # gymnasium-robotics resets the robot in the cell marked "r"
@@ -157,7 +158,7 @@ class OraclePolicy(TensorDictModuleBase):
         task (MazeTask): the task whose oracle targets it follows.
         action_space (AugmentedActionSpace, optional): if given, actions are embedded in it.
         controller (optional): what follows the waypoints; defaults to
-            :func:`~torchrl_sds.tasks.maze.waypoint_controller` for the task's robot.
+            :func:`~torchrl_sds.tasks.controllers.waypoint_controller` for the task's robot.
     """
 
     def __init__(self, task: MazeTask, action_space: AugmentedActionSpace | None = None, controller=None):
@@ -287,6 +288,35 @@ def evaluate(
     if label is not None:
         result["success_per_context"] = {int(c): success[label == c].float().mean().item() for c in label.unique()}
     return result
+
+
+def evaluate_test_sets(
+    task: MazeTask,
+    maze_name: str,
+    policy,
+    *,
+    num_episodes: int = 100,
+    seed: int = 0,
+    augmented_actions: bool = True,
+) -> dict[str, dict]:
+    """``{test set: result}``: :func:`evaluate` on each of ``task``'s test sets, the policy deterministic.
+
+    Up to 50 envs run side by side; every test set's episodes start from the same ``seed``.
+    """
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        return {
+            name: evaluate(
+                task,
+                maze_name,
+                policy,
+                test_set=name,
+                num_episodes=num_episodes,
+                num_envs=min(50, num_episodes),
+                seed=seed,
+                augmented_actions=augmented_actions,
+            )
+            for name in task.test_sets
+        }
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
