@@ -19,6 +19,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
 from torchrl.envs.transforms import Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
+from torchrl_sds.baselines.reward_labels import RewardLabelTransform
 from torchrl_sds.context import ContextEncoder
 from torchrl_sds.suite import LoadedTask
 from torchrl_sds.transform import SDSTransform
@@ -112,4 +113,17 @@ def label_with_sds(loaded: LoadedTask, settings: LabellingSettings) -> Labelling
         conditioning=context_conditioning(loaded.context_spec),
         goal_module=None,
         description=repr(sds),
+    )
+
+
+def label_with_goal_test(loaded: LoadedTask, is_goal, settings: LabellingSettings, description: str) -> Labelling:
+    """A :class:`RewardLabelTransform` labelling with ``is_goal(next_observation, context)`` as its goal test:
+    what the oracle and the reward-model baselines share (real actions, the context encoded as it is)."""
+    labels = RewardLabelTransform(loaded.goal_data, is_goal, reward_scheme=settings.reward_scheme)
+    return Labelling(
+        buffer=labelled_buffer(loaded.transitions, labels, settings.batch_size),
+        action_space=None,
+        conditioning=context_conditioning(loaded.context_spec),
+        goal_module=None,
+        description=description,
     )

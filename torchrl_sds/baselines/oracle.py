@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from torchrl_sds.baselines.labelling import Labelling, LabellingSettings, context_conditioning, labelled_buffer
-from torchrl_sds.baselines.reward_labels import RewardLabelTransform
+from torchrl_sds.baselines.labelling import Labelling, LabellingSettings, label_with_goal_test
 from torchrl_sds.suite import LoadedTask
 
 __all__ = ["label_with_oracle"]
@@ -15,11 +14,4 @@ def label_with_oracle(loaded: LoadedTask, settings: LabellingSettings) -> Labell
     def is_goal(observation, context):
         return loaded.task.success(observation[:, :2], context)
 
-    labels = RewardLabelTransform(loaded.goal_data, is_goal, reward_scheme=settings.reward_scheme)
-    return Labelling(
-        buffer=labelled_buffer(loaded.transitions, labels, settings.batch_size),
-        action_space=None,
-        conditioning=context_conditioning(loaded.context_spec),
-        goal_module=None,
-        description=f"{type(labels).__name__} with the task's oracle",
-    )
+    return label_with_goal_test(loaded, is_goal, settings, "RewardLabelTransform with the task's oracle")

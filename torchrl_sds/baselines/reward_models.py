@@ -12,8 +12,7 @@ from tensordict import NestedKey
 from torch import nn
 from torchrl.modules import MLP
 
-from torchrl_sds.baselines.labelling import Labelling, LabellingSettings, context_conditioning, labelled_buffer
-from torchrl_sds.baselines.reward_labels import RewardLabelTransform
+from torchrl_sds.baselines.labelling import Labelling, LabellingSettings, label_with_goal_test
 from torchrl_sds.context import ContextEncoder
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.suite import LoadedTask
@@ -199,11 +198,5 @@ def label_with_reward_model(
     is_goal = PredictedGoalSet(model, goal_data, percentile=percentile, pessimism=pessimism)
     contexts = goal_data.contexts[torch.randint(len(goal_data), (play.numel(),))]
     share = is_goal(play["next", "observation"], contexts).float().mean()
-    labels = RewardLabelTransform(goal_data, is_goal, reward_scheme=settings.reward_scheme)
-    return Labelling(
-        buffer=labelled_buffer(loaded.transitions, labels, settings.batch_size),
-        action_space=None,
-        conditioning=context_conditioning(loaded.context_spec),
-        goal_module=None,
-        description=f"{is_goal}: labels {share:.1%} of relabelled play transitions as goals",
-    )
+    description = f"{is_goal}: labels {share:.1%} of relabelled play transitions as goals"
+    return label_with_goal_test(loaded, is_goal, settings, description)
