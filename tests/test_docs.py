@@ -1,4 +1,4 @@
-"""The documentation site builds without a warning, and its code runs."""
+"""The documentation site builds without a warning, renders the API as it should, and its code runs."""
 
 from __future__ import annotations
 
@@ -10,18 +10,83 @@ from pathlib import Path
 import pytest
 
 DOCS = Path(__file__).parents[1] / "docs"
+TORCH, TENSORDICT, TORCHRL = (
+    "https://docs.pytorch.org/docs/stable/",
+    "https://docs.pytorch.org/tensordict/stable/",
+    "https://docs.pytorch.org/rl/stable/",
+)
 
 
-def test_sphinx_site_builds_warning_free(tmp_path):
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    out = tmp_path_factory.mktemp("site")
     build = subprocess.run(
-        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS), str(tmp_path)],
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS), str(out)],
         capture_output=True,
         text=True,
     )
     assert build.returncode == 0, build.stderr[-4000:]
-    api = (tmp_path / "api.html").read_text()
-    assert "SDSTransform" in api and "fictitious_ratio" in api  # autodoc found the docstrings
-    assert (tmp_path / "tutorial.html").exists()
+    return out
+
+
+def _page(site, name: str) -> str:
+    return (site / "generated" / f"{name}.html").read_text()
+
+
+def _signature(html: str, name: str) -> str:
+    """The text of the signature of ``name`` on its page."""
+    match = re.search(rf'<dt class="sig sig-object py" id="{re.escape(name)}">(.*?)</dt>', html, flags=re.S)
+    assert match, name
+    return re.sub(r"<[^>]+>", "", match.group(1))
+
+
+def test_every_public_name_has_a_page_linked_from_the_index(site):
+    api = (site / "api.html").read_text()
+    for name in ["torchrl_sds.SDSTransform", "torchrl_sds.SDSReplayBuffer", "torchrl_sds.tasks.gridworld.GridWorldEnv"]:
+        assert (site / "generated" / f"{name}.html").exists()
+        assert f'href="generated/{name}.html' in api
+
+
+@pytest.mark.parametrize(
+    "name, parameter",
+    [
+        ("torchrl_sds.SDSReplayBuffer", "sds"),
+        ("torchrl_sds.tasks.gridworld.GridWorldEnv", "layout"),
+        ("torchrl_sds.tasks.evaluation.OraclePolicy", "task"),
+        ("torchrl_sds.tasks.evaluation.WanderingPolicy", "task"),
+    ],
+)
+def test_class_signatures_show_the_init_parameters(site, name, parameter):
+    signature = re.sub(r"\s+", "", _signature(_page(site, name), name))
+    assert f"({parameter}" in signature and "*args" not in signature
+
+
+def test_sds_transform_page(site):
+    html = _page(site, "torchrl_sds.SDSTransform")
+    text = re.sub(r"<[^>]+>", "", html)
+    assert 'id="torchrl_sds.SDSTransform.fictitious_ratio"' in html
+    # each keyword argument is listed once (in "Keyword Arguments", not again under "Parameters")
+    assert len(re.findall(r"<strong>action_spec</strong>", html)) == 1
+    assert ":keyword" not in text
+    forward = re.sub(r"<[^>]+>", "", html.partition('id="torchrl_sds.SDSTransform.forward"')[2].partition("</dd>")[0])
+    assert "The SDS batch of a sample" in forward and "Reads the input tensordict" not in forward
+
+
+def test_types_link_into_torch_tensordict_and_torchrl(site):
+    html = _page(site, "torchrl_sds.SDSTransform")
+    for url in [
+        f"{TORCH}tensors.html#torch.Tensor",
+        f"{TENSORDICT}reference/generated/tensordict.TensorDictBase.html",
+        f"{TORCHRL}reference/generated/torchrl.data.TensorSpec.html",
+        f"{TORCHRL}reference/generated/torchrl.envs.EnvBase.html",
+    ]:
+        assert f'href="{url}' in html, url
+
+
+def test_the_tutorial_is_executed(site):
+    html = (site / "tutorial.html").read_text()
+    assert html.count('class="cell_output') >= 4
+    assert "fictitious rows:" in html and "success " in html
 
 
 @pytest.mark.parametrize("page", ["own_data.md"])

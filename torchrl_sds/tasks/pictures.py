@@ -116,7 +116,9 @@ def draw_value_maps(
             extent=(-half[0], half[0], -half[1], half[1]),
         )
         draw_maze(ax, task)
-        ax.set_title(titles[k] if titles else f"context {context.tolist()}", fontsize=9)
+        # continuous contexts (goal coordinates) to two decimals, discrete ones as they are
+        values = ", ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in context.reshape(-1).tolist())
+        ax.set_title(titles[k] if titles else f"context ({values})", fontsize=9)
         fig.colorbar(image, ax=ax, fraction=0.046)
     return _save(fig, path)
 
