@@ -34,6 +34,7 @@ nb_execution_in_temp = True
 nb_execution_timeout = 300
 nb_execution_raise_on_error = True
 nb_merge_streams = True
+nb_output_stderr = "remove"  # import-time warnings of gymnasium's env registry are not the tutorial
 
 # -- the API: one page per public name (api_members.py writes the stubs), signatures with types
 api_packages = ["torchrl_sds"]

@@ -66,7 +66,7 @@ def public_names(module_name: str, seen: set) -> list[str]:
 
 
 class ApiMembers(SphinxDirective):
-    """``.. api-members:: module``: the module's docstring, then its public names in a table."""
+    """``.. api-members:: module``: the module's name and docstring, then its public names in a table."""
 
     required_arguments = 1
 
@@ -76,6 +76,8 @@ class ApiMembers(SphinxDirective):
         entries = "\n".join(f"   ~{name}" for name in public_names(module, seen))
         # the table's names are full ones (a re-exported constant's page is under its own module)
         text = f"""\
+.. rubric:: ``{module}``
+
 .. automodule:: {module}
    :no-members:
 
