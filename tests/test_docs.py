@@ -68,8 +68,12 @@ def test_sds_transform_page(site):
     # each keyword argument is listed once (in "Keyword Arguments", not again under "Parameters")
     assert len(re.findall(r"<strong>action_spec</strong>", html)) == 1
     assert ":keyword" not in text
-    forward = re.sub(r"<[^>]+>", "", html.partition('id="torchrl_sds.SDSTransform.forward"')[2].partition("</dd>")[0])
-    assert "The SDS batch of a sample" in forward and "Reads the input tensordict" not in forward
+    # forward is the labellers' shared one, with its own docstring rather than TorchRL's generic one
+    assert "Reads the input tensordict" not in text
+    base = _page(site, "torchrl_sds.transform.ReplayBufferTransform")
+    forward = re.sub(r"<[^>]+>", "", base.partition('id="torchrl_sds.transform.ReplayBufferTransform.forward"')[2])
+    forward = forward.partition("</dt>")[2]
+    assert forward.partition("</dd>")[0].lstrip().startswith("The labelled batch of a sample")
 
 
 def test_types_link_into_torch_tensordict_and_torchrl(site):
