@@ -3,8 +3,8 @@
 Reads the run records under ``docs/records/drop_in/<arm>/seed<k>.json`` (each holds the run's
 final success on ``four_rooms``) and prints, per arm, the per-seed values, the mean and the
 interquartile mean (IQM) with 95% stratified-bootstrap intervals over seeds, and the
-probability of improvement of each arm over the first one, with rliable (Agarwal et al.,
-2021). Seeds are the unit: evaluation episodes are never pooled across seeds.
+probability of improvement of each arm over the first one (``seed_stats``: rliable). Seeds
+are the unit: evaluation episodes are never pooled across seeds.
 
 The records come from ``record`` (example runs, their ``summary.json``) or ``record-log`` (the
 last ``success X over N episodes`` line another script printed, with the command that ran it);
@@ -23,6 +23,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+from seed_stats import REPS, improvement, interval, mean_and_iqm
 
 RECORDS = Path(__file__).resolve().parents[1] / "docs" / "records" / "drop_in"
 # the arms in the order the table shows them; improvements are measured over the first
@@ -74,36 +75,23 @@ def record_log(log: Path, arm: str, seed: int, command: str, records: Path = REC
     return out
 
 
-def table(runs: dict[str, dict[int, float]], reps: int = 5_000, seed: int = 0) -> str:
+def table(runs: dict[str, dict[int, float]], reps: int = REPS, seed: int = 0) -> str:
     """A markdown table: per-seed values, mean and IQM [95% stratified-bootstrap CI]."""
-    from rliable import library, metrics
-
-    np.random.seed(seed)  # rliable's bootstrap draws from NumPy's global generator
     scores = {arm: np.array([[value] for _, value in sorted(by_seed.items())]) for arm, by_seed in runs.items()}
-    aggregates = library.get_interval_estimates(
-        scores, lambda x: np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]), reps=reps
-    )[1]
+    estimates = mean_and_iqm(scores, reps=reps, seed=seed)
     first = next(iter(scores))
-    pairs = {arm: (scores[arm], scores[first]) for arm in scores if arm != first}
-    improvement, improvement_ci = (
-        library.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps) if pairs else ({}, {})
-    )
+    better = improvement({arm: (scores[arm], scores[first]) for arm in scores if arm != first}, reps=reps, seed=None)
     lines = [
         f"| arm | seeds | per seed | mean [95% CI] | IQM [95% CI] | P(arm > {first}) [95% CI] |",
         "|---|---|---|---|---|---|",
     ]
     for arm, by_seed in runs.items():
-        (mean_low, iqm_low), (mean_high, iqm_high) = np.asarray(aggregates[arm]).reshape(2, 2)
-        mean, iqm = scores[arm].mean(), metrics.aggregate_iqm(scores[arm])
+        e = estimates[arm]
         per_seed = ", ".join(f"{value:.2f}" for _, value in sorted(by_seed.items()))
-        if arm == first:
-            p = ""
-        else:
-            low, high = np.ravel(improvement_ci[arm])
-            p = f"{float(np.ravel(improvement[arm])[0]):.2f} [{low:.2f}, {high:.2f}]"
+        p = "" if arm == first else interval(*better[arm])
         lines.append(
-            f"| {arm} | {len(by_seed)} | {per_seed} | {mean:.2f} [{mean_low:.2f}, {mean_high:.2f}] | "
-            f"{iqm:.2f} [{iqm_low:.2f}, {iqm_high:.2f}] | {p} |"
+            f"| {arm} | {len(by_seed)} | {per_seed} | {interval(e['mean'], e['mean_ci'])} | "
+            f"{interval(e['iqm'], e['iqm_ci'])} | {p} |"
         )
     return "\n".join(lines)
 

@@ -7,23 +7,24 @@ on them, and the policy is evaluated in batched gymnasium-robotics mazes with th
 the observation. Ends with success rates (with 95% intervals), a plot and a summary JSON;
 losses and success go to a TorchRL logger (CSV files under the output dir by default).
 
-The paper's baselines replace only the labelling (``--labels``), on the same networks and
+The paper's baselines replace only the labelling (``labels=``), on the same networks and
 loss: ``oracle`` (true goal-set reward), ``context_agnostic`` (SDS, networks blind to the
 context), ``rp``, ``uds_rp`` and ``pds`` (learned reward models), and ``goal_prediction``
 (a goal generator plus goal-conditioned IQL with hindsight relabelling); torchrl_sds.baselines.
 
-    python examples/sds_maze.py                      # SDS + IQL, four_rooms on PointMaze_Medium
-    python examples/sds_maze.py --task random_cells  # any task of torchrl_sds.tasks
-    python examples/sds_maze.py --loss cql           # SDS + CQL
-    python examples/sds_maze.py --labels pds         # a baseline on the same footing
-    python examples/sds_maze.py --robot ant          # AntMaze (data recorded by the shipped controller)
-    python examples/sds_maze.py --preset paper       # the paper's settings: a GPU machine's job
-    python examples/sds_maze.py --help               # every setting
+    python examples/sds_maze.py                    # SDS + IQL, four_rooms on PointMaze_Medium
+    python examples/sds_maze.py task=random_cells  # any task of torchrl_sds.tasks
+    python examples/sds_maze.py loss=cql           # SDS + CQL
+    python examples/sds_maze.py labels=pds         # a baseline on the same footing
+    python examples/sds_maze.py robot=ant          # AntMaze (data recorded by the shipped controller)
+    python examples/sds_maze.py preset=paper       # the paper's settings: a GPU machine's job
+    python examples/sds_maze.py -m seed=0,1,2      # a multirun, one job per core (docs/sweeps.md)
+    python examples/sds_maze.py -m sweep=quick     # a benchmark's grid, recorded under docs/records/
+    python examples/sds_maze.py --help             # every setting
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -31,8 +32,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import hydra
 import matplotlib
 import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torchrl.data import HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
@@ -61,15 +66,17 @@ from torchrl_sds.checkpoint import (
     set_cuda_rng_state,
     write_text_atomically,
 )
+from torchrl_sds.cli import register, settings
 from torchrl_sds.data.maze_data import SIZES, dataset_id
 from torchrl_sds.data.play import KINDS
+from torchrl_sds.records import code_version, find_record, write_record
 from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
 from torchrl_sds.tasks.maze_tasks import LANGUAGE_TASK_NAMES, TASKS
 from torchrl_sds.tasks.pictures import draw_maze, draw_value_maps
 from torchrl_sds.transform import REWARD_SCHEMES
-from torchrl_sds.validation import check_settings, parse_bool
+from torchrl_sds.validation import check_settings
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -77,60 +84,59 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 @dataclass
 class Config:
-    task: str = "four_rooms"  # original | four_rooms | random_cells
-    labels: str = "sds"  # sds | oracle | context_agnostic | rp | uds_rp | pds | goal_prediction
-    loss: str = "iql"  # iql | cql
-    maze: str = "Medium"
-    robot: str = "point"  # point | ant
-    data_kind: str = "diverse"  # play data: diverse | play
-    data_size: str = "quick"  # quick (100k transitions) | full (1M) | tiny (2k, for tests)
-    goal_source: str = "dataset"  # dataset states (the paper) | oracle (outside the data)
-    data_root: str = "data/minari"
-    seed: int = 0
-    fictitious_ratio: float = 0.5  # share of goal examples per batch (paper: 0.5)
-    reward_scheme: str = "minus_one_zero"  # -1 per step: the paper's practice
-    # which rows the actor trains on (SDS): a "separate" batch of batch_size relabelled rows (the authors'
-    # code); the "relabelled" rows of the critic's batch; "all" rows, a+ included (a stock update: it collapses)
+    """The settings of one run; ``python examples/sds_maze.py --help`` lists them with these comments."""
+
+    task: str = "four_rooms"  # the CGO task: its contexts, goal sets and test sets (torchrl_sds.tasks)
+    # how the replay buffer is labelled: SDS, or one of the paper's baselines (docs/baselines.md)
+    labels: str = "sds"
+    loss: str = "iql"  # TorchRL's offline-RL loss the networks learn with
+    maze: str = "Medium"  # the maze layout of gymnasium-robotics
+    robot: str = "point"  # PointMaze's point mass, or AntMaze's ant (data recorded by the shipped controller)
+    data_kind: str = "diverse"  # how the play data move: D4RL's diverse (random targets) or play (chosen cells)
+    data_size: str = "quick"  # how many play transitions: quick (100k), full (1M, D4RL's), tiny (2k, for tests)
+    # where goal examples come from: states of the play data (the paper) or the oracle (outside the data)
+    goal_source: str = "dataset"
+    data_root: str = "data/minari"  # where the local Minari datasets are kept (made there when missing)
+    seed: int = 0  # seeds goal-example subsampling, initialisation, batches and evaluation
+    fictitious_ratio: float = 0.5  # share of each batch that is goal examples with the fictitious action a+
+    reward_scheme: str = "minus_one_zero"  # rewards of the relabelled rows: -1 per step and 0 at a goal, or 0/1
+    # which rows the actor trains on: a separate batch of batch_size relabelled rows (the authors' code),
+    # the relabelled rows of the critic's batch, or all rows, a+ included (a stock update: it collapses)
     actor_rows: str = "separate"
-    steps: int = 5_000  # the quick budget: minutes on 2 CPU cores (its timings and plateau: README)
-    batch_size: int = 256
-    lr: float = 3e-4
+    steps: int = 5_000  # gradient steps; a resumed run goes on to them (the quick budget: docs/results.md)
+    batch_size: int = 256  # rows per critic batch
+    lr: float = 3e-4  # Adam's learning rate
     hidden: int = 256  # width of every network's hidden layers
     depth: int = 2  # hidden layers per network (the paper: 3)
-    gamma: float = 0.99
-    expectile: float = 0.9
-    temperature: float = 10.0  # IQL's beta
-    tau: float = 0.005  # target-network EMA
-    compile: bool = False  # torch.compile the loss: a shorter step after a compilation (docs/performance.md)
-    device: str = "cpu"  # where the networks learn ("cuda" on a GPU); buffer and simulators stay on the CPU
-    reward_model_steps: int = 2000  # rp, uds_rp, pds, goal_prediction: fitting their model(s)
-    eval_every: int = 2500
-    eval_episodes: int = 100
-    checkpoint_every: int = 1000  # also at the last step; a rerun resumes from the last one
-    log_every: int = 100
-    logger: str = "csv"  # csv | tensorboard | wandb | "" (none); files under output_dir/logs
+    gamma: float = 0.99  # discount
+    expectile: float = 0.9  # IQL's expectile of the value regression
+    temperature: float = 10.0  # IQL's beta, the advantage weighting of the actor
+    tau: float = 0.005  # target networks' exponential moving average
+    compile: bool = False  # torch.compile the loss (the same maths, faster steps: docs/performance.md)
+    device: str = "cpu"  # where the networks learn (cuda on a GPU); buffer and simulators stay on the CPU
+    reward_model_steps: int = 2000  # steps fitting the model(s) of rp, uds_rp, pds and goal_prediction
+    eval_every: int = 2500  # steps between evaluations (also at the last step)
+    eval_episodes: int = 100  # evaluation episodes per test set
+    checkpoint_every: int = 1000  # steps between checkpoints (also at the last step); a rerun resumes there
+    log_every: int = 100  # steps between logged losses
+    logger: str = "csv"  # TorchRL logger of losses and success, files under output_dir/logs ('' for none)
+    # the run's folder: checkpoint, logs, plots and hydra's copy of the settings (.hydra/); in a multirun
+    # (-m), the sweep's folder, in which each job has its own, named by its overrides
     output_dir: str = "outputs/maze"
+    # the finished run's record (results, history, settings, code version), which a rerun of the same
+    # settings and code returns at once; '' keeps it in output_dir (benchmark sweeps: docs/records/)
+    record: str = ""
+
+    def __post_init__(self):
+        check_config(self)
 
 
-# The paper's IQL settings (arXiv 2408.07753) on the 1M-transition data; Config's defaults are "quick".
-PRESETS = {
-    "quick": {},
-    "paper": dict(
-        steps=2_000_000,
-        batch_size=1024,
-        lr=1e-4,
-        depth=3,
-        data_size="full",
-        eval_every=100_000,
-        checkpoint_every=10_000,
-    ),
-}
 # Settings that change how a run computes, not what it learns (compiled steps differ from eager
-# ones by ~1e-8, docs/performance.md), so one run may switch them.
+# ones by rounding, docs/performance.md), so one run may switch them.
 HOW_IT_RUNS = {"device", "compile"}
-# Settings that do not change what a finished run learned: how it computes, where it is kept (a
-# runs directory may move), which logger it writes to. benchmarks/results.py reuses runs by them.
-NOT_LEARNED = {"output_dir", "logger", *HOW_IT_RUNS}
+# Settings that do not change what a finished run learned: how it computes, where it and its record
+# are kept (a runs directory may move), which logger it writes to. A record is reused across them.
+NOT_LEARNED = {"output_dir", "record", "logger", *HOW_IT_RUNS}
 # Settings a resumed run may change besides: how long it goes on and how often it reports.
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", *NOT_LEARNED}
 # The terms a step minimizes (CQLLoss also returns loss_actor_bc, for an optional BC warm-up).
@@ -140,7 +146,7 @@ LOSS_TERMS = {
 }
 # Goal tests of the reward-model baselines: (ensemble size, pessimism k, percentile), as in arXiv 2408.07753
 REWARD_MODELS = {"rp": (1, 0.0, 5.0), "uds_rp": (1, 0.0, 5.0), "pds": (10, 15.0, 15.0)}
-# What each setting may be; check_config refuses anything else before any work.
+# What each setting may be; a Config with anything else is refused as it is made, before any work.
 CHOICES = {
     "task": (*TASKS, *LANGUAGE_TASK_NAMES),
     "labels": ("sds", "oracle", "context_agnostic", *REWARD_MODELS, "goal_prediction"),
@@ -172,7 +178,14 @@ IN_UNIT_INTERVAL = ("fictitious_ratio", "gamma", "expectile", "tau")  # [0, 1]
 
 def check_config(cfg: Config) -> None:
     """Raises ``ValueError`` naming the first setting of ``cfg`` that is out of its range or choices."""
-    check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=["seed"], unit_interval=IN_UNIT_INTERVAL)
+    check_settings(
+        cfg,
+        choices=CHOICES,
+        positive=POSITIVE,
+        non_negative=["seed"],
+        unit_interval=IN_UNIT_INTERVAL,
+        flags=False,
+    )
 
 
 def make_buffer(cfg, task, play, goal_data, real_action_spec):
@@ -488,27 +501,30 @@ def plot_value_maps(path, task, loss_module, states, goal_module=None):
     draw_value_maps(task, value_fn, contexts, path)
 
 
-def parse_args(argv=None) -> Config:
-    """``--preset`` sets the defaults (``quick``: Config's own); any other flag overrides one."""
-    presets = argparse.ArgumentParser(add_help=False)
-    presets.add_argument(
-        "--preset",
-        choices=sorted(PRESETS),
-        default="quick",
-        help="quick: minutes on 2 CPU cores; paper: the paper's IQL settings (arXiv 2408.07753)",
-    )
-    known, rest = presets.parse_known_args(argv)
-    defaults = {**dataclasses.asdict(Config()), **PRESETS[known.preset]}
-    parser = argparse.ArgumentParser(
-        description=__doc__, parents=[presets], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    for f in dataclasses.fields(Config):
-        kind = parse_bool if f.type in ("bool", bool) else type(f.default)
-        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=defaults[f.name])
-    settings = vars(parser.parse_args(rest))
-    settings.pop("preset")
-    return Config(**settings)
+register(Config, "sds_maze", __doc__, choices=CHOICES)
+
+
+@hydra.main(version_base=None, config_path="configs/sds_maze", config_name="config")
+def run(config: DictConfig) -> dict:
+    """The command line: the finished run's record at once if there is one, else ``main``'s summary, recorded."""
+    cfg = settings(Config, config)
+    if HydraConfig.get().mode == RunMode.MULTIRUN:
+        torch.set_num_threads(1)  # one job per core (the joblib launcher's n_jobs)
+    record = Path(cfg.record or Path(cfg.output_dir) / "record.json")
+    code = code_version(__file__)
+    dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)
+    done = find_record(record, dataclasses.asdict(cfg), ignore=NOT_LEARNED, code=code, dataset=dataset)
+    if done is not None:
+        print(f"finished: {record} (success {done['success']}); delete it to train again")
+        return done
+    summary = main(cfg)
+    # a one-job multirun repeats a sweep's job: its folder and record
+    overrides = list(HydraConfig.get().overrides.task)
+    multirun = ["-m"] if HydraConfig.get().mode == RunMode.MULTIRUN else []
+    command = " ".join(["python examples/sds_maze.py", *multirun, *overrides])
+    write_record(record, {**summary, "code": code, "command": command, "overrides": overrides})
+    return summary
 
 
 if __name__ == "__main__":
-    main(parse_args())
+    run()

@@ -40,10 +40,13 @@ def check_rows(bad: torch.Tensor | None, name: str, problem: str) -> None:
     raise ValueError(f"{name}: {len(rows)} of {bad.numel()} rows {problem}; the first: {rows[:SHOWN_ROWS].tolist()}.")
 
 
-def check_settings(cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=()) -> None:
-    """Raises ``ValueError`` naming (as its ``--flag``) the first setting of the dataclass ``cfg``
-    whose value has another type than its default, is not one of its ``choices``, or is out of
-    its range: ``positive`` (> 0), ``non_negative`` (>= 0) or ``unit_interval`` ([0, 1]).
+def check_settings(
+    cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=(), flags: bool = True
+) -> None:
+    """Raises ``ValueError`` naming the first setting of the dataclass ``cfg`` whose value has
+    another type than its default, is not one of its ``choices``, or is out of its range:
+    ``positive`` (> 0), ``non_negative`` (>= 0) or ``unit_interval`` ([0, 1]). The setting is
+    named as its argparse ``--flag``, or with ``flags=False`` as the field (hydra's ``key=value``).
 
     Examples:
         >>> from dataclasses import dataclass
@@ -55,9 +58,13 @@ def check_settings(cfg, *, choices: dict | None = None, positive=(), non_negativ
         Traceback (most recent call last):
         ...
         ValueError: --steps must be positive, got 0.
+        >>> check_settings(Settings(loss="ppo"), choices={"loss": ("iql", "cql")}, flags=False)
+        Traceback (most recent call last):
+        ...
+        ValueError: loss must be one of ['iql', 'cql'], got 'ppo'.
     """
     for f in dataclasses.fields(cfg):
-        value, flag = getattr(cfg, f.name), "--" + f.name.replace("_", "-")
+        value, flag = getattr(cfg, f.name), ("--" + f.name.replace("_", "-") if flags else f.name)
         kind = type(f.default)
         accepted = (int, float) if kind is float else kind  # an int is a float setting's value too
         if not isinstance(value, accepted) or (kind is not bool and isinstance(value, bool)):

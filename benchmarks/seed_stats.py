@@ -1,0 +1,62 @@
+"""Statistics over seeds, with rliable (Agarwal et al., 2021): the mean and the interquartile
+mean (IQM) with 95% stratified-bootstrap intervals, and the probability of improvement.
+
+Seeds are the unit: a score array is ``[seeds, tasks]``, one value per seed and task (a
+success rate over that run's evaluation episodes); episodes are never pooled across seeds.
+Shared by ``benchmarks/results.py`` and ``benchmarks/drop_in.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+REPS = 5_000  # bootstrap resamples
+
+
+def mean_and_iqm(scores: dict[str, np.ndarray], reps: int = REPS, seed: int = 0) -> dict[str, dict]:
+    """``{name: {"mean", "mean_ci", "iqm", "iqm_ci"}}`` of each ``[seeds, tasks]`` array.
+
+    An array of one seed has its point values and no interval (``None``).
+    """
+    from rliable import library, metrics
+
+    np.random.seed(seed)  # rliable's bootstrap draws from NumPy's global generator
+    spread = {name: x for name, x in scores.items() if len(x) > 1}
+    intervals = (
+        library.get_interval_estimates(
+            spread, lambda x: np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]), reps=reps
+        )[1]
+        if spread
+        else {}
+    )
+    out = {}
+    for name, x in scores.items():
+        (mean_low, iqm_low), (mean_high, iqm_high) = (
+            np.asarray(intervals[name]).reshape(2, 2) if name in intervals else ((None, None), (None, None))
+        )
+        pair = lambda low, high: None if low is None else [float(low), float(high)]  # noqa: E731
+        out[name] = dict(
+            mean=float(metrics.aggregate_mean(x)),
+            mean_ci=pair(mean_low, mean_high),
+            iqm=float(metrics.aggregate_iqm(x)),
+            iqm_ci=pair(iqm_low, iqm_high),
+        )
+    return out
+
+
+def improvement(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int = REPS, seed: int | None = 0) -> dict:
+    """``{name: (P(X > Y), [low, high])}`` for ``pairs = {name: (X, Y)}`` of ``[seeds, tasks]`` arrays
+    (``seed=None`` goes on with NumPy's generator as it is)."""
+    from rliable import library, metrics
+
+    if not pairs:
+        return {}
+    if seed is not None:
+        np.random.seed(seed)
+    points, intervals = library.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+    return {name: (float(np.ravel(points[name])[0]), [float(v) for v in np.ravel(intervals[name])]) for name in pairs}
+
+
+def interval(value: float, ci: list | None) -> str:
+    """``0.52 [0.40, 0.61]``, or ``0.52`` without an interval."""
+    return f"{value:.2f}" + ("" if ci is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]")

@@ -1,0 +1,2 @@
+# @package _global_
+# SDS + IQL at Config's defaults

@@ -1,0 +1,3 @@
+# @package _global_
+# CQL instead of IQL
+loss: cql

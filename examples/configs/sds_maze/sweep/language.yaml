@@ -1,0 +1,15 @@
+# @package _global_
+# SDS with instructions for contexts (docs/language.md), 3 seeds; its page adds the quick sweep's SDS runs
+# python examples/sds_maze.py -m sweep=language   (docs/sweeps.md; its page: python benchmarks/results.py language)
+hydra:
+  sweeper:
+    params:
+      seed: range(3)
+      task: four_rooms_language,random_cells_language
+      labels: sds
+steps: 5000
+eval_every: 2500
+eval_episodes: 100
+data_size: quick
+output_dir: outputs/sweeps/language
+record: docs/records/language/${hydra:job.override_dirname}.json

@@ -1,0 +1,109 @@
+"""A finished run's record: its settings, results and the version of the code that learned them.
+
+A rerun of the same settings returns the record at once instead of training again, and a
+change of the learning code makes the record stale instead of silently reused. The pages of
+``benchmarks/results.py`` are built from records alone.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+from pathlib import Path
+
+import torch
+import torchrl
+
+from torchrl_sds.checkpoint import write_text_atomically
+
+__all__ = ["code_version", "find_record", "read_record", "write_record"]
+
+PACKAGE = Path(__file__).resolve().parent
+
+
+def _code_of(path: Path) -> str:
+    """``path``'s Python code without its comments, docstrings and layout."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr):
+            if isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str):
+                node.body = body[1:] or [ast.Pass()]
+    return ast.unparse(tree)
+
+
+def code_version(*scripts: str | Path) -> str:
+    """A short hash of the code that determines what a run learns.
+
+    It covers every module of ``torchrl_sds``, the ``scripts`` (the example that ran), and the
+    versions of torch and torchrl. Comments, docstrings and formatting are left out, so that
+    editing prose keeps the records valid; any change of code makes them stale.
+
+    Examples:
+        >>> version = code_version()
+        >>> len(version), version == code_version()
+        (12, True)
+    """
+    digest = hashlib.sha256(f"torch {torch.__version__} torchrl {torchrl.__version__}".encode())
+    for path in [*sorted(PACKAGE.rglob("*.py")), *map(Path, scripts)]:
+        name = path.relative_to(PACKAGE.parent) if path.is_relative_to(PACKAGE.parent) else Path(path).name
+        digest.update(f"\n# {name.as_posix()}\n{_code_of(path)}".encode())
+    return digest.hexdigest()[:12]
+
+
+def read_record(path: str | Path) -> dict:
+    """The record at ``path``; a ``ValueError`` naming the file if it is truncated or holds no settings.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "seed0.json"
+        >>> _ = path.write_text('{"config": {"seed": 0}, "succ')
+        >>> read_record(path)
+        Traceback (most recent call last):
+        ...
+        ValueError: ...seed0.json is truncated or corrupt (...); delete it to train the run again.
+    """
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is truncated or corrupt ({error}); delete it to train the run again.") from error
+    if not isinstance(record, dict) or not isinstance(record.get("config"), dict):
+        raise ValueError(f"{path} is not a run's record (it has no config); delete it to train the run again.")
+    return record
+
+
+def find_record(path: str | Path, config: dict, *, ignore=(), **entries) -> dict | None:
+    """The record at ``path`` if it is one of a finished run of ``config`` and ``entries``, else ``None``.
+
+    The record matches when its settings equal ``config`` but for the names in ``ignore`` (those
+    that do not change what a run learns: where it is kept, its device) and each of ``entries``
+    (the code version, the dataset's id) equals the record's.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "run.json"
+        >>> write_record(path, {"config": {"seed": 0, "device": "cpu"}, "code": "abc", "success": 0.5})
+        >>> find_record(path, {"seed": 0, "device": "cuda"}, ignore={"device"}, code="abc")["success"]
+        0.5
+        >>> find_record(path, {"seed": 0, "device": "cpu"}, code="def") is None  # made by other code
+        True
+    """
+    path = Path(path)
+    if not path.exists():
+        return None
+    record = read_record(path)
+    learned = lambda settings: {k: v for k, v in settings.items() if k not in ignore}  # noqa: E731
+    if learned(record["config"]) != learned(config):
+        return None
+    if any(record.get(name) != value for name, value in entries.items()):
+        return None
+    return record
+
+
+def write_record(path: str | Path, record: dict) -> None:
+    """Writes ``record`` as JSON to ``path`` (whole or not at all), creating its folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomically(path, json.dumps(record, indent=1))
