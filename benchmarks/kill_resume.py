@@ -28,36 +28,22 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def command(output_dir: Path, data_root: Path, steps: int) -> list[str]:
-    return [
-        sys.executable,
-        str(ROOT / "examples" / "sds_maze.py"),
-        "--maze",
-        "UMaze",
-        "--data-size",
-        "tiny",
-        "--goal-source",
-        "oracle",
-        "--data-root",
-        str(data_root),
-        "--steps",
-        str(steps),
-        "--batch-size",
-        "64",
-        "--hidden",
-        "64",
-        "--eval-every",
-        str(steps),
-        "--eval-episodes",
-        "2",
-        "--checkpoint-every",
-        "20",
-        "--log-every",
-        "10",
-        "--logger",
-        "csv",
-        "--output-dir",
-        str(output_dir),
-    ]
+    settings = dict(
+        maze="UMaze",
+        data_size="tiny",
+        goal_source="oracle",
+        data_root=data_root,
+        steps=steps,
+        batch_size=64,
+        hidden=64,
+        eval_every=steps,
+        eval_episodes=2,
+        checkpoint_every=20,
+        log_every=10,
+        logger="csv",
+        output_dir=output_dir,
+    )
+    return [sys.executable, str(ROOT / "examples" / "sds_maze.py"), *(f"{k}={v}" for k, v in settings.items())]
 
 
 def run(output_dir: Path, data_root: Path, steps: int, kill_after: float | None = None) -> bool:

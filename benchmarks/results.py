@@ -172,22 +172,26 @@ def statistics(cells: dict, columns: list[str], reps: int) -> dict:
     return {"cells": stats, "overall": mean_and_iqm(overall, reps=reps), "overall_scores": overall}
 
 
-def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> str:
-    """Mean [95% CI] per column; a cell with fewer than ``seeds`` seeds says how many; the best in bold.
-
-    One task / test set (the ablations) is a table of one row per column, with each seed's value.
-    """
-    if len(cells) == 1:
-        ((key, by_column),) = cells.items()
-        lines = [f"| {' / '.join(key)} | seeds | per seed | mean [95% CI] | IQM [95% CI] |", "|---|---|---|---|---|"]
-        for c in (c for c in columns if c in by_column):
+def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
+    """One row per ablation: its seeds, each seed's success, the mean and the IQM [95% CI]."""
+    lines = [
+        "| ablation | task / test set | seeds | per seed | mean [95% CI] | IQM [95% CI] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in columns:
+        for key, by_column in cells.items():
+            if c not in by_column:
+                continue
             e, values = stats["cells"][key][c], [v for _, v in sorted(by_column[c].items())]
-            per_seed = ", ".join(f"{v:.2f}" for v in values)
             lines.append(
-                f"| {c} | {len(values)} | {per_seed} | {interval(e['mean'], e['mean_ci'])} | "
-                f"{interval(e['iqm'], e['iqm_ci'])} |"
+                f"| {c} | {' / '.join(key)} | {len(values)} | {', '.join(f'{v:.2f}' for v in values)} | "
+                f"{interval(e['mean'], e['mean_ci'])} | {interval(e['iqm'], e['iqm_ci'])} |"
             )
-        return "\n".join(lines)
+    return "\n".join(lines)
+
+
+def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> str:
+    """Mean [95% CI] per column; a cell with fewer than ``seeds`` seeds says how many; the best in bold."""
     lines = ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
     for key, by_column in cells.items():
         estimates = stats["cells"][key]
@@ -329,12 +333,16 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS) -> str:
         f"{cfg['steps']:,} steps), {counted(seeds, 'seed')}, {cfg['eval_episodes']} evaluation episodes per seed "
         "and test set. Seeds are the unit: each cell is the mean success over seeds [95% stratified-bootstrap "
         "interval, rliable], the best mean in bold; a cell with fewer seeds than planned says how many.\n\n"
-        + markdown_table(cells, stats, columns, seeds)
+        + (
+            markdown_table(cells, stats, columns, seeds)
+            if column == "labels"
+            else ablation_table(cells, stats, columns)
+        )
         + (
             "\n\nOver all task / test-set cells (seeds that every cell has), the interquartile mean and the mean "
             f"[95% stratified-bootstrap intervals], and the probability that {columns[0]} beats each:\n\n"
             + overall_table(stats, columns, reps)
-            if len(cells) > 1
+            if column == "labels" and len(cells) > 1
             else ""
         )
         + "\n\nThe context-blind play behaviour (each context's policy ignoring it): "

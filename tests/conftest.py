@@ -20,8 +20,11 @@ def _seed():
 
 def load_script(relative_path: str):
     """A script of the repository (``examples/...``, ``benchmarks/...``) loaded as a module, and
-    registered in ``sys.modules`` under its file name, where dataclasses look their module up."""
+    registered in ``sys.modules`` under its file name, where dataclasses look their module up.
+    Its folder goes on ``sys.path``, as when Python runs it (benchmarks import ``seed_stats``)."""
     path = Path(__file__).parents[1] / relative_path
+    if str(path.parent) not in sys.path:
+        sys.path.insert(0, str(path.parent))
     spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module

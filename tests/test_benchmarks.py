@@ -1,29 +1,19 @@
-"""benchmarks/results.py: the table, intervals and plots it writes, and reuse of finished runs."""
+"""Sweeps of examples/sds_maze.py (hydra multiruns) and benchmarks/results.py, which builds the
+pages from the runs' records."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import shutil
-from types import SimpleNamespace
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from conftest import load_script
 
+from torchrl_sds.records import code_version, write_record
 
-@pytest.fixture(scope="module")
-def results():
-    return load_script("benchmarks/results.py")
-
-
-def test_seed_interval(results):
-    mean, low, high = results.seed_interval([0.5, 0.7, 0.6])
-    assert mean == pytest.approx(0.6)
-    # t(0.975, 2) = 4.303, sd = 0.1
-    assert (high - low) / 2 == pytest.approx(4.303 * 0.1 / 3**0.5, rel=1e-3)
-    assert results.seed_interval([1.0, 1.0]) == (1.0, 1.0, 1.0)
-
-
+ROOT = Path(__file__).parents[1]
 TINY = dict(
     maze="UMaze",
     data_size="tiny",
@@ -38,145 +28,156 @@ TINY = dict(
 )
 
 
-def tiny_quick_mode(results, tmp_path, monkeypatch, seeds):
-    config = {**TINY, "data_root": str(tmp_path / "minari")}
-    monkeypatch.setitem(
-        results.MODES, "quick", dict(tasks=["four_rooms"], methods=["sds", "oracle"], seeds=seeds, config=config)
-    )
+@pytest.fixture(scope="module")
+def results():
+    return load_script("benchmarks/results.py")
 
 
-def forbid_training(results, monkeypatch):
-    """Make ``results`` fail the test if it trains a run: what it reports must be reused."""
-    example = results.load_example()
-    stub = SimpleNamespace(
-        Config=example.Config,
-        NOT_LEARNED=example.NOT_LEARNED,
-        main=lambda cfg: pytest.fail(f"trained {cfg.output_dir}"),
-    )
-    monkeypatch.setattr(results, "load_example", lambda: stub)
-
-
-def test_quick_mode_writes_table_and_plots_and_reuses_runs(results, tmp_path, monkeypatch):
-    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=2)
-    argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
-    results.main(argv)
-    text = (tmp_path / "results.md").read_text()
-    assert "`python benchmarks/results.py`" in text and "2 seeds" in text
-    (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
-    assert row.count("[") == 2  # one interval per method
-    for picture in ("results.png", "results_curves.png", "results_values_four_rooms.png"):
-        assert (tmp_path / picture).stat().st_size > 10_000
-    assert "(results_values_four_rooms.png)" in text
-    # a second call reuses every finished run, and so does one from a moved runs directory
-    forbid_training(results, monkeypatch)
-    results.main(argv)
-    assert row in (tmp_path / "results.md").read_text().splitlines()
-    (tmp_path / "runs").rename(tmp_path / "moved")
-    results.main(["--runs-dir", str(tmp_path / "moved"), "--docs-dir", str(tmp_path)])
-    assert row in (tmp_path / "results.md").read_text().splitlines()
-    # ... and one on a machine without the runs: the page comes back from the records beside it
-    assert sorted(p.name for p in (tmp_path / "records" / "quick" / "four_rooms" / "sds").iterdir()) == [
-        "seed0.json",
-        "seed1.json",
+def multirun(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """A multirun of the quick sweep on the tiny data, two jobs at a time, recorded under tmp_path/records."""
+    settings = [f"{key}={value}" for key, value in TINY.items()]
+    where = [
+        f"data_root={tmp_path / 'minari'}",
+        f"output_dir={tmp_path / 'runs'}",
+        f"record={tmp_path / 'records' / 'quick'}/${{hydra:job.override_dirname}}.json",
+        "hydra.launcher.n_jobs=2",
     ]
-    shutil.rmtree(tmp_path / "moved")
-    results.main(argv)
-    assert (tmp_path / "results.md").read_text() == text
+    command = [sys.executable, str(ROOT / "examples" / "sds_maze.py"), "-m", "sweep=quick", *settings, *where]
+    done = subprocess.run([*command, *overrides], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
 
 
-def test_a_record_of_other_settings_is_not_reused(results, tmp_path, monkeypatch):
-    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=1)
-    argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
-    results.main(argv)
-    shutil.rmtree(tmp_path / "runs")
-    monkeypatch.setitem(results.MODES["quick"]["config"], "steps", 20)  # the same runs, trained longer
-    example, trained = results.load_example(), []
-    monkeypatch.setattr(example, "main", lambda cfg, main=example.main: trained.append(cfg.labels) or main(cfg))
-    monkeypatch.setattr(results, "load_example", lambda: example)
-    results.main(argv)
-    assert trained == ["sds", "oracle"]
-    record = json.loads((tmp_path / "records" / "quick" / "four_rooms" / "sds" / "seed0.json").read_text())
-    assert record["config"]["steps"] == 20  # the new run's summary replaced the old record
+def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_built(results, tmp_path):
+    multirun(tmp_path, "seed=0,1", "task=four_rooms", "labels=sds,oracle")
+    records = sorted((tmp_path / "records" / "quick").glob("*.json"))
+    assert len(records) == 4
+    for path in records:
+        record = json.loads(path.read_text())
+        assert record["code"] == code_version(ROOT / "examples" / "sds_maze.py")
+        assert record["command"].startswith("python examples/sds_maze.py -m ") and "sweep=quick" in record["command"]
+        assert record["config"]["steps"] == 10 and 0.0 <= record["success"]["other_rooms"] <= 1.0
+        # each job has its own folder, named by its overrides (how it runs and where are left out)
+        run = tmp_path / "runs" / path.stem
+        assert (run / "summary.json").exists() and (run / ".hydra" / "overrides.yaml").exists()
+        assert "data_root" not in path.stem and f"seed={record['config']['seed']}" in path.stem
+    # a rerun, as after an interruption: every job finds its record and trains nothing
+    again = multirun(tmp_path, "seed=0,1", "task=four_rooms", "labels=sds,oracle")
+    assert again.stdout.count("finished: ") == 4 and "sds + iql" not in again.stderr
+    assert sorted((tmp_path / "records" / "quick").glob("*.json")) == records
 
-
-def test_finished_only_reports_the_finished_runs_and_trains_none(results, tmp_path, monkeypatch):
-    argv = ["--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
-    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=1)
-    results.main(argv)  # seed 0 of both methods
-    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=2)
-    forbid_training(results, monkeypatch)
-    results.main([*argv, "--finished-only"])
+    results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "200"])
     text = (tmp_path / "results.md").read_text()
-    assert "2 runs of 4" in text and "2 seeds planned" in text
+    assert "4 runs of 42 planned" in text and "All made by the current code" in text
     (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
-    assert row.count("(1 seed)") == 2 and "[" not in row  # no interval from one seed
-    assert "NaN" not in (tmp_path / "results.json").read_text()  # one seed's missing interval is null
-    # a subset of the methods is its own command, and says so
-    results.main([*argv, "--finished-only", "--methods", "sds"])
-    assert "`python benchmarks/results.py --methods sds`: 1 run of 2" in (tmp_path / "results.md").read_text()
+    cells = [cell.strip() for cell in row.split("|")[2:-1]]
+    assert cells[0].strip("*").endswith("(2 seeds)") and cells[0].count("[") == 1  # sds: interval over 2 seeds
+    assert cells[2:] == ["-"] * 5  # the methods not run
+    page = json.loads((tmp_path / "results.json").read_text())
+    assert sorted(page["four_rooms / other_rooms"]["sds"]["per_seed"]) == ["0", "1"]
+    for picture in ("results.png", "results_curves.png"):
+        assert (tmp_path / picture).stat().st_size > 10_000
 
 
-def test_finished_only_ablations_report_the_finished_runs_and_train_none(results, tmp_path, monkeypatch):
-    argv = ["--mode", "ablations", "--seeds", "1", "--runs-dir", str(tmp_path / "runs"), "--docs-dir", str(tmp_path)]
-    tiny_quick_mode(results, tmp_path, monkeypatch, seeds=1)
-    monkeypatch.setattr(results, "ABLATIONS", [("default", {})])
-    results.main(argv)
-    monkeypatch.setattr(results, "ABLATIONS", [("default", {}), ("loss=cql", {"loss": "cql"})])
-    forbid_training(results, monkeypatch)
-    results.main([*argv, "--finished-only"])
-    text = (tmp_path / "ablations.md").read_text()
-    assert "1 run of 2" in text and "| default |" in text and "loss=cql" not in text
+def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, code="abc", **config):
+    """A run's record as examples/sds_maze.py writes it."""
+    write_record(
+        path / f"labels={labels},seed={seed},task={task}.json",
+        {
+            "success": {"other_rooms": success},
+            "context_blind_success": {"other_rooms": 0.3},
+            "history": [[5, {"other_rooms": success / 2}], [10, {"other_rooms": success}]],
+            "train_seconds": 60.0,
+            "dataset_transitions": 2000,
+            "config": dict(
+                task=task,
+                labels=labels,
+                seed=seed,
+                maze="Medium",
+                data_kind="diverse",
+                loss="iql",
+                hidden=256,
+                batch_size=256,
+                steps=5000,
+                eval_episodes=100,
+                output_dir="gone",
+                **config,
+            ),  # fmt: skip
+            "code": code,
+            "overrides": [f"labels={labels}", f"seed={seed}", f"task={task}"],
+        },
+    )
 
 
-def test_a_claimed_run_is_refused_to_others_until_let_go(results, tmp_path):
-    (tmp_path / ".running").write_text("12345")  # left by a process that died: no lock on it
-    first = results.claim(tmp_path)
-    assert first is not None and results.claim(tmp_path) is None
-    first.close()
-    second = results.claim(tmp_path)
-    assert second is not None
-    second.close()
+@pytest.mark.parametrize("sweep, jobs", [("quick", 42), ("full", 210), ("language", 6), ("ablations", 18)])
+def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
+    grid = results.grid(sweep)
+    assert len(grid) == jobs and len({tuple(job.items()) for job in grid}) == jobs
+
+
+def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results, tmp_path):
+    quick = tmp_path / "records" / "quick"
+    record(quick, seed=0, success=0.6, code=code_version(ROOT / "examples" / "sds_maze.py"))
+    record(quick, seed=1, success=0.4, code="older")
+    record(quick, seed=2, success=0.5, code=None)
+    record(quick, seed=7, success=1.0)  # not a seed of the grid
+    record(quick, labels="oracle", seed=0, success=0.2)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    assert "4 runs of 42 planned" in text
+    assert "3 of 4 made by older code (`abc`, `older` and code from before records carried a version" in text
+    (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
+    sds, oracle = (cell.strip() for cell in row.split("|")[2:4])
+    assert sds.startswith("**0.50 [") and sds.endswith("**") and oracle == "0.20 (1 seed)"
+
+
+def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
+    record(tmp_path / "records" / "language", task="four_rooms_language", success=0.7)
+    record(tmp_path / "records" / "quick", task="four_rooms", success=0.6)
+    record(tmp_path / "records" / "quick", task="four_rooms", labels="pds", success=0.1)  # not on that page
+    text = results.build("language", tmp_path / "records", tmp_path, reps=100)
+    assert "2 runs of 12 planned" in text
+    rows = [line.split("|")[1].strip() for line in text.splitlines() if line.startswith("| four_rooms")]
+    assert rows == ["four_rooms_language / other_rooms", "four_rooms / other_rooms"] and "pds" not in text
+
+
+def test_ablations_are_one_row_each_with_every_seed(results, tmp_path):
+    for ablation, seed, success in [("default", 0, 0.6), ("default", 1, 0.4), ("loss_cql", 0, 0.1)]:
+        path = tmp_path / "records" / "ablations" / f"ablation={ablation},seed={seed}.json"
+        record(path.parent, seed=seed, success=success)
+        written = path.parent / f"labels=sds,seed={seed},task=four_rooms.json"
+        data = json.loads(written.read_text())
+        data["overrides"] = [f"ablation={ablation}", f"seed={seed}"]
+        written.unlink()
+        write_record(path, data)
+    text = results.build("ablations", tmp_path / "records", tmp_path, reps=100)
+    assert "| default | four_rooms / other_rooms | 2 | 0.60, 0.40 | 0.50 [" in text
+    assert "| loss_cql | four_rooms / other_rooms | 1 | 0.10 | 0.10 | 0.10 |" in text
+
+
+def test_no_record_is_refused_naming_the_sweep(results, tmp_path):
+    with pytest.raises(SystemExit, match="no record of the antmaze sweep"):
+        results.build("antmaze", tmp_path, tmp_path)
 
 
 @pytest.mark.parametrize(
     "means, bold", [((0.4, 0.6), [False, True]), ((0.5, 0.5), [True, True]), ((0.0, 0.0), [False, False])]
 )
 def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold):
-    rows = {
-        ("four_rooms", "other_rooms"): {
-            "sds": dict(mean=means[0], low=means[0] - 0.1, high=means[0] + 0.1, seeds=3, blind=0.3),
-            "oracle": dict(mean=means[1], low=means[1], high=means[1], seeds=1, blind=0.3),
+    key = ("four_rooms", "other_rooms")
+    cells = {key: {"sds": {0: 0.1, 1: 0.2, 2: 0.3}, "oracle": {0: 0.5}}}
+    stats = {
+        "cells": {
+            key: {
+                "sds": dict(mean=means[0], mean_ci=[means[0] - 0.1, means[0] + 0.1]),
+                "oracle": dict(mean=means[1], mean_ci=None),
+            }
         }
     }
-    row = results.markdown_table(rows, ["sds", "oracle", "pds"], seeds=3).splitlines()[-1]
-    sds, oracle, pds, blind = [cell.strip() for cell in row.split("|")[2:-1]]
+    row = results.markdown_table(cells, stats, ["sds", "oracle", "pds"], seeds=3).splitlines()[2]
+    sds, oracle, pds = [cell.strip() for cell in row.split("|")[2:-1]]
     assert [cell.startswith("**") for cell in (sds, oracle)] == bold
     assert f"{means[0]:.2f} [{means[0] - 0.1:.2f}, {means[0] + 0.1:.2f}]" in sds
-    assert oracle.strip("*") == f"{means[1]:.2f} (1 seed)"
-    assert (pds, blind) == ("-", "0.30")
-
-
-def test_runs_are_reported_in_their_order_whichever_finishes_first(results, tmp_path, monkeypatch):
-    runs = {("four_rooms", "sds", seed): (tmp_path / f"seed{seed}", {}) for seed in range(3)}
-    records = {key: tmp_path / "records" / f"seed{key[-1]}.json" for key in runs}
-    polls = iter([None, None, {"run": 2}, {"run": 0}, None, {"run": 1}])  # of seeds 0-2, then of 1
-
-    def finished(example, directory, settings, record):
-        # a run's record is written in the poll that finds it finished, not when all are
-        assert sorted(p.name for p in (tmp_path / "records").glob("*")) == sorted(
-            f"seed{key[-1]}.json" for key in runs if key in found
-        )
-        summary = next(polls)
-        if summary is not None:
-            found.add(("four_rooms", "sds", summary["run"]))
-        return summary
-
-    found = set()
-    monkeypatch.setattr(results, "finished", finished)
-    monkeypatch.setattr(results, "claim", lambda directory: None)  # another process trains them
-    summaries = results.run_all(None, runs, records, poll_seconds=0)
-    assert list(summaries) == list(runs) and [s["run"] for s in summaries.values()] == [0, 1, 2]
-    assert all(json.loads(records[key].read_text()) == summaries[key] for key in runs)
+    assert oracle.strip("*") == f"{means[1]:.2f} (1 seed)" and pds == "-"
 
 
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
@@ -188,59 +189,24 @@ def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
     assert steps == [10, 20] and mean == pytest.approx([0.3, 0.6])
 
 
-def test_a_run_recorded_before_a_setting_existed_is_reused_only_at_its_default(results, tmp_path):
-    example = results.load_example()
-    settings = {"task": "four_rooms", "steps": 10}
-    config = dataclasses.asdict(example.Config(output_dir=str(tmp_path), logger="", **settings))
-    older = {k: v for k, v in config.items() if k != "depth"}  # as written before "depth" existed
-    (tmp_path / "summary.json").write_text(json.dumps({"config": older}))
-    assert results.finished(example, tmp_path, settings) == {"config": older}
-    # how a run computes does not make it another run
-    assert results.finished(example, tmp_path, {**settings, "compile": True, "device": "cuda"}) == {"config": older}
-    assert results.finished(example, tmp_path, {**settings, "depth": 3}) is None
-    assert results.finished(example, tmp_path, {**settings, "steps": 11}) is None
-
-
-@pytest.mark.parametrize("robot", ["point", "ant"])
-def test_a_run_on_other_data_is_not_reused(results, tmp_path, robot):
-    example = results.load_example()
-    settings = {"task": "four_rooms", "robot": robot}
-    config = dataclasses.asdict(example.Config(output_dir=str(tmp_path), logger="", **settings))
-    current = results.dataset_id("Medium", robot, "diverse", "quick")
-    for dataset, reused in ((current, True), (current.replace("-v0", "-old-v0"), False)):
-        summary = {"config": config, "dataset": dataset}
-        (tmp_path / "summary.json").write_text(json.dumps(summary))
-        assert (results.finished(example, tmp_path, settings) == summary) is reused
-
-
 @pytest.mark.parametrize("pages", [["language"], ["antmaze"], ["language", "antmaze"]])
-def test_results_page_ends_with_the_other_modes_tables_once(results, tmp_path, pages):
+def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, pages):
     (tmp_path / "results.md").write_text("# Results\n\n| a | b |\n|---|---|\n| x | 1 |\n")
-    for mode in pages:
-        (tmp_path / f"results_{mode}.md").write_text(
-            f"# {mode}\n\nProduced by `x`: 3 runs of 8 (so far)\n\n| task | sds |\n|---|---|\n| {mode}-row | 0.5 |\n"
+    for sweep in pages:
+        (tmp_path / f"results_{sweep}.md").write_text(
+            f"# {sweep}\n\nTrained by `x`: 3 runs of 8 planned, so far\n\n| task | sds |\n|---|---|\n"
+            f"| {sweep}-row | 0.5 |\n\nMore.\n"
         )
     for _ in range(2):  # rewriting replaces the sections instead of adding them again
         results.append_sections(tmp_path)
     text = (tmp_path / "results.md").read_text()
     assert text.startswith("# Results\n\n| a | b |") and text.count("| x | 1 |") == 1
     headers = {"language": "## Instructions as contexts", "antmaze": "## AntMaze"}
-    for mode, header in headers.items():
-        assert text.count(header) == (mode in pages) and text.count(f"| {mode}-row | 0.5 |") == (mode in pages)
-        assert text.count(f"--mode {mode}`, 3 runs of 8;") == (mode in pages)  # a partial page stays marked
+    for sweep, header in headers.items():
+        assert text.count(header) == (sweep in pages) and text.count(f"| {sweep}-row | 0.5 |") == (sweep in pages)
+        assert text.count(f"sweep={sweep}`, 3 runs of 8 planned;") == (sweep in pages)  # a partial page says so
     if len(pages) == 2:
         assert text.index("## Instructions as contexts") < text.index("## AntMaze")
-
-
-@pytest.mark.parametrize(
-    "argv",
-    [["--seeds", "0"], ["--seeds", "-2"], ["--seeds", "three"], ["--tasks", "five_rooms"]],
-    ids=["seeds_0", "seeds_negative", "seeds_word", "unknown_task"],
-)
-def test_a_wrong_argument_is_refused_before_any_work(results, argv, tmp_path):
-    with pytest.raises(SystemExit):
-        results.main([*argv, "--runs-dir", str(tmp_path), "--docs-dir", str(tmp_path)])
-    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize(
@@ -250,21 +216,10 @@ def test_a_wrong_argument_is_refused_before_any_work(results, argv, tmp_path):
         ("training_step", ["--batch-sizes", "0"]),
         ("memory", ["--batches", "-1"]),
         ("kill_resume", ["--trials", "0"]),
+        ("results", ["--reps", "0"]),
     ],
 )
 def test_benchmark_scripts_refuse_counts_below_one(script, argv):
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).parents[1] / "benchmarks" / f"{script}.py"
+    path = ROOT / "benchmarks" / f"{script}.py"
     done = subprocess.run([sys.executable, str(path), *argv], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "must be at least 1" in done.stderr
-
-
-@pytest.mark.parametrize("damage", ["truncated", "not_a_summary"])
-def test_a_damaged_record_is_refused_naming_the_file(results, tmp_path, damage):
-    record = tmp_path / "seed0.json"
-    record.write_text('{"config": {"seed": 0}, "succ' if damage == "truncated" else '{"success": 0.5}')
-    with pytest.raises(ValueError, match="seed0.json .*delete it to train the run again"):
-        results.read_summary(record)

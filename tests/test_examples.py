@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
 import pickle
+import re
 import signal
 import subprocess
 import sys
@@ -12,6 +15,9 @@ from pathlib import Path
 import pytest
 import torch
 from conftest import load_script
+from omegaconf import OmegaConf
+
+from torchrl_sds.cli import field_docs
 
 
 @pytest.fixture(scope="module")
@@ -237,18 +243,18 @@ def test_antmaze_runs_on_the_ant_state_and_torques(example, data_root, tmp_path,
 @pytest.mark.parametrize(
     "setting, value, message",
     [
-        ("labels", "sdss", "--labels must be one of \\['sds', "),
-        ("actor_rows", "fictitious", "--actor-rows must be one of"),
-        ("data_size", "huge", "--data-size must be one of"),
-        ("steps", 0, "--steps must be positive, got 0"),
-        ("steps", -5, "--steps must be positive, got -5"),
-        ("batch_size", 0, "--batch-size must be positive"),
-        ("checkpoint_every", 0, "--checkpoint-every must be positive"),
-        ("eval_episodes", 0, "--eval-episodes must be positive"),
-        ("hidden", 0, "--hidden must be positive"),
-        ("fictitious_ratio", 1.5, "--fictitious-ratio must be in \\[0, 1\\]"),
-        ("seed", -1, "--seed must be non-negative"),
-        ("compile", "on", "--compile must be a bool"),
+        ("labels", "sdss", "labels must be one of \\['sds', "),
+        ("actor_rows", "fictitious", "actor_rows must be one of"),
+        ("data_size", "huge", "data_size must be one of"),
+        ("steps", 0, "steps must be positive, got 0"),
+        ("steps", -5, "steps must be positive, got -5"),
+        ("batch_size", 0, "batch_size must be positive"),
+        ("checkpoint_every", 0, "checkpoint_every must be positive"),
+        ("eval_episodes", 0, "eval_episodes must be positive"),
+        ("hidden", 0, "hidden must be positive"),
+        ("fictitious_ratio", 1.5, "fictitious_ratio must be in \\[0, 1\\]"),
+        ("seed", -1, "seed must be non-negative"),
+        ("compile", "on", "compile must be a bool"),
     ],
 )
 def test_a_wrong_setting_is_refused_before_any_work(example, data_root, tmp_path, setting, value, message):
@@ -258,25 +264,79 @@ def test_a_wrong_setting_is_refused_before_any_work(example, data_root, tmp_path
     assert not (tmp_path / "run").exists()
 
 
-@pytest.mark.parametrize("flag", ["on", "off", "maybe"])
-def test_a_bool_flag_is_true_or_false_not_anything_else(example, flag):
-    with pytest.raises(SystemExit):
-        example.parse_args(["--compile", flag])
-    assert example.parse_args(["--compile", "true"]).compile and not example.parse_args(["--compile", "0"]).compile
+SCRIPT = Path(__file__).parents[1] / "examples" / "sds_maze.py"
+
+
+def cli(*overrides, cwd=None):
+    """``examples/sds_maze.py`` run with hydra ``overrides``."""
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *overrides], capture_output=True, text=True, timeout=600, cwd=cwd
+    )
+
+
+def test_help_lists_every_setting_with_its_default_and_meaning(example):
+    done = cli("--help")
+    assert done.returncode == 0, done.stderr
+    docs = field_docs(example.Config)
+    for f in dataclasses.fields(example.Config):
+        assert docs[f.name], f"{f.name} has no comment to show"
+        entry = done.stdout.split(f"\n  {f.name}={f.default}  (", 1)[1]  # the setting and its default ...
+        meaning = itertools.takewhile(lambda line: line.startswith(" " * 6), entry.splitlines()[1:])
+        assert " ".join(" ".join(meaning).split()) == docs[f.name]  # ... then its meaning
+    assert "labels=sds  (str: sds | oracle | context_agnostic | rp | uds_rp | pds | goal_prediction)" in done.stdout
+    assert "preset: paper, quick" in done.stdout and "sweep: " in done.stdout
 
 
 @pytest.mark.parametrize(
-    "argv, expected",
+    "overrides, message",
+    [
+        (["compile=maybe"], "Value 'maybe' is not a valid bool.*full_key: compile"),
+        (["labels=sdss"], "refused, before any work: labels must be one of"),
+        (["steps=0"], "refused, before any work: steps must be positive, got 0"),
+        (["-m", "seed=0,-1"], "refused, before any work: seed must be non-negative, got -1"),
+    ],
+    ids=["wrong_type", "unknown_choice", "out_of_range", "one_swept_value"],
+)
+def test_a_wrong_value_on_the_command_line_is_refused_naming_it_before_any_work(tmp_path, overrides, message):
+    done = cli(*overrides, f"output_dir={tmp_path / 'run'}", f"data_root={tmp_path / 'minari'}")
+    assert done.returncode == 1 and re.search(message, done.stderr, flags=re.DOTALL), done.stderr
+    assert not any(tmp_path.iterdir())  # no folder made, no data loaded
+
+
+def composed(overrides, with_hydra=False):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(SCRIPT.parent / "configs" / "sds_maze"), version_base=None):
+        return compose("config", overrides=overrides, return_hydra_config=with_hydra)
+
+
+@pytest.mark.parametrize(
+    "overrides, expected",
     [
         ([], {"steps": 5000, "batch_size": 256, "depth": 2, "actor_rows": "separate"}),
-        (["--preset", "paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
+        (["preset=paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
         (
-            ["--preset", "paper", "--steps", "10", "--actor-rows", "relabelled"],
+            ["preset=paper", "steps=10", "actor_rows=relabelled"],
             {"steps": 10, "batch_size": 1024, "actor_rows": "relabelled"},
         ),
+        (["ablation=loss_cql"], {"loss": "cql", "fictitious_ratio": 0.5}),
+        (["compile=true"], {"compile": True}),
     ],
-    ids=["quick", "paper", "paper+override"],
+    ids=["quick", "paper", "paper+override", "ablation", "bool"],
 )
-def test_presets_and_overrides(example, argv, expected):
-    cfg = example.parse_args(argv)
-    assert {key: getattr(cfg, key) for key in expected} == expected
+def test_presets_and_overrides(example, overrides, expected):
+    config = composed(overrides)
+    cfg = OmegaConf.to_object(config)
+    assert isinstance(cfg, example.Config) and {key: getattr(cfg, key) for key in expected} == expected
+
+
+@pytest.mark.parametrize(
+    "sweep", sorted(p.stem for p in (SCRIPT.parent / "configs" / "sds_maze" / "sweep").glob("*.yaml"))
+)
+def test_every_sweep_sweeps_settings_and_records_each_job_by_its_overrides(example, sweep):
+    config = composed([f"sweep={sweep}"], with_hydra=True)
+    params = config.hydra.sweeper.params
+    assert params and set(params) <= {f.name for f in dataclasses.fields(example.Config)} | {"ablation"}
+    assert config.hydra.launcher._target_.endswith("JoblibLauncher")
+    assert OmegaConf.to_container(config)["record"] == f"docs/records/{sweep}/${{hydra:job.override_dirname}}.json"
+    assert config.output_dir == f"outputs/sweeps/{sweep}"

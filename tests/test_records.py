@@ -1,0 +1,47 @@
+"""torchrl_sds.records: a run's record, reused only for the same settings and code."""
+
+from __future__ import annotations
+
+import pytest
+
+from torchrl_sds.records import code_version, find_record, write_record
+
+SCRIPT = '''"""A script."""
+
+
+def main(steps):
+    """Trains."""
+    return steps * 2  # the update
+'''
+
+
+@pytest.mark.parametrize(
+    "edit, stale",
+    [
+        (lambda s: s.replace("# the update", "# the doubled update"), False),
+        (lambda s: s.replace('"""Trains."""', '"""Trains for ``steps``."""'), False),
+        (lambda s: s.replace("return steps * 2", "return (steps *\n            2)"), False),
+        (lambda s: s.replace("steps * 2", "steps * 3"), True),
+    ],
+    ids=["comment", "docstring", "layout", "code"],
+)
+def test_only_a_change_of_code_changes_the_version(tmp_path, edit, stale):
+    script = tmp_path / "example.py"
+    script.write_text(SCRIPT)
+    before = code_version(script)
+    script.write_text(edit(SCRIPT))
+    assert (code_version(script) != before) is stale
+
+
+def test_a_record_is_found_only_for_its_settings_code_and_dataset(tmp_path):
+    path = tmp_path / "run.json"
+    config = {"seed": 0, "steps": 10, "device": "cpu"}
+    write_record(path, {"config": config, "code": "abc", "dataset": "tiny-v0"})
+    assert find_record(path, {**config, "device": "cuda"}, ignore={"device"}, code="abc", dataset="tiny-v0")
+    for changed, entries in [
+        ({"steps": 20}, {"code": "abc", "dataset": "tiny-v0"}),
+        ({}, {"code": "def", "dataset": "tiny-v0"}),
+        ({}, {"code": "abc", "dataset": "tiny-old-v0"}),
+    ]:
+        assert find_record(path, {**config, **changed}, ignore={"device"}, **entries) is None
+    assert find_record(tmp_path / "none.json", config) is None
