@@ -47,7 +47,8 @@ def code_version(*scripts: str | Path) -> str:
     """
     digest = hashlib.sha256(f"torch {torch.__version__} torchrl {torchrl.__version__}".encode())
     for path in [*sorted(PACKAGE.rglob("*.py")), *map(Path, scripts)]:
-        name = path.relative_to(PACKAGE.parent) if path.is_relative_to(PACKAGE.parent) else Path(path).name
+        path = path.resolve()
+        name = path.relative_to(PACKAGE.parent) if path.is_relative_to(PACKAGE.parent) else Path(path.name)
         digest.update(f"\n# {name.as_posix()}\n{_code_of(path)}".encode())
     return digest.hexdigest()[:12]
 
