@@ -54,7 +54,7 @@ def record(run_dir: Path, arm: str, records: Path = RECORDS) -> Path:
                 "history": summary["history"],
                 "context_blind_success": summary["context_blind_success"][TEST_SET],
                 "train_seconds": summary["train_seconds"],
-                "command": f"python examples/sds_maze.py --actor-rows {config['actor_rows']} --seed {config['seed']}",
+                "command": f"python examples/sds_maze.py actor_rows={config['actor_rows']} seed={config['seed']}",
                 "config": config,
             },
             indent=2,

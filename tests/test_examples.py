@@ -340,3 +340,9 @@ def test_every_sweep_sweeps_settings_and_records_each_job_by_its_overrides(examp
     assert config.hydra.launcher._target_.endswith("JoblibLauncher")
     assert OmegaConf.to_container(config)["record"] == f"docs/records/{sweep}/${{hydra:job.override_dirname}}.json"
     assert config.output_dir == f"outputs/sweeps/{sweep}"
+
+
+def test_the_slurm_recipe_composes_with_the_submitit_launcher():
+    launcher = ["hydra/launcher=submitit_slurm", "hydra.launcher.partition=cpu", "hydra.launcher.cpus_per_task=1"]
+    config = composed(["sweep=full", *launcher], with_hydra=True)
+    assert config.hydra.launcher._target_.endswith("SlurmLauncher") and config.hydra.launcher.cpus_per_task == 1
