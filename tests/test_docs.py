@@ -71,9 +71,8 @@ def test_sds_transform_page(site):
     # forward is the labellers' shared one, with its own docstring rather than TorchRL's generic one
     assert "Reads the input tensordict" not in text
     base = _page(site, "torchrl_sds.transform.ReplayBufferTransform")
-    forward = re.sub(r"<[^>]+>", "", base.partition('id="torchrl_sds.transform.ReplayBufferTransform.forward"')[2])
-    forward = forward.partition("</dt>")[2]
-    assert forward.partition("</dd>")[0].lstrip().startswith("The labelled batch of a sample")
+    forward = base.partition('id="torchrl_sds.transform.ReplayBufferTransform.forward"')[2].partition("</dt>")[2]
+    assert re.sub(r"<[^>]+>", "", forward.partition("</dd>")[0]).lstrip().startswith("The labelled batch of a sample")
 
 
 def test_types_link_into_torch_tensordict_and_torchrl(site):
