@@ -8,7 +8,7 @@ over all parameters and a soft target update, at the same batch size:
   rewards, done flags and 9-dimensional actions, so its batches look exactly like SDS's.
 - ``sds``: the same loss on a buffer of unlabeled transitions (observation, 8-dim action, next
   observation) sampled through ``SDSTransform``, the loss wrapped in ``SDSLoss`` (the actor
-  on the batch's relabelled rows), as ``examples/sds_maze.py --actor-rows relabelled`` does.
+  on the batch's relabelled rows), as ``examples/sds_maze.py actor_rows=relabelled`` does.
   ``sds / plain`` is the whole cost SDS adds to a step.
 - ``sds_separate``: ``sds`` with the authors' separate actor batch (``SDSTransform(...,
   separate_actor_batch=True)``: the critic's batch and as many relabelled rows for the actor),
