@@ -229,7 +229,7 @@ def main(cfg: Config) -> dict:
     )
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
-    if cfg.compile:  # a fresh cache: in a process training run after run (benchmarks/results.py),
+    if cfg.compile:  # a fresh cache: in a process training run after run (a multirun's joblib worker),
         torch.compiler.reset()  # the old runs' graphs would reach the recompile limit and fall back to eager
     losses_of = torch.compile(losses_of) if cfg.compile else losses_of
 
@@ -311,7 +311,7 @@ def main(cfg: Config) -> dict:
         method=f"{cfg.labels} + {cfg.loss}",
         setting=f"{cfg.robot.capitalize()}Maze_{cfg.maze}, {cfg.data_kind} data",
     )
-    # whole or not at all (a rename): a summary is what marks a run finished for benchmarks/results.py
+    # whole or not at all (a rename); the run's record, written from it by run(), marks the run finished
     write_text_atomically(out / "summary.json", json.dumps(summary, indent=2))
     for name, r in results.items():
         low, high = r["ci95"]
