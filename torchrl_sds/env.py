@@ -98,7 +98,8 @@ class ContextTransform(Transform):
         device = tensordict_reset.device
         previous = None if tensordict is None else tensordict.get(self.context_key, None)
         reset_mask = None if tensordict is None else tensordict.get("_reset", None)
-        new = self._new_context(batch_shape, device)
+        # the sampler only runs when a context is missing: a user-set batch leaves its RNG alone
+        new = None if previous is not None and reset_mask is None else self._new_context(batch_shape, device)
         if previous is not None and (reset_mask is None or new is None):
             context = previous  # set by the user (with or without a "_reset" mask)
         elif new is None:

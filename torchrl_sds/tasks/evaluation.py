@@ -14,12 +14,12 @@ import itertools
 import math
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Composite
 from torchrl.envs import CatTensors, Compose, DoubleToFloat, GymWrapper, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.transforms import Transform
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform
@@ -31,6 +31,7 @@ __all__ = [
     "GoalSetTermination",
     "OraclePolicy",
     "WanderingPolicy",
+    "draw_episodes",
     "evaluate",
     "evaluate_test_sets",
     "make_eval_env",
@@ -218,6 +219,64 @@ class WanderingPolicy(TensorDictModuleBase):
         return tensordict.set("action", action)
 
 
+def draw_episodes(task: MazeTask, test_set: str, num_episodes: int, *, num_envs: int, seed: int = 0) -> dict:
+    """The evaluation's whole sequence of episodes, drawn up front from ``seed`` alone.
+
+    Episode ``k`` gets ``contexts[k]`` (from ``task.test_sets[test_set]``) and starts at the
+    task's start cell plus the reset noise of env ``k % num_envs`` seeded with
+    ``env_seeds[k // num_envs]``: the same sequence of (start, context) pairs for every
+    policy, whatever it does and whenever its episodes end.
+
+    Returns:
+        ``{"contexts": Tensor[rounds * num_envs, ...], "env_seeds": list[int]}``, ``rounds``
+        the batches of ``num_envs`` episodes that cover ``num_episodes`` (the last batch's
+        surplus episodes are run and dropped).
+
+    Examples:
+        >>> from torchrl_sds.tasks.registry import make_task
+        >>> task = make_task("four_rooms", "Medium")
+        >>> episodes = draw_episodes(task, "other_rooms", 5, num_envs=2, seed=0)
+        >>> episodes["contexts"].tolist(), len(episodes["env_seeds"])
+        ([1, 2, 1, 1, 3, 1], 3)
+        >>> torch.equal(draw_episodes(task, "other_rooms", 5, num_envs=2, seed=0)["contexts"], episodes["contexts"])
+        True
+    """
+    rounds = math.ceil(num_episodes / num_envs)
+    generator = torch.Generator().manual_seed(seed)
+    contexts = task.test_sets[test_set](rounds * num_envs, generator)
+    env_seeds = torch.randint(2**31 - 1, (rounds,), generator=generator).tolist()
+    return {"contexts": contexts, "env_seeds": env_seeds}
+
+
+def _first_episodes(env, policy, contexts: torch.Tensor, horizon: int) -> dict:
+    """Runs each env's episode with its context to its end; a finished env steps on, unrecorded."""
+    tensordict = env.reset(TensorDict({"context": contexts}, batch_size=env.batch_size))
+    start_xy = tensordict["observation"][..., :2].clone()
+    num_envs = env.batch_size.numel()
+    finished = torch.zeros(num_envs, dtype=torch.bool)
+    success = torch.zeros(num_envs, dtype=torch.bool)
+    length = torch.full((num_envs,), horizon)
+    path = []
+    for t in range(horizon):
+        tensordict = env.step(policy(tensordict))
+        path.append(tensordict["next", "observation"][..., :2])
+        done = tensordict["next", "done"].reshape(num_envs).cpu()
+        ends = done & ~finished
+        success[ends] = tensordict["next", "success"].reshape(num_envs).cpu()[ends]
+        length[ends] = t + 1
+        finished |= done
+        if finished.all():
+            break
+        tensordict = step_mdp(tensordict)
+    path = torch.stack(path, 1)
+    return {
+        "success": success,
+        "length": length,
+        "start_xy": start_xy,
+        "xy": [path[i, : int(length[i])] for i in range(num_envs)],
+    }
+
+
 @torch.no_grad()
 def evaluate(
     task: MazeTask,
@@ -234,43 +293,37 @@ def evaluate(
 ) -> dict:
     """Success rate of ``policy`` over ``num_episodes`` episodes of ``task``.
 
-    Each env's first episode counts; contexts come from ``task.test_sets[test_set]`` (the
-    first test set by default). Returns the overall success rate with a 95% Wilson interval,
-    the success per context (by ``task.context_label(context)`` where the task has one, else
-    by the context itself where it is discrete), and per-episode tensors (success, context,
-    length, and the ``(x, y)`` path). ``base_env`` and ``transforms`` are as in
-    :func:`make_eval_env`.
+    The episodes are :func:`draw_episodes`' (``test_set`` defaults to the first of
+    ``task.test_sets``): batches of ``num_envs`` run side by side, each env one episode per
+    batch, which ends on success or at the task's time limit. For a given ``seed`` and
+    ``num_envs``, every policy meets the same sequence of starts and contexts. Returns the
+    overall success rate with a 95% Wilson interval, the success per context (by
+    ``task.context_label(context)`` where the task has one, else by the context itself where
+    it is discrete), and per-episode tensors (success, context, start position, length, and
+    the ``(x, y)`` path). ``base_env`` and ``transforms`` are as in :func:`make_eval_env`.
     """
     test_set = test_set or next(iter(task.test_sets))
-    sampler = task.test_sets[test_set]
-    generator = torch.Generator().manual_seed(seed)
+    episodes = draw_episodes(task, test_set, num_episodes, num_envs=num_envs, seed=seed)
+    surplus = torch.Generator().manual_seed(seed)  # contexts of unrecorded resets, if any
     env = make_eval_env(
         task,
         maze_name,
         num_envs=num_envs,
         augmented_actions=augmented_actions,
-        context_sampler=lambda n: sampler(n, generator),
+        context_sampler=lambda n: task.test_sets[test_set](n, surplus),
         base_env=base_env,
         transforms=transforms,
     )
-    env.set_seed(seed)
     horizon = task.max_time_limit()
-    contexts, successes, lengths, paths = [], [], [], []
+    batches = []
     try:
-        for _ in range(math.ceil(num_episodes / num_envs)):
-            rollout = env.rollout(horizon, policy, break_when_any_done=False)
-            done = rollout["next", "done"].squeeze(-1)
-            first = done.float().argmax(-1)  # every episode ends by its time limit <= horizon
-            rows = torch.arange(len(first))
-            successes.append(rollout["next", "success"].squeeze(-1)[rows, first])
-            contexts.append(rollout["context"][:, 0])
-            lengths.append(first + 1)
-            xy = rollout["next", "observation"][..., :2]
-            paths += [xy[i, : int(first[i]) + 1] for i in rows]
+        for contexts, env_seed in zip(episodes["contexts"].split(num_envs), episodes["env_seeds"]):
+            env.set_seed(env_seed)
+            batches.append(_first_episodes(env, policy, contexts, horizon))
     finally:
         env.close()
-    success = torch.cat(successes)[:num_episodes]
-    context = torch.cat(contexts)[:num_episodes]
+    success = torch.cat([b["success"] for b in batches])[:num_episodes]
+    context = episodes["contexts"][:num_episodes]
     result = {
         "test_set": test_set,
         "num_episodes": len(success),
@@ -278,8 +331,9 @@ def evaluate(
         "ci95": wilson_interval(int(success.sum()), len(success)),
         "episode_success": success,
         "episode_context": context,
-        "episode_length": torch.cat(lengths)[:num_episodes],
-        "episode_xy": paths[:num_episodes],
+        "episode_start_xy": torch.cat([b["start_xy"] for b in batches])[:num_episodes],
+        "episode_length": torch.cat([b["length"] for b in batches])[:num_episodes],
+        "episode_xy": [xy for b in batches for xy in b["xy"]][:num_episodes],
     }
     # per-context success: by the task's own labels (e.g. the room an instruction names), else
     # by the context itself where it is discrete
@@ -301,7 +355,8 @@ def evaluate_test_sets(
 ) -> dict[str, dict]:
     """``{test set: result}``: :func:`evaluate` on each of ``task``'s test sets, the policy deterministic.
 
-    Up to 50 envs run side by side; every test set's episodes start from the same ``seed``.
+    Up to 50 envs run side by side; every test set's episodes are drawn from the same ``seed``
+    (:func:`draw_episodes`), so every policy evaluated with it meets the same episodes.
     """
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         return {

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-__all__ = ["env_id", "make_maze_gym_env"]
+__all__ = ["default_episode_length", "env_id", "make_maze_gym_env"]
 
 _ENV_IDS = {"point": "PointMaze_{}-v3", "ant": "AntMaze_{}-v5"}
 
@@ -19,6 +19,19 @@ def env_id(maze: str, robot: str) -> str:
     if robot not in _ENV_IDS:
         raise ValueError(f"Unknown robot {robot!r}; expected one of {sorted(_ENV_IDS)}.")
     return _ENV_IDS[robot].format(maze)
+
+
+def default_episode_length(maze: str, robot: str) -> int:
+    """The maze's own episode length: ``max_episode_steps`` of its gymnasium-robotics registration.
+
+    Examples:
+        >>> default_episode_length("Medium", "point"), default_episode_length("Medium", "ant")
+        (600, 1000)
+    """
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    return int(gym.spec(env_id(maze, robot)).max_episode_steps)
 
 
 def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -> gym.Env:

@@ -23,7 +23,7 @@ from torchrl.data import Unbounded
 
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.maze import MazeGeometry
-from torchrl_sds.tasks.maze_tasks import START_CELLS, FourRoomsTask, MazeTask, RandomCellsTask
+from torchrl_sds.tasks.maze_tasks import FourRoomsTask, MazeTask, RandomCellsTask
 
 __all__ = ["LanguageTask", "CellCentresTask", "make_language_task", "TEST_SPLITS"]
 
@@ -123,7 +123,7 @@ class LanguageTask(MazeTask):
     """
 
     def __init__(self, base: MazeTask, places: torch.Tensor, sentences: list[dict], encoder):
-        super().__init__(base.maze, base.robot, base.start_cell, base.steps_per_cell)
+        super().__init__(base.maze, base.robot, base.start_cell, base.steps_per_cell, base.episode_length)
         missing = [(k, split) for k, place in enumerate(sentences) for split in TEST_SPLITS if not place.get(split)]
         if len(sentences) != len(places) or missing:
             raise ValueError(
@@ -248,13 +248,12 @@ class CellCentresTask(RandomCellsTask):
 def make_language_task(name: str, maze: str = "Medium", robot: str = "point", *, encoder) -> LanguageTask:
     """``four_rooms`` or ``random_cells`` with instructions for contexts (see the module)."""
     geometry = MazeGeometry.named(maze, robot)
-    start = torch.tensor(START_CELLS[maze])
     if name == "four_rooms":
-        base = FourRoomsTask(geometry, robot, start)
+        base = FourRoomsTask(geometry, robot)
         places = torch.arange(base.num_rooms)
         wordings = [ROOM_WORDINGS[room] for room in range(base.num_rooms)]
     elif name == "random_cells":
-        base = CellCentresTask(geometry, robot, start)
+        base = CellCentresTask(geometry, robot)
         cells = geometry.free_cells
         places = geometry.cell_to_xy(cells)
         wordings = [cell_wordings(int(row), int(col)) for row, col in cells]

@@ -57,6 +57,8 @@ class MazeGeometry:
     Args:
         layout: rows of 1 (wall) and 0 (free), as in ``gymnasium_robotics.envs.maze.maps``.
         scaling: width of a cell in simulator units.
+        name: the key of :data:`MAZE_LAYOUTS` it was built from (:meth:`named`), ``None``
+            for another layout; the tasks look their per-maze definitions up by it.
 
     Examples:
         >>> maze = MazeGeometry.named("UMaze", "point")
@@ -70,6 +72,7 @@ class MazeGeometry:
 
     layout: list
     scaling: float
+    name: str | None = None
 
     def __post_init__(self):
         self.rows, self.cols = len(self.layout), len(self.layout[0])
@@ -87,7 +90,7 @@ class MazeGeometry:
             raise ValueError(f"Unknown maze {maze!r}; expected one of {sorted(MAZE_LAYOUTS)}.")
         if robot not in ROBOT_SCALING:
             raise ValueError(f"Unknown robot {robot!r}; expected one of {sorted(ROBOT_SCALING)}.")
-        return cls(MAZE_LAYOUTS[maze], ROBOT_SCALING[robot])
+        return cls(MAZE_LAYOUTS[maze], ROBOT_SCALING[robot], maze)
 
     def _all_pairs_bfs(self, free):
         n = len(free)
@@ -156,11 +159,14 @@ class MazeGeometry:
         centre, heads_for_target = self.next_on_path(xy, target_xy)
         return torch.where(heads_for_target.unsqueeze(-1), target_xy, centre)
 
-    def sample_free_xy(self, n: int, generator: torch.Generator | None = None, cells=None) -> torch.Tensor:
-        """Uniform points in free cells (uniform over ``cells``, default all free cells)."""
+    def sample_free_xy(
+        self, n: int, generator: torch.Generator | None = None, cells=None, *, spread: float = 1.0
+    ) -> torch.Tensor:
+        """Points in free cells: a cell uniform over ``cells`` (default all free cells), then a point
+        uniform in the square of ``spread`` cells around its centre (``1``: the whole cell)."""
         cells = self.free_cells if cells is None else cells
         pick = cells[torch.randint(len(cells), (n,), generator=generator)]
-        offset = torch.rand(n, 2, generator=generator) - 0.5
+        offset = (torch.rand(n, 2, generator=generator) - 0.5) * spread
         return self.cell_to_xy(pick) + offset * self.scaling * torch.tensor([1.0, -1.0])
 
 
