@@ -8,9 +8,11 @@ from tensordict import TensorDict
 
 from torchrl_sds.baselines import LABELLINGS, make_labelling
 from torchrl_sds.suite import ACTION_SPECS, LoadedTask
-from torchrl_sds.tasks import make_task
+from torchrl_sds.tasks import OriginalTask, make_task
 
 BATCH = 8
+#: The labellings whose networks never see the context.
+BLIND = ("context_agnostic", "sds_blind")
 
 
 @pytest.fixture(scope="module")
@@ -42,15 +44,29 @@ def test_every_labelling_gives_batches_the_networks_read(loaded, name):
         goal = labelling.goal_module(TensorDict(context=loaded.goal_data.contexts[:3], batch_size=[3]))
         assert goal["desired_goal"].shape == (3, 2)
     batch = labelling.conditioning(batch)
-    rows = BATCH * (2 if name in ("sds", "context_agnostic") else 1)  # SDS: the actor's batch after the critic's
+    rows = BATCH * (2 if name in ("sds", "sds_blind") else 1)  # SDS: the actor's batch after the critic's
     real = ACTION_SPECS["point"]
     assert batch.shape == (rows,)
     assert batch["action"].shape[-1] == labelling.action_spec(real).shape[-1]
-    assert (labelling.action_space is not None) == (name in ("sds", "context_agnostic"))
+    assert (labelling.action_space is not None) == (name in ("sds", "sds_blind"))
     assert batch["context_features"].shape[0] == rows
-    assert batch["context_features"].any() == (name != "context_agnostic")  # blind: zeros
+    assert batch["context_features"].any() == (name not in BLIND)  # blind: zeros
     assert {("next", "reward"), ("next", "done"), ("next", "terminated")} <= set(batch.keys(True, True))
     assert labelling.description
+
+
+def test_context_agnostic_rewards_the_original_goal_whatever_the_context(loaded):
+    torch.manual_seed(0)
+    labelling = make_labelling("context_agnostic", loaded, batch_size=len(loaded.play), reward_scheme="zero_one")
+    batch = labelling.buffer.sample()
+    original = OriginalTask(loaded.task.maze)
+    reached = original.success(batch["next", "observation"][:, :2], original.target)
+    assert reached.any() and not reached.all()  # the data reach the original goal now and then
+    assert torch.equal(batch["next", "reward"].squeeze(-1), reached.float())
+    assert torch.equal(batch["next", "terminated"].squeeze(-1), reached)
+    # the four_rooms contexts play no part in it: a room's own states earn nothing
+    in_own_room = loaded.task.success(batch["next", "observation"][:, :2], batch["context"])
+    assert (in_own_room & ~reached).any() and not batch["next", "reward"].squeeze(-1)[in_own_room & ~reached].any()
 
 
 def test_an_unknown_name_is_refused(loaded):

@@ -160,7 +160,7 @@ def test_ant_data_are_named_by_the_controller_that_records_them(tmp_path):
     from torchrl_sds.tasks.ant import CONTROLLER_WEIGHTS, controller_tag
 
     tag = controller_tag()
-    assert dataset_id("Medium", "ant", "play") == f"sds/antmaze-medium-play-quick-{tag}-v0"
+    assert dataset_id("Medium", "ant", "play") == f"sds/antmaze-medium-play-quick-{tag}-v1"
     assert dataset_id("Medium", "ant", "random") == "sds/antmaze-medium-random-quick-v0"
     assert dataset_id("Medium") == "sds/pointmaze-medium-diverse-quick-v0"
     other = tmp_path / "other.pt"

@@ -57,7 +57,7 @@ class TestLanguageTasks:
     def test_four_rooms_success_and_labels_follow_the_room_named(self, tasks):
         task = tasks["four_rooms"]
         contexts = task.instruct(torch.tensor([0, 1, 2, 3]), "unseen_wordings", torch.Generator().manual_seed(0))
-        centres = torch.tensor([[-1.0, 1.0], [1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+        centres = task.base.oracle_target(torch.arange(4))  # a point inside each room
         assert (task.context_label(contexts) == torch.arange(4)).all()
         assert task.success(centres, contexts).all()
         assert not task.success(centres.roll(1, 0), contexts).any()
@@ -68,8 +68,10 @@ class TestLanguageTasks:
         g = torch.Generator().manual_seed(0)
         shifted = task.base_context(task.test_sets["shifted_seen"](200, g))
         assert task.base.in_shifted_area(shifted).all()
-        train = task.base_context(task.sample_train_contexts(200, g))
-        assert not task.base.in_shifted_area(train).any()
+        train = task.base_context(task.sample_train_contexts(500, g))
+        # the far sub-area of the training places, as in the paper: every cell is a training place
+        assert task.base.in_shifted_area(train).any()
+        assert len(task.maze.xy_to_cell(train).unique(dim=0)) == len(task.maze.free_cells)
         torch.testing.assert_close(train, task.maze.cell_to_xy(task.maze.xy_to_cell(train)))
 
     def test_unknown_contexts_are_refused(self, tasks):

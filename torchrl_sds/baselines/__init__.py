@@ -7,7 +7,10 @@ evaluation stay the same; only the labelling differs.
 
 - ``sds`` (the default): :class:`~torchrl_sds.SDSTransform`, the goal examples as fictitious
   ``a+`` steps (:func:`~torchrl_sds.baselines.labelling.label_with_sds`);
-- ``context_agnostic``: SDS with networks that never see the context;
+- ``context_agnostic``: the paper's context-agnostic IQL: the play data rewarded for reaching
+  the ``original`` task's goal, networks blind to the context
+  (:func:`~torchrl_sds.baselines.context_agnostic.label_context_agnostic`);
+- ``sds_blind``: SDS with networks that never see the context;
 - ``oracle``: the true goal-set membership rewards the play data (:class:`RewardLabelTransform`
   with the task's oracle), the reference ceiling;
 - ``rp``, ``uds_rp``, ``pds``: a learned goal test (:class:`RewardModel`,
@@ -53,6 +56,7 @@ from torchrl_sds.baselines.pds import label_with_pds
 from torchrl_sds.baselines.reward_labels import RewardLabelTransform
 from torchrl_sds.baselines.reward_models import PredictedGoalSet, RewardModel, fit_reward_model
 from torchrl_sds.baselines.rp import label_with_rp
+from torchrl_sds.baselines.sds_blind import label_with_blind_sds
 from torchrl_sds.baselines.uds_rp import label_with_uds_rp
 from torchrl_sds.suite import LoadedTask
 
@@ -80,6 +84,7 @@ LABELLINGS: dict[str, Callable[[LoadedTask, LabellingSettings], Labelling]] = {
     "uds_rp": label_with_uds_rp,
     "pds": label_with_pds,
     "goal_prediction": label_with_goal_prediction,
+    "sds_blind": label_with_blind_sds,
 }
 
 

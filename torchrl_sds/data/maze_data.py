@@ -29,6 +29,9 @@ __all__ = ["SIZES", "dataset_id", "learner_transitions", "load_or_record", "buil
 
 #: Dataset sizes in transitions ("tiny" is for tests).
 SIZES = {"tiny": 2_000, "quick": 100_000, "full": 1_000_000}
+#: Version of each kind's recording, the last part of its id: ``"play"`` data travel between
+#: D4RL's start and goal cells since v1 (v0: the central junction and the cell farthest from it).
+VERSIONS = {"play": 1}
 
 
 def _recorder(robot: str, kind: str) -> str:
@@ -41,9 +44,10 @@ def _recorder(robot: str, kind: str) -> str:
 def dataset_id(maze: str, robot: str = "point", kind: str = "diverse", size: str = "quick") -> str:
     """Our local Minari ids, e.g. ``"sds/pointmaze-medium-diverse-quick-v0"``.
 
-    The ant's ids end with a hash of the shipped controller's weights, before the version.
+    The ant's ids end with a hash of the shipped controller's weights, before the version
+    (:data:`VERSIONS`).
     """
-    return f"sds/{robot}maze-{maze.lower()}-{kind}-{size}{_recorder(robot, kind)}-v0"
+    return f"sds/{robot}maze-{maze.lower()}-{kind}-{size}{_recorder(robot, kind)}-v{VERSIONS.get(kind, 0)}"
 
 
 def learner_transitions(raw: TensorDictBase, robot: str = "point") -> TensorDict:

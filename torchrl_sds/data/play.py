@@ -48,8 +48,8 @@ def play_cells(maze: str, seed: int = 1234) -> torch.Tensor:
     include its evaluation goal; without it, play data need never come near the target.
 
     Examples:
-        >>> play_cells("UMaze").tolist()[:2]  # the start, then the farthest cell
-        [[1, 3], [3, 1]]
+        >>> play_cells("UMaze").tolist()[:2]  # D4RL's start, then its goal
+        [[1, 1], [3, 1]]
     """
     task = make_task("original", maze)
     free = task.maze.free_cells

@@ -237,7 +237,7 @@ def draw_episodes(task: MazeTask, test_set: str, num_episodes: int, *, num_envs:
         >>> task = make_task("four_rooms", "Medium")
         >>> episodes = draw_episodes(task, "other_rooms", 5, num_envs=2, seed=0)
         >>> episodes["contexts"].tolist(), len(episodes["env_seeds"])
-        ([1, 2, 1, 1, 3, 1], 3)
+        ([3, 1, 3, 1, 2, 1], 3)
         >>> torch.equal(draw_episodes(task, "other_rooms", 5, num_envs=2, seed=0)["contexts"], episodes["contexts"])
         True
     """

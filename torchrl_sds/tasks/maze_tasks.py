@@ -268,10 +268,10 @@ class FourRoomsTask(MazeTask):
 
     Examples:
         >>> task = FourRoomsTask(MazeGeometry.named("Medium", "point"))
-        >>> task.rooms[1]  # (x, y) lower and upper corners: 2 by 1.5 cells in the top right
-        tensor([[1.0000, 2.0000],
-                [2.5000, 3.5000]])
-        >>> task.room(torch.tensor([[2.0, 3.0], [-0.5, 0.5], [2.5, -2.5]]))  # the corridors are in no room
+        >>> task.rooms[1]  # (x, y) lower and upper corners: 1.5 by 1.5 cells in the top right
+        tensor([[1.0000, 1.0000],
+                [2.5000, 2.5000]])
+        >>> task.room(torch.tensor([[2.0, 2.0], [-0.5, 0.5], [2.0, -2.0]]))  # the corridors are in no room
         tensor([ 1, -1,  3])
         >>> task.start_room, task.test_rooms, task.episode_length
         (0, tensor([1, 2, 3]), 600)
