@@ -146,6 +146,21 @@ class TestContextTransform:
         with pytest.raises(KeyError, match="pass the context at 'context'"):
             env.reset()
 
+    def test_a_context_set_by_user_leaves_the_sampler_uncalled(self):
+        calls = []
+
+        def sampler(batch_shape):
+            calls.append(batch_shape)
+            return torch.zeros(*batch_shape, 2)
+
+        env = TransformedEnv(
+            GymEnv("Pendulum-v1"), ContextTransform(sampler=sampler, context_spec=Unbounded(shape=(2,)))
+        )
+        reset = env.reset(TensorDict(context=torch.tensor([1.0, 2.0])))
+        assert (reset["context"] == torch.tensor([1.0, 2.0])).all() and calls == []
+        env.reset()
+        assert calls == [torch.Size([])]
+
     def test_bad_arguments(self):
         with pytest.raises(ValueError, match="not both"):
             ContextTransform(torch.zeros(2), sampler=counting_sampler())

@@ -131,6 +131,19 @@ def test_bad_arguments():
         build_goal_examples(make_task("original"), torch.zeros(4, 4), source="model")
 
 
+@pytest.mark.parametrize("maze", ["UMaze", "Medium"])
+def test_tiny_data_give_four_rooms_goal_examples_for_the_rooms_other_than_the_start(tmp_path, maze):
+    states = load_or_record(maze, size="tiny", root=tmp_path, progress=False)["observation"]
+    task = make_task("four_rooms", maze)
+    goal_data = build_goal_examples(task, states)
+    assert goal_data.contexts.unique().tolist() == [1, 2, 3]
+    assert task.success(goal_data.goals["observation"][:, :2], goal_data.contexts).all()
+    assert not torch.isin(task.room(goal_data.goals["observation"][:, :2]), torch.tensor([-1, task.start_room])).any()
+    # from the data's own states, perturbed: each example lies within a few noise widths of one
+    nearest = torch.cdist(goal_data.goals["observation"], states, compute_mode="donot_use_mm_for_euclid_dist").min(1)
+    assert (nearest.values > 0).all() and (nearest.values < 0.5).all()
+
+
 def test_tasks_the_data_do_not_cover_are_skipped(tmp_path, monkeypatch, capsys):
     from torchrl_sds.data import maze_data
     from torchrl_sds.tasks.maze_tasks import OriginalTask, UncoveredGoalError
