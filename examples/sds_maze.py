@@ -8,9 +8,10 @@ the observation. Ends with success rates (with 95% intervals), a plot and a summ
 losses and success go to a TorchRL logger (CSV files under the output dir by default).
 
 The paper's baselines replace only the labelling (``labels=``), on the same networks and
-loss: ``oracle`` (true goal-set reward), ``context_agnostic`` (SDS, networks blind to the
-context), ``rp``, ``uds_rp`` and ``pds`` (learned reward models), and ``goal_prediction``
-(a goal generator plus goal-conditioned IQL with hindsight relabelling); torchrl_sds.baselines.
+loss: ``oracle`` (true goal-set reward), ``context_agnostic`` (the original task's reward,
+networks blind to the context), ``rp``, ``uds_rp`` and ``pds`` (learned reward models), and
+``goal_prediction`` (a goal generator plus goal-conditioned IQL with hindsight relabelling);
+``sds_blind`` is SDS with networks blind to the context. See torchrl_sds.baselines.
 
     python examples/sds_maze.py                    # SDS + IQL, four_rooms on PointMaze_Medium
     python examples/sds_maze.py task=random_cells  # any task of torchrl_sds.tasks
