@@ -8,7 +8,7 @@ reaching it (within 0.5 m) draws the next one. The policy observes the ant's sta
 goal relative to the ant (world frame, clipped to 5 m so that far waypoints look like near
 ones); the reward is the speed toward the goal (m/s, capped at 1 m/s, faster costs) plus an
 alive bonus, minus a control cost; an episode ends when the ant falls over or tilts past 60
-degrees, or after 500 steps (25 s). With ``--training-maze Large`` (or UMaze, Medium) the episodes run in that maze
+degrees, or after 500 steps (25 s). With ``training_maze=Large`` (or UMaze, Medium) the episodes run in that maze
 instead, the goal leading along the planner's path to a target in another cell: the turns
 and walls of waypoint following, which the open arena lacks. The task and the policy
 network are in torchrl_sds.tasks.ant, whose AntWaypointController then follows the maze
@@ -22,26 +22,28 @@ the planner's waypoints (start to the farthest cell), and writes the weights wit
 both (``ant_controller.pt``, ``ant_controller.json``); copied into ``torchrl_sds/tasks/``
 they are the controller the package ships (``torchrl_sds.tasks.ant.load_ant_controller``).
 
-    python examples/ant_controller.py                  # trains (resumes), then the evaluations
-    python examples/ant_controller.py --frames 0       # only the evaluations
-    python examples/ant_controller.py --training-maze Large  # go on in AntMaze_Large
-    python examples/ant_controller.py --device cuda    # the networks on a GPU
-    python examples/ant_controller.py --help
+    python examples/ant_controller.py                      # trains (resumes), then the evaluations
+    python examples/ant_controller.py frames=0             # only the evaluations
+    python examples/ant_controller.py training_maze=Large  # go on in AntMaze_Large
+    python examples/ant_controller.py device=cuda          # the networks on a GPU
+    python examples/ant_controller.py --help               # every setting
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
 import os
+import shlex
 import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import hydra
 import torch
+from omegaconf import DictConfig
 from torchrl.collectors import Collector
 from torchrl.data import LazyMemmapStorage, ReplayBuffer, Unbounded
 from torchrl.envs import Compose, DoubleToFloat, GymWrapper, SerialEnv, StepCounter, TransformedEnv
@@ -53,46 +55,56 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from torchrl_sds.checkpoint import TrainingCheckpoint
+from torchrl_sds.cli import register, settings
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
 from torchrl_sds.tasks.registry import make_task
-from torchrl_sds.validation import check_settings, parse_bool
+from torchrl_sds.validation import check_settings
 
 
 @dataclass
 class Config:
-    frames: int = 3_000_000  # total environment steps of training (a resumed run goes on to it)
-    init_random_frames: int = 10_000
-    frames_per_batch: int = 1000
-    updates_per_frame: float = 1.0
-    batch_size: int = 256
-    buffer_size: int = 1_000_000
-    lr: float = 3e-4
-    hidden: int = 256
-    gamma: float = 0.99
-    tau: float = 0.005
-    episode_steps: int = 500
+    """The settings of one run; ``python examples/ant_controller.py --help`` lists them with these comments."""
+
+    # total environment steps of training; a resumed run goes on to them (0 on a checkpoint: only the evaluations)
+    frames: int = 3_000_000
+    init_random_frames: int = 10_000  # first environment steps, of uniformly random actions; updates start after them
+    frames_per_batch: int = 1000  # environment steps collected between rounds of updates
+    updates_per_frame: float = 1.0  # SAC updates per collected environment step
+    batch_size: int = 256  # transitions per SAC update
+    buffer_size: int = 1_000_000  # transitions the replay buffer keeps (memory-mapped; checkpoints copy it)
+    lr: float = 3e-4  # Adam's learning rate (actor, Q-networks and SAC's entropy coefficient)
+    hidden: int = 256  # width of the two hidden layers of every network; a resumed run keeps it
+    gamma: float = 0.99  # discount
+    tau: float = 0.005  # target Q-networks' exponential moving average
+    episode_steps: int = 500  # a training episode's step limit (25 s)
     training_maze: str = "open"  # where training episodes run: the open arena, or UMaze/Medium/Large along waypoints
-    alive_bonus: float = 0.5
-    ctrl_cost: float = 0.05
+    alive_bonus: float = 0.5  # reward per step for staying up
+    ctrl_cost: float = 0.05  # reward cost per step of the squared norm of the torques
     max_speed: float = 1.0  # m/s: the speed reward's cap (set at 930k frames of the shipped run; none before)
     overspeed_cost: float = 1.0  # per m/s above max_speed (set at 1.06M frames of the shipped run; 0 before)
     max_tilt: float = (
         60.0  # degrees from upright that end an episode (set at 820k frames of the shipped run; 90 before)
     )
-    eval_every: int = 50_000
-    eval_trials: int = 20  # during training; the final evaluation runs --final-trials
-    final_trials: int = 100
-    trial_steps: int = 400  # 20 s to reach a goal 2-4 m away
-    traversal_maze: str = "Medium"
+    eval_every: int = 50_000  # environment steps between evaluations of the policy on open-space goals
+    eval_trials: int = 20  # open-space trials of each evaluation during training (the final one runs final_trials)
+    final_trials: int = 100  # open-space trials, and maze traversals, of the final evaluation
+    trial_steps: int = 400  # an open-space trial's step limit: 20 s to reach a goal 2-4 m away
+    traversal_maze: str = "Medium"  # the maze the final evaluation traverses, from its start to its farthest cell
     traversal_steps_per_cell: int = 200  # the traversals' time limit: 1.5 x this per cell of the path
-    checkpoint_every: int = 20_000
-    seed: int = 0
-    compile: bool = True  # torch.compile the loss: about half the update time here (same maths)
+    checkpoint_every: int = 20_000  # environment steps between checkpoints (also at the end); a rerun resumes there
+    seed: int = 0  # seeds initialisation, the simulator, batches and evaluation
+    compile: bool = True  # torch.compile the loss (the same maths, faster updates: docs/mazes.md)
     device: str = "cpu"  # where the networks learn ("cuda" on a GPU); the simulator always runs on the CPU
-    logger: str = "csv"
+    logger: str = "csv"  # TorchRL logger of losses and success, files under output_dir/logs ('' for none)
+    # the run's folder: checkpoint, replay buffer, logs, weights, summary and hydra's copy of the settings (.hydra/)
     output_dir: str = "outputs/ant_controller"
+
+    def __post_init__(self):
+        check_settings(
+            self, choices=CHOICES, positive=POSITIVE, non_negative=NON_NEGATIVE, unit_interval=("gamma", "tau")
+        )
 
 
 def make_env(cfg: Config, *, training: bool = True, num_envs: int = 1) -> TransformedEnv:
@@ -188,14 +200,13 @@ def evaluate_traversal(cfg: Config, actor, trials: int, seed: int) -> dict:
     }
 
 
-# What each setting may be; main refuses anything else before any work.
+# What each setting may be; a Config with anything else is refused as it is made, before any work.
 CHOICES = {
     "training_maze": ("open", *MAZE_LAYOUTS),
     "traversal_maze": tuple(MAZE_LAYOUTS),
     "logger": ("csv", "tensorboard", "wandb", ""),
 }
 POSITIVE = (
-    "frames",
     "frames_per_batch",
     "updates_per_frame",
     "batch_size",
@@ -212,11 +223,10 @@ POSITIVE = (
     "traversal_steps_per_cell",
     "checkpoint_every",
 )
-NON_NEGATIVE = ("init_random_frames", "alive_bonus", "ctrl_cost", "overspeed_cost", "seed")
+NON_NEGATIVE = ("frames", "init_random_frames", "alive_bonus", "ctrl_cost", "overspeed_cost", "seed")
 
 
 def main(cfg: Config) -> dict:
-    check_settings(cfg, choices=CHOICES, positive=POSITIVE, non_negative=NON_NEGATIVE, unit_interval=["gamma", "tau"])
     out = Path(cfg.output_dir)
     # read and checked before any work; a resumed run may change any setting but the networks' width (the
     # shipped controller's reward was reshaped along the way: Config's comments say when)
@@ -322,20 +332,19 @@ def main(cfg: Config) -> dict:
 
 
 def command_line(cfg: Config) -> str:
-    """The command that runs ``cfg``: this script with the settings that differ from the defaults."""
-    changed = [(f.name, getattr(cfg, f.name)) for f in dataclasses.fields(Config) if getattr(cfg, f.name) != f.default]
-    return " ".join(
-        ["python examples/ant_controller.py", *(f"--{name.replace('_', '-')} {value}" for name, value in changed)]
-    )
+    """The command that runs ``cfg``: this script with the settings that differ from the defaults, as ``key=value``."""
+    changed = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(Config) if getattr(cfg, f.name) != f.default}
+    return " ".join(["python examples/ant_controller.py", *(shlex.quote(f"{k}={v}") for k, v in changed.items())])
 
 
-def parse_args(argv=None) -> Config:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    for f in dataclasses.fields(Config):
-        kind = parse_bool if isinstance(f.default, bool) else type(f.default)
-        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
-    return Config(**vars(parser.parse_args(argv)))
+register(Config, "ant_controller", __doc__, choices=CHOICES, config_groups=False)
+
+
+@hydra.main(version_base=None, config_path="configs/ant_controller", config_name="config")
+def run(config: DictConfig) -> dict:
+    """The command line: ``main`` on the composed settings."""
+    return main(settings(Config, config))
 
 
 if __name__ == "__main__":
-    main(parse_args())
+    run()

@@ -6,19 +6,22 @@ entry, TorchRL's stock discrete losses train on its batches, and the greedy poli
 evaluated from the top-left room toward each of the other three, with the context in the
 observation. Its run time is in ``docs/examples.md``.
 
-    python examples/sds_gridworld.py             # SDS + DiscreteIQLLoss
-    python examples/sds_gridworld.py --loss cql  # SDS + DiscreteCQLLoss
+    python examples/sds_gridworld.py              # SDS + DiscreteIQLLoss
+    python examples/sds_gridworld.py loss=cql     # SDS + DiscreteCQLLoss
+    python examples/sds_gridworld.py -m seed=0,1  # a multirun, one job after the other
+    python examples/sds_gridworld.py --help       # every setting
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import hydra
 import torch
+from omegaconf import DictConfig
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import LazyTensorStorage, OneHot, TensorDictReplayBuffer
@@ -29,35 +32,49 @@ from torchrl.objectives import DiscreteCQLLoss, DiscreteIQLLoss, SoftUpdate
 from tqdm import tqdm
 
 from torchrl_sds import REWARD_SCHEMES, CatContext, SDSLoss, SDSTransform
+from torchrl_sds.cli import register, settings
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import GridFourRoomsTask, random_walks
 from torchrl_sds.tasks.pictures import _pyplot, _save
-from torchrl_sds.validation import check_settings, parse_bool
+from torchrl_sds.validation import check_settings
 
 
 @dataclass
 class Config:
-    loss: str = "iql"  # iql (DiscreteIQLLoss) | cql (DiscreteCQLLoss)
-    play_transitions: int = 20_000
-    seed: int = 0
-    fictitious_ratio: float = 0.5
-    reward_scheme: str = "minus_one_zero"
+    """The settings of one run; ``python examples/sds_gridworld.py --help`` lists them with these comments."""
+
+    loss: str = "iql"  # TorchRL's discrete offline-RL loss: DiscreteIQLLoss or DiscreteCQLLoss
+    play_transitions: int = 20_000  # random-walk transitions of the play data
+    seed: int = 0  # seeds the play data, goal examples, initialisation, batches and evaluation
+    fictitious_ratio: float = 0.5  # share of each batch that is goal examples with the fictitious action a+
+    reward_scheme: str = "minus_one_zero"  # rewards of the relabelled rows: -1 per step and 0 at a goal, or 0/1
     # IQL's actor trains on "relabelled" rows, on a "separate" batch of them, or on "all" rows (a+ too: it collapses)
     actor_rows: str = "relabelled"
-    steps: int = 5000
-    batch_size: int = 256
-    lr: float = 1e-3
-    hidden: int = 128
-    gamma: float = 0.95
-    expectile: float = 0.9
-    temperature: float = 10.0
-    tau: float = 0.005
-    eval_episodes: int = 100
+    steps: int = 5000  # gradient steps
+    batch_size: int = 256  # rows per critic batch
+    lr: float = 1e-3  # Adam's learning rate
+    hidden: int = 128  # width of the two hidden layers of every network
+    gamma: float = 0.95  # discount
+    expectile: float = 0.9  # IQL's expectile of the value regression
+    temperature: float = 10.0  # IQL's beta, the advantage weighting of the actor
+    tau: float = 0.005  # target networks' exponential moving average
+    eval_episodes: int = 100  # evaluation episodes, from the top-left room toward the three others
+    # the run's folder: summary, value-map plot and hydra's copy of the settings (.hydra/); in a multirun (-m),
+    # the sweep's folder, in which each job has its own, named by its overrides
     output_dir: str = "outputs/gridworld"
+
+    def __post_init__(self):
+        check_settings(
+            self,
+            choices=CHOICES,
+            positive=POSITIVE,
+            non_negative=["seed"],
+            unit_interval=["fictitious_ratio", "gamma", "expectile", "tau"],
+        )
 
 
 LOSS_TERMS = {"iql": ("loss_actor", "loss_qvalue", "loss_value"), "cql": ("loss_qvalue", "loss_cql")}
-# What each setting may be; main refuses anything else before any work.
+# What each setting may be; a Config with anything else is refused as it is made, before any work.
 CHOICES = {
     "loss": tuple(LOSS_TERMS),
     "reward_scheme": tuple(REWARD_SCHEMES),
@@ -102,17 +119,10 @@ def make_loss(cfg, task, action_spec, join):
             mask, QValueActor(q_values, in_keys=state_keys, spec=action_spec, action_mask_key="action_mask")
         )
         return DiscreteCQLLoss(q_net, action_space=action_spec), greedy
-    raise ValueError(f"unknown --loss {cfg.loss!r}")
+    raise ValueError(f"unknown loss {cfg.loss!r}")
 
 
 def main(cfg: Config) -> dict:
-    check_settings(
-        cfg,
-        choices=CHOICES,
-        positive=POSITIVE,
-        non_negative=["seed"],
-        unit_interval=["fictitious_ratio", "gamma", "expectile", "tau"],
-    )
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -228,13 +238,14 @@ def plot_values(path, task, loss_module, join, cfg):
     _save(fig, path)
 
 
-def parse_args() -> Config:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    for f in dataclasses.fields(Config):
-        kind = parse_bool if f.type in ("bool", bool) else type(f.default)
-        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
-    return Config(**vars(parser.parse_args()))
+register(Config, "sds_gridworld", __doc__, choices=CHOICES, config_groups=False)
+
+
+@hydra.main(version_base=None, config_path="configs/sds_gridworld", config_name="config")
+def run(config: DictConfig) -> dict:
+    """The command line: ``main`` on the composed settings."""
+    return main(settings(Config, config))
 
 
 if __name__ == "__main__":
-    main(parse_args())
+    run()

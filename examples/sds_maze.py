@@ -154,7 +154,6 @@ def check_config(cfg: Config) -> None:
         positive=POSITIVE,
         non_negative=["seed"],
         unit_interval=IN_UNIT_INTERVAL,
-        flags=False,
     )
 
 

@@ -1,4 +1,7 @@
+import dataclasses
 import importlib.util
+import itertools
+import subprocess
 import sys
 from pathlib import Path
 
@@ -30,3 +33,30 @@ def load_script(relative_path: str):
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
+
+
+def run_script(relative_path: str, *arguments: str, cwd=None) -> subprocess.CompletedProcess:
+    """A script of the repository run as its users run it, with ``arguments`` (hydra's overrides)."""
+    path = Path(__file__).parents[1] / relative_path
+    return subprocess.run([sys.executable, str(path), *arguments], capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+def compose_config(relative_dir: str, overrides=(), with_hydra: bool = False):
+    """The config a script's ``@hydra.main`` composes from ``relative_dir`` (``examples/configs/...``)
+    with ``overrides``; the script must be loaded first (it registers its schema)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(Path(__file__).parents[1] / relative_dir), version_base=None):
+        return compose("config", overrides=list(overrides), return_hydra_config=with_hydra)
+
+
+def help_meanings(help_text: str, config_class) -> dict[str, str]:
+    """``{name: the meaning shown under it}`` for each field of ``config_class`` that a script's
+    ``--help`` lists as ``name=default`` (``torchrl_sds.cli.help_page``), rewrapped on one line."""
+    meanings = {}
+    for f in dataclasses.fields(config_class):
+        _, found, entry = help_text.partition(f"\n  {f.name}={f.default}  (")
+        if found:
+            lines = itertools.takewhile(lambda line: line.startswith(" " * 6), entry.splitlines()[1:])
+            meanings[f.name] = " ".join(" ".join(lines).split())
+    return meanings

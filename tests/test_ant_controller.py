@@ -2,12 +2,35 @@
 
 from __future__ import annotations
 
+import json
+import re
+import shlex
+
 import pytest
 import torch
-from conftest import load_script
+from conftest import compose_config, help_meanings, load_script, run_script
+from omegaconf import OmegaConf
 from torchrl.data import Bounded
 
+from torchrl_sds.cli import field_docs
 from torchrl_sds.tasks.ant import make_ant_actor
+
+# a run of a few hundred frames, evaluated on two trials of a few steps
+TINY = dict(
+    init_random_frames=200,
+    frames_per_batch=100,
+    updates_per_frame=0.1,
+    batch_size=32,
+    hidden=32,
+    compile=False,
+    eval_every=10**9,
+    final_trials=2,
+    trial_steps=5,
+    traversal_steps_per_cell=2,
+    checkpoint_every=200,
+    buffer_size=1000,
+    logger="",
+)
 
 
 @pytest.fixture(scope="module")
@@ -15,23 +38,12 @@ def ant():
     return load_script("examples/ant_controller.py")
 
 
+def cli(*overrides, cwd=None):
+    return run_script("examples/ant_controller.py", *overrides, cwd=cwd)
+
+
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
-    settings = dict(
-        init_random_frames=200,
-        frames_per_batch=100,
-        updates_per_frame=0.1,
-        batch_size=32,
-        hidden=32,
-        compile=False,
-        eval_every=10**9,
-        final_trials=2,
-        trial_steps=5,
-        traversal_steps_per_cell=2,
-        checkpoint_every=200,
-        buffer_size=1000,
-        logger="",
-        output_dir=str(tmp_path),
-    )
+    settings = dict(TINY, output_dir=str(tmp_path))
     ant.main(ant.Config(frames=300, **settings))
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     assert state["frames"] == 300
@@ -51,27 +63,75 @@ def test_traversal_is_timed_by_the_steps_per_cell(ant):
     assert result["success"] == 0.0 and result["steps_per_cell"] is None
 
 
-def test_the_record_names_the_command_that_reproduces_the_run(ant):
-    assert ant.command_line(ant.Config()) == "python examples/ant_controller.py"
-    command = ant.command_line(ant.Config(device="cuda", frames=1000))
-    assert command == "python examples/ant_controller.py --frames 1000 --device cuda"
-    assert ant.parse_args(command.split()[2:]) == ant.Config(device="cuda", frames=1000)
+@pytest.mark.parametrize(
+    "settings, overrides",
+    [
+        ({}, ""),
+        ({"device": "cuda", "frames": 1000}, " frames=1000 device=cuda"),
+        ({"lr": 1e-5, "compile": False, "logger": ""}, " lr=1e-05 compile=False logger="),
+        ({"output_dir": "runs/a b"}, " 'output_dir=runs/a b'"),
+    ],
+    ids=["defaults", "int_and_str", "float_bool_and_empty", "spaced_path"],
+)
+def test_the_record_names_the_command_that_reproduces_the_run(ant, settings, overrides):
+    command = ant.command_line(ant.Config(**settings))
+    assert command == "python examples/ant_controller.py" + overrides
+    assert OmegaConf.to_object(compose_config("examples/configs/ant_controller", shlex.split(command)[2:])) == (
+        ant.Config(**settings)
+    )
 
 
 @pytest.mark.parametrize(
     "setting, value, message",
     [
-        ("frames", 0, "--frames must be positive"),
-        ("training_maze", "Huge", "--training-maze must be one of"),
-        ("gamma", 1.5, "--gamma must be in"),
-        ("init_random_frames", -1, "--init-random-frames must be non-negative"),
-        ("compile", "on", "--compile must be a bool"),
+        ("frames", -1, "frames must be non-negative"),
+        ("frames_per_batch", 0, "frames_per_batch must be positive"),
+        ("training_maze", "Huge", "training_maze must be one of"),
+        ("gamma", 1.5, "gamma must be in"),
+        ("init_random_frames", -1, "init_random_frames must be non-negative"),
+        ("compile", "on", "compile must be a bool"),
     ],
 )
 def test_a_wrong_setting_is_refused_before_any_work(ant, tmp_path, setting, value, message):
     with pytest.raises(ValueError, match=message):
         ant.main(ant.Config(output_dir=str(tmp_path / "run"), **{setting: value}))
     assert not (tmp_path / "run").exists()
+
+
+def test_help_lists_every_setting_with_its_default_and_meaning(ant):
+    done = cli("--help")
+    assert done.returncode == 0, done.stderr
+    docs = field_docs(ant.Config)
+    assert all(docs.values()), "a setting has no comment to show"
+    assert help_meanings(done.stdout, ant.Config) == docs
+    assert "training_maze=open  (str: open | UMaze | Medium | Large)" in done.stdout
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("compile=maybe", "Value 'maybe' is not a valid bool.*full_key: compile"),
+        ("traversal_maze=Huge", "refused, before any work: traversal_maze must be one of"),
+        ("tau=2", "refused, before any work: tau must be in \\[0, 1\\], got 2.0"),
+    ],
+    ids=["wrong_type", "unknown_choice", "out_of_range"],
+)
+def test_a_wrong_value_on_the_command_line_is_refused_naming_it_before_any_work(tmp_path, override, message):
+    done = cli(override, f"output_dir={tmp_path / 'run'}")
+    assert done.returncode == 1 and re.search(message, done.stderr, flags=re.DOTALL), done.stderr
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_run_through_the_command_line_writes_only_its_folder_and_records_its_command(ant, tmp_path):
+    overrides = ["frames=200", *(f"{key}={value}" for key, value in TINY.items()), "output_dir=run"]
+    done = cli(*overrides, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no hydra outputs/<date> folder, no chdir
+    run = tmp_path / "run"
+    assert (run / ".hydra" / "config.yaml").exists() and (run / "ant_controller.pt").exists()
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["frames"] == 200
+    assert summary["command"] == ant.command_line(ant.Config(frames=200, **TINY, output_dir="run"))
 
 
 @pytest.mark.parametrize("damage", ["garbage", "another_width"])

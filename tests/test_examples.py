@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import pickle
 import re
@@ -14,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import load_script
+from conftest import compose_config, help_meanings, load_script, run_script
 from omegaconf import OmegaConf
 
 from torchrl_sds.backbones import LOSS_TERMS
@@ -271,20 +270,15 @@ SCRIPT = Path(__file__).parents[1] / "examples" / "sds_maze.py"
 
 def cli(*overrides, cwd=None):
     """``examples/sds_maze.py`` run with hydra ``overrides``."""
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *overrides], capture_output=True, text=True, timeout=600, cwd=cwd
-    )
+    return run_script("examples/sds_maze.py", *overrides, cwd=cwd)
 
 
 def test_help_lists_every_setting_with_its_default_and_meaning(example):
     done = cli("--help")
     assert done.returncode == 0, done.stderr
     docs = field_docs(example.Config)
-    for f in dataclasses.fields(example.Config):
-        assert docs[f.name], f"{f.name} has no comment to show"
-        entry = done.stdout.split(f"\n  {f.name}={f.default}  (", 1)[1]  # the setting and its default ...
-        meaning = itertools.takewhile(lambda line: line.startswith(" " * 6), entry.splitlines()[1:])
-        assert " ".join(" ".join(meaning).split()) == docs[f.name]  # ... then its meaning
+    assert all(docs.values()), "a setting has no comment to show"
+    assert help_meanings(done.stdout, example.Config) == docs
     assert "labels=sds  (str: sds | oracle | context_agnostic | rp | uds_rp | pds | goal_prediction)" in done.stdout
     assert "preset: paper, quick" in done.stdout and "sweep: " in done.stdout
 
@@ -306,10 +300,7 @@ def test_a_wrong_value_on_the_command_line_is_refused_naming_it_before_any_work(
 
 
 def composed(overrides, with_hydra=False):
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(str(SCRIPT.parent / "configs" / "sds_maze"), version_base=None):
-        return compose("config", overrides=overrides, return_hydra_config=with_hydra)
+    return compose_config("examples/configs/sds_maze", overrides, with_hydra)
 
 
 @pytest.mark.parametrize(

@@ -102,18 +102,20 @@ def help_page(
     return "\n".join(lines)
 
 
-def register(cls, name: str, description: str, *, choices: dict | None = None) -> None:
+def register(cls, name: str, description: str, *, choices: dict | None = None, config_groups: bool = True) -> None:
     """Stores ``cls`` in hydra's config store as the schema ``name`` (a script's primary config
     lists it in its defaults) and its help page as the option ``name`` of ``hydra/help``.
 
-    The help page is :func:`help_page`, then the script's config groups.
+    The help page is :func:`help_page`, then, with ``config_groups``, the groups of the script's
+    config (its presets, sweeps: a script whose config has none passes False).
     """
     store = ConfigStore.instance()
     store.store(name=name, node=cls)
+    groups = "\n\n== Config groups (group=option) ==\n$APP_CONFIG_GROUPS" if config_groups else ""
     template = (
         help_page(cls, description, choices=choices).replace("$", "$$")
-        + "\n\n== Config groups (group=option) ==\n$APP_CONFIG_GROUPS\n\n"
-        + "-m runs a multirun (comma-separated values sweep); --cfg job prints the composed settings; "
+        + groups
+        + "\n\n-m runs a multirun (comma-separated values sweep); --cfg job prints the composed settings; "
         + "--hydra-help lists hydra's own flags."
     )
     store.store(

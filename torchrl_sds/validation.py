@@ -14,7 +14,6 @@ __all__ = [
     "check_transitions",
     "non_finite_rows",
     "non_negative_int",
-    "parse_bool",
     "positive_int",
 ]
 
@@ -40,13 +39,11 @@ def check_rows(bad: torch.Tensor | None, name: str, problem: str) -> None:
     raise ValueError(f"{name}: {len(rows)} of {bad.numel()} rows {problem}; the first: {rows[:SHOWN_ROWS].tolist()}.")
 
 
-def check_settings(
-    cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=(), flags: bool = True
-) -> None:
+def check_settings(cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=()) -> None:
     """Raises ``ValueError`` naming the first setting of the dataclass ``cfg`` whose value has
     another type than its default, is not one of its ``choices``, or is out of its range:
     ``positive`` (> 0), ``non_negative`` (>= 0) or ``unit_interval`` ([0, 1]). The setting is
-    named as its argparse ``--flag``, or with ``flags=False`` as the field (hydra's ``key=value``).
+    named as its field, the key of the scripts' ``key=value`` overrides.
 
     Examples:
         >>> from dataclasses import dataclass
@@ -57,35 +54,26 @@ def check_settings(
         >>> check_settings(Settings(steps=0), positive=["steps"])
         Traceback (most recent call last):
         ...
-        ValueError: --steps must be positive, got 0.
-        >>> check_settings(Settings(loss="ppo"), choices={"loss": ("iql", "cql")}, flags=False)
+        ValueError: steps must be positive, got 0.
+        >>> check_settings(Settings(loss="ppo"), choices={"loss": ("iql", "cql")})
         Traceback (most recent call last):
         ...
         ValueError: loss must be one of ['iql', 'cql'], got 'ppo'.
     """
     for f in dataclasses.fields(cfg):
-        value, flag = getattr(cfg, f.name), ("--" + f.name.replace("_", "-") if flags else f.name)
+        value, name = getattr(cfg, f.name), f.name
         kind = type(f.default)
         accepted = (int, float) if kind is float else kind  # an int is a float setting's value too
         if not isinstance(value, accepted) or (kind is not bool and isinstance(value, bool)):
-            raise ValueError(f"{flag} must be a {kind.__name__}, got {value!r}.")
+            raise ValueError(f"{name} must be a {kind.__name__}, got {value!r}.")
         if choices and f.name in choices and value not in choices[f.name]:
-            raise ValueError(f"{flag} must be one of {list(choices[f.name])}, got {value!r}.")
+            raise ValueError(f"{name} must be one of {list(choices[f.name])}, got {value!r}.")
         if f.name in positive and not value > 0:
-            raise ValueError(f"{flag} must be positive, got {value!r}.")
+            raise ValueError(f"{name} must be positive, got {value!r}.")
         if f.name in non_negative and not value >= 0:
-            raise ValueError(f"{flag} must be non-negative, got {value!r}.")
+            raise ValueError(f"{name} must be non-negative, got {value!r}.")
         if f.name in unit_interval and not 0.0 <= value <= 1.0:
-            raise ValueError(f"{flag} must be in [0, 1], got {value!r}.")
-
-
-def parse_bool(text: str) -> bool:
-    """An argparse ``type`` for flags: ``true``/``false``, ``1``/``0``, ``yes``/``no``; anything
-    else is refused, not read as False."""
-    value = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}.get(text.lower())
-    if value is None:
-        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-    return value
+            raise ValueError(f"{name} must be in [0, 1], got {value!r}.")
 
 
 def _int_at_least(lowest: int):

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import pytest
 import torch
-from conftest import load_script
+from conftest import help_meanings, load_script, run_script
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
+from torchrl_sds.cli import field_docs
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import FOUR_ROOMS_GRID, GridFourRoomsTask, GridWorldEnv, random_walks
 
@@ -103,15 +106,27 @@ def example():
     return load_script("examples/sds_gridworld.py")
 
 
-@pytest.mark.parametrize("loss", ["iql", "cql"])
-def test_example_trains_evaluates_and_plots(example, tmp_path, loss):
-    cfg = example.Config(
-        loss=loss, play_transitions=2000, steps=20, hidden=16, eval_episodes=6, output_dir=str(tmp_path)
-    )
-    summary = example.main(cfg)
-    assert json.loads((tmp_path / "summary.json").read_text())["config"]["loss"] == loss
-    assert 0.0 <= summary["success"] <= 1.0 and set(summary["success_per_context"]) <= {1, 2, 3}
-    assert (tmp_path / "values.png").stat().st_size > 10_000
+def cli(*overrides, cwd=None):
+    return run_script("examples/sds_gridworld.py", *overrides, cwd=cwd)
+
+
+@pytest.mark.parametrize("multirun", [False, True], ids=["run", "multirun"])
+def test_example_trains_evaluates_and_plots_through_the_command_line(tmp_path, multirun):
+    tiny = ["eval_episodes=6", "hidden=16", "play_transitions=2000", "steps=20"]
+    if multirun:  # each job in a folder named by its overrides (output_dir aside)
+        done = cli("-m", "loss=iql,cql", *tiny, "output_dir=out", cwd=tmp_path)
+        jobs = {",".join(sorted([*tiny, f"loss={loss}"])): loss for loss in ("iql", "cql")}
+    else:
+        done = cli("loss=cql", *tiny, "output_dir=out", cwd=tmp_path)
+        jobs = {"": "cql"}
+    assert done.returncode == 0, done.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no hydra outputs/<date> folder, no chdir
+    for folder, loss in jobs.items():
+        job = tmp_path / "out" / folder
+        summary = json.loads((job / "summary.json").read_text())
+        assert summary["config"]["loss"] == loss and summary["config"]["output_dir"] == str(Path("out") / folder)
+        assert 0.0 <= summary["success"] <= 1.0 and set(summary["success_per_context"]) <= {"1", "2", "3"}
+        assert (job / "values.png").stat().st_size > 10_000 and (job / ".hydra" / "config.yaml").exists()
 
 
 def test_cql_deploys_greedy_over_real_actions_only(example):
@@ -142,13 +157,37 @@ def test_cql_deploys_greedy_over_real_actions_only(example):
 @pytest.mark.parametrize(
     "setting, value, message",
     [
-        ("steps", 0, "--steps must be positive"),
-        ("loss", "dqn", "--loss must be one of"),
-        ("fictitious_ratio", -0.1, "--fictitious-ratio must be in"),
-        ("actor_rows", "fictitious", "--actor-rows must be"),
+        ("steps", 0, "steps must be positive"),
+        ("loss", "dqn", "loss must be one of"),
+        ("fictitious_ratio", -0.1, "fictitious_ratio must be in"),
+        ("actor_rows", "fictitious", "actor_rows must be"),
     ],
 )
 def test_a_wrong_setting_is_refused_before_any_work(example, tmp_path, setting, value, message):
     with pytest.raises(ValueError, match=message):
         example.main(example.Config(output_dir=str(tmp_path / "run"), **{setting: value}))
     assert not (tmp_path / "run").exists()
+
+
+def test_help_lists_every_setting_with_its_default_and_meaning(example):
+    done = cli("--help")
+    assert done.returncode == 0, done.stderr
+    docs = field_docs(example.Config)
+    assert all(docs.values()), "a setting has no comment to show"
+    assert help_meanings(done.stdout, example.Config) == docs
+    assert "loss=iql  (str: iql | cql)" in done.stdout
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("steps=many", "Value 'many' of type 'str' could not be converted to Integer.*full_key: steps"),
+        ("loss=dqn", "refused, before any work: loss must be one of"),
+        ("fictitious_ratio=1.5", "refused, before any work: fictitious_ratio must be in \\[0, 1\\], got 1.5"),
+    ],
+    ids=["wrong_type", "unknown_choice", "out_of_range"],
+)
+def test_a_wrong_value_on_the_command_line_is_refused_naming_it_before_any_work(tmp_path, override, message):
+    done = cli(override, f"output_dir={tmp_path / 'run'}")
+    assert done.returncode == 1 and re.search(message, done.stderr, flags=re.DOTALL), done.stderr
+    assert not any(tmp_path.iterdir())
