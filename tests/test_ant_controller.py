@@ -51,6 +51,10 @@ def test_training_resumes_from_its_checkpoint(ant, tmp_path):
     assert summary["frames"] == 500
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["frames"] == 500
     assert (tmp_path / "ant_controller.pt").exists() and summary["final"]["trials"] == 2
+    weights = (tmp_path / "ant_controller.pt").read_bytes()
+    evaluated = ant.main(ant.Config(frames=0, **settings))  # only the evaluations, of the same weights
+    assert evaluated["frames"] == 500 and evaluated["final"] == summary["final"]
+    assert (tmp_path / "ant_controller.pt").read_bytes() == weights
 
 
 def test_traversal_is_timed_by_the_steps_per_cell(ant):
