@@ -173,8 +173,11 @@ def evaluate_traversal(cfg: Config, actor, trials: int, seed: int) -> dict:
     ``traversal_steps_per_cell``. Also returns the median steps per cell of the successes:
     the pace behind the ant's time limits in the CGO tasks.
     """
+    # timed by the pace under test, not by the environment's default episode length
     task = dataclasses.replace(
-        make_task("original", cfg.traversal_maze, robot="ant"), steps_per_cell=cfg.traversal_steps_per_cell
+        make_task("original", cfg.traversal_maze, robot="ant"),
+        steps_per_cell=cfg.traversal_steps_per_cell,
+        episode_length=None,
     )
     policy = OraclePolicy(task, controller=AntWaypointController(task.maze, actor))
     with set_exploration_type(ExplorationType.DETERMINISTIC):

@@ -61,9 +61,9 @@ def test_traversal_is_timed_by_the_steps_per_cell(ant):
     cfg = ant.Config(traversal_steps_per_cell=2, hidden=16)
     actor = make_ant_actor(Bounded(-1.0, 1.0, shape=(8,)), hidden=16)
     result = ant.evaluate_traversal(cfg, actor, trials=2, seed=0)
-    # Medium, from the central junction to the farthest cell: 7 cells, 1.5 x 2 x 7 = 21 steps allowed
-    assert result["path_cells"] == 7 and result["trials"] == 2
-    assert result["time_limit"] == 21 and result["longest_episode"] == 21
+    # Medium, from D4RL's start (1, 1) to its goal (6, 6): 10 cells, 1.5 x 2 x 10 = 30 steps allowed
+    assert result["path_cells"] == 10 and result["trials"] == 2
+    assert result["time_limit"] == 30 and result["longest_episode"] == 30
     assert result["success"] == 0.0 and result["steps_per_cell"] is None
 
 

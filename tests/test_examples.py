@@ -17,6 +17,7 @@ from conftest import compose_config, help_meanings, load_script, run_script
 from omegaconf import OmegaConf
 
 from torchrl_sds.backbones import LOSS_TERMS
+from torchrl_sds.baselines import LABELLINGS
 from torchrl_sds.checkpoint import save_atomically
 from torchrl_sds.cli import field_docs
 
@@ -279,7 +280,7 @@ def test_help_lists_every_setting_with_its_default_and_meaning(example):
     docs = field_docs(example.Config)
     assert all(docs.values()), "a setting has no comment to show"
     assert help_meanings(done.stdout, example.Config) == docs
-    assert "labels=sds  (str: sds | oracle | context_agnostic | rp | uds_rp | pds | goal_prediction)" in done.stdout
+    assert f"labels=sds  (str: {' | '.join(LABELLINGS)})" in done.stdout
     assert "preset: paper, quick" in done.stdout and "sweep: " in done.stdout
 
 
