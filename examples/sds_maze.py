@@ -121,7 +121,7 @@ _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "
 CHOICES = {
     "task": (*TASKS, *LANGUAGE_TASK_NAMES),
     "labels": tuple(LABELLINGS),
-    "loss": ("iql", "cql"),
+    "loss": tuple(LOSS_TERMS),
     "maze": tuple(MAZE_LAYOUTS),
     "robot": ("point", "ant"),
     "data_kind": KINDS,
