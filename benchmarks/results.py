@@ -391,10 +391,14 @@ def append_sections(docs: Path) -> None:
             page_text = page.read_text()
             table = page_text.split("\n\n|", 1)[1].split("\n\n", 1)[0] if "\n\n|" in page_text else ""
             done = re.search(r"`: (\d+ runs?(?: of \d+ planned)?)", page_text)
+            # a page kept as older task definitions made it says so first; its copied table says so too
+            kept = re.search(r"\n\n(\*\*Made before [^\n]*(?:\n[^\n]+)*)", page_text)
             text += (
                 f"\n\n{header}\n\n`python examples/sds_maze.py -m sweep={sweep}`"
                 + (f", {done.group(1)}" if done else "")
-                + f"; details and plots in [{page.name}]({page.name}).\n\n|{table}"
+                + f"; details and plots in [{page.name}]({page.name}).\n\n"
+                + (f"{kept.group(1)}\n\n" if kept else "")
+                + f"|{table}"
             )
     quick.write_text(text + "\n")
 

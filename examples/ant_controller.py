@@ -54,7 +54,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from torchrl_sds.checkpoint import TrainingCheckpoint
+from torchrl_sds.checkpoint import TrainingCheckpoint, write_text_atomically
 from torchrl_sds.cli import register, settings
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
@@ -82,11 +82,10 @@ class Config:
     training_maze: str = "open"  # where training episodes run: the open arena, or UMaze/Medium/Large along waypoints
     alive_bonus: float = 0.5  # reward per step for staying up
     ctrl_cost: float = 0.05  # reward cost per step of the squared norm of the torques
-    max_speed: float = 1.0  # m/s: the speed reward's cap (set at 930k frames of the shipped run; none before)
-    overspeed_cost: float = 1.0  # per m/s above max_speed (set at 1.06M frames of the shipped run; 0 before)
-    max_tilt: float = (
-        60.0  # degrees from upright that end an episode (set at 820k frames of the shipped run; 90 before)
-    )
+    # m/s: the speed reward's cap (when the shipped run set this and the next two: docs/mazes.md)
+    max_speed: float = 1.0
+    overspeed_cost: float = 1.0  # reward cost per m/s above max_speed
+    max_tilt: float = 60.0  # degrees from upright that end an episode
     eval_every: int = 50_000  # environment steps between evaluations of the policy on open-space goals
     eval_trials: int = 20  # open-space trials of each evaluation during training (the final one runs final_trials)
     final_trials: int = 100  # open-space trials, and maze traversals, of the final evaluation
@@ -324,8 +323,9 @@ def main(cfg: Config) -> dict:
         "command": command_line(dataclasses.replace(cfg, frames=frames)),
         "config": dataclasses.asdict(cfg),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "ant_controller.json").write_text(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
+    write_text_atomically(out / "summary.json", json.dumps(summary, indent=2))
+    shipped = {k: v for k, v in summary.items() if k != "config"}
+    write_text_atomically(out / "ant_controller.json", json.dumps(shipped, indent=2))
     print(
         f"goals 2-4 m away reached in {final['success']:.0%} of {final['trials']} trials; "
         f"AntMaze_{cfg.traversal_maze} traversed ({traversal['path_cells']} cells) in {traversal['success']:.0%} "

@@ -32,6 +32,7 @@ from torchrl.objectives import DiscreteCQLLoss, DiscreteIQLLoss, SoftUpdate
 from tqdm import tqdm
 
 from torchrl_sds import REWARD_SCHEMES, CatContext, SDSLoss, SDSTransform
+from torchrl_sds.checkpoint import write_text_atomically
 from torchrl_sds.cli import register, settings
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import GridFourRoomsTask, random_walks
@@ -193,7 +194,7 @@ def main(cfg: Config) -> dict:
         "goal_examples": len(goal_data),
         "config": dataclasses.asdict(cfg),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text_atomically(out / "summary.json", json.dumps(summary, indent=2))
     plot_values(out / "values.png", task, loss_module, join, cfg)
     low, high = result["ci95"]
     print(

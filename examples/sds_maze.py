@@ -54,7 +54,7 @@ from torchrl_sds.records import code_version, find_record, write_record
 from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate_test_sets, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
-from torchrl_sds.tasks.registry import LANGUAGE_TASK_NAMES, TASKS
+from torchrl_sds.tasks.registry import TASK_NAMES
 from torchrl_sds.tasks.training_plots import plot_training_run, plot_value_maps
 from torchrl_sds.transform import REWARD_SCHEMES
 from torchrl_sds.validation import check_settings
@@ -119,7 +119,7 @@ NOT_LEARNED = {"output_dir", "record", "logger", *HOW_IT_RUNS}
 _FREE_ON_RESUME = {"steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every", *NOT_LEARNED}
 # What each setting may be; a Config with anything else is refused as it is made, before any work.
 CHOICES = {
-    "task": (*TASKS, *LANGUAGE_TASK_NAMES),
+    "task": TASK_NAMES,
     "labels": tuple(LABELLINGS),
     "loss": tuple(LOSS_TERMS),
     "maze": tuple(MAZE_LAYOUTS),
@@ -161,7 +161,9 @@ def check_config(cfg: Config) -> None:
 def main(cfg: Config) -> dict:
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
-    dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)  # the ant's carry the controller's hash
+    dataset = dataset_id(
+        cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size
+    )  # AntMaze dataset ids carry the controller's hash
     # a checkpoint to resume from is read and checked before any work: a damaged or foreign one stops here
     run = TrainingCheckpoint(
         out / "checkpoint.pt",
@@ -229,8 +231,10 @@ def main(cfg: Config) -> dict:
     )
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
-    if cfg.compile:  # a fresh cache: in a process training run after run (a multirun's joblib worker),
-        torch.compiler.reset()  # the old runs' graphs would reach the recompile limit and fall back to eager
+    # a fresh compile cache: in a process training run after run (a multirun's joblib worker) the old
+    # runs' graphs would reach the recompile limit and fall back to eager
+    if cfg.compile:
+        torch.compiler.reset()
     losses_of = torch.compile(losses_of) if cfg.compile else losses_of
 
     def evaluate_policy(policy):
@@ -283,7 +287,7 @@ def main(cfg: Config) -> dict:
         results = evaluate_policy(policy)
     train_seconds = earlier_seconds + time.perf_counter() - start
 
-    # 6. The evaluation's record, the weights and the plots; the summary last, which marks the run finished.
+    # 6. The evaluation's summary, the weights and the plots (run() records the summary: that marks the run finished).
     summary = {
         "success": {name: r["success"] for name, r in results.items()},
         "ci95": {name: r["ci95"] for name, r in results.items()},

@@ -42,7 +42,7 @@ class TestSDSReplayBuffer:
     def test_semantics(self, kind, ratio, storage, ndim):
         buffer, transform = self.make(kind, storage, ndim, fictitious_ratio=ratio, batch_size=20)
         before = buffer.storage[:].clone()
-        assert (buffer._gatherable_storage_rows() is not None) == (ndim == 1)  # the fast path
+        assert buffer._rows_are_gatherable() == (ndim == 1)  # the fast path
         batch = buffer.sample()
         assert_sds_semantics(batch, transform, kind, (20,))
         fict = batch["is_fictitious"]
@@ -57,8 +57,8 @@ class TestSDSReplayBuffer:
     def test_fast_path_gives_the_batches_of_the_storage_get_path(self, kind, storage):
         buffer, _ = self.make(kind, storage)
         batches = []
-        for gather in (buffer._gatherable_storage_rows, lambda: None):
-            buffer._gatherable_storage_rows = gather
+        for gather in (buffer._rows_are_gatherable, lambda: False):
+            buffer._rows_are_gatherable = gather
             torch.manual_seed(3)
             batches.append(buffer.sample(33))
         assert set(batches[0].keys(True, True)) == set(batches[1].keys(True, True))
@@ -68,7 +68,7 @@ class TestSDSReplayBuffer:
     def test_draws_only_the_relabelled_rows(self, fast_path):
         buffer, _ = self.make(fictitious_ratio=0.75)
         if not fast_path:
-            buffer._gatherable_storage_rows = lambda: None
+            buffer._rows_are_gatherable = lambda: False
         drawn = []
         sample = buffer._sampler.sample
         buffer._sampler.sample = lambda storage, n: drawn.append(n) or sample(storage, n)
@@ -78,7 +78,7 @@ class TestSDSReplayBuffer:
     def test_other_transforms_run_on_the_drawn_rows(self):
         buffer, transform = self.make()
         buffer.append_transform(RenameTransform([("next", "reward")], ["stored_reward"], create_copy=True))
-        assert buffer._gatherable_storage_rows() is None
+        assert not buffer._rows_are_gatherable()
         batch = buffer.sample(16)
         assert_sds_semantics(batch, transform, "bounded", (16,))
         # the copy was made from the drawn rows (stored reward 5), zero in the goal rows
@@ -131,7 +131,7 @@ def test_multi_agent_layout(fast_path):
     buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(32))
     buffer.extend(make_multi_agent_dynamics(32))
     if not fast_path:
-        buffer._gatherable_storage_rows = lambda: None
+        buffer._rows_are_gatherable = lambda: False
     assert_multi_agent_semantics(buffer.sample(10), transform, 10)
 
 
@@ -205,9 +205,9 @@ def test_sampling_keeps_what_a_stock_buffer_does(behaviour, path, monkeypatch):
     others = [settings["transform"]()] if "transform" in settings else []
     stock = make(TensorDictReplayBuffer, *others, transform)
     sds = make(lambda **kwargs: SDSReplayBuffer(transform, **kwargs), *others)
-    assert (sds._gatherable_storage_rows() is not None) == fast_path_applies
+    assert sds._rows_are_gatherable() == fast_path_applies
     if path == "storage_get":
-        sds._gatherable_storage_rows = lambda: None
+        sds._rows_are_gatherable = lambda: False
     (stock_batch, stock_info), (batch, info) = (buffer.sample(16, return_info=True) for buffer in (stock, sds))
 
     def layout(tensors):
@@ -236,6 +236,6 @@ def test_pin_memory(fast_path):
     buffer = SDSReplayBuffer(make_transform(), storage=LazyTensorStorage(64), pin_memory=True)
     buffer.extend(make_dynamics(64, "bounded"))
     if not fast_path:
-        buffer._gatherable_storage_rows = lambda: None
+        buffer._rows_are_gatherable = lambda: False
     batch = buffer.sample(16)
     assert all(value.is_pinned() for value in batch.values(True, True))

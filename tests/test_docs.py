@@ -98,3 +98,16 @@ def test_python_blocks_of_a_page_run(page):
     assert blocks
     for block in blocks:
         exec(compile(block, f"{page} block", "exec"), {})
+
+
+def test_every_test_a_page_names_exists():
+    """The pages cite tests as evidence (``tests/x.py::test_y``): each cited file and name must exist."""
+    root = Path(__file__).parents[1]
+    missing = []
+    for page in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        for path, names in re.findall(r"(tests/[\w/]+\.py)((?:::\w+)*)", page.read_text()):
+            source = root / path
+            text = source.read_text() if source.exists() else None
+            if text is None or any(not re.search(rf"(def|class) {name}\b", text) for name in names.split("::")[1:]):
+                missing.append(f"{page.name}: {path}{names}")
+    assert not missing, "pages cite tests that do not exist:\n" + "\n".join(missing)

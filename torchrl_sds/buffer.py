@@ -94,13 +94,13 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         num_fictitious = self.sds.num_fictitious(batch_size)
         num_relabelled = batch_size - num_fictitious
         num_drawn = self._rows_to_draw(num_relabelled)
-        storage_rows = self._gatherable_storage_rows()
-        if storage_rows is None:
+        if not self._rows_are_gatherable():
             # with pin_memory, upstream pins the drawn rows here too; the batch is pinned below
             rows, drawn_info = super()._sample(num_drawn)
             batch = self.sds.batch_from_sample(rows.reshape(-1)[:num_relabelled], num_fictitious)
         else:
-            with self._replay_lock, self._write_lock:
+            with self._replay_lock, self._write_lock:  # the rows and the draw from one state of the storage
+                storage_rows = self._storage.get(slice(None))  # a view (LazyTensorStorage, LazyMemmapStorage)
                 index, _ = self._sampler.sample(self._storage, num_drawn)
                 drawn_info = {"index": index}
                 if self._writer.tracks_generations:
@@ -129,16 +129,15 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         multiple = getattr(self._sampler, "slice_len", None) or getattr(self._sampler, "num_slices", None) or 1
         return -(-max(num_relabelled, 1) // multiple) * multiple
 
-    def _gatherable_storage_rows(self) -> TensorDictBase | None:
-        """The storage's rows, as a view, when drawn rows can be gathered from it directly: a
-        one-dimensional tensor storage, the default collate function, no sample unit and no
-        other transform. Else None (the storage-get path)."""
+    def _rows_are_gatherable(self) -> bool:
+        """Whether drawn rows can be gathered from the storage's rows directly: a one-dimensional
+        tensor storage of TensorDicts, the default collate function, no sample unit and no other
+        transform. Else the storage-get path."""
         storage = self._storage
         if len(self._transform) or self._sample_unit is not None:
-            return None
+            return False
         if self._collate_fn is not _get_default_collate(storage):
-            return None
+            return False
         if not isinstance(storage, TensorStorage) or not storage.initialized or storage.ndim != 1:
-            return None
-        rows = storage.get(slice(None))  # a view of the stored rows (LazyTensorStorage, LazyMemmapStorage)
-        return rows if isinstance(rows, TensorDictBase) else None
+            return False
+        return isinstance(storage.get(slice(None)), TensorDictBase)

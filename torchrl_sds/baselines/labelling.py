@@ -24,7 +24,14 @@ from torchrl_sds.context import ContextEncoder
 from torchrl_sds.suite import LoadedTask
 from torchrl_sds.transform import SDSTransform
 
-__all__ = ["Labelling", "LabellingSettings", "context_conditioning", "label_with_sds", "labelled_buffer"]
+__all__ = [
+    "Labelling",
+    "LabellingSettings",
+    "context_conditioning",
+    "label_with_goal_test",
+    "label_with_sds",
+    "labelled_buffer",
+]
 
 
 @dataclass(frozen=True)

@@ -196,7 +196,8 @@ def label_with_reward_model(
         seed=settings.seed,
     )
     is_goal = PredictedGoalSet(model, goal_data, percentile=percentile, pessimism=pessimism)
-    contexts = goal_data.contexts[torch.randint(len(goal_data), (play.numel(),))]
+    draw = torch.Generator().manual_seed(settings.seed)  # the reported share leaves the training RNG alone
+    contexts = goal_data.contexts[torch.randint(len(goal_data), (play.numel(),), generator=draw)]
     share = is_goal(play["next", "observation"], contexts).float().mean()
     description = f"{is_goal}: labels {share:.1%} of relabelled play transitions as goals"
     return label_with_goal_test(loaded, is_goal, settings, description)

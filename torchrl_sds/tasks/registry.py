@@ -45,5 +45,5 @@ def make_task(name: str, maze: str = "Medium", robot: str = "point") -> MazeTask
     if name in LANGUAGE_TASK_NAMES:
         return make_language_task(name.removesuffix("_language"), maze, robot, encoder=SentenceEncoder())
     if name not in TASKS:
-        raise ValueError(f"Unknown task {name!r}; expected one of {sorted(TASKS) + list(LANGUAGE_TASK_NAMES)}.")
+        raise ValueError(f"Unknown task {name!r}; expected one of {list(TASK_NAMES)}.")
     return TASKS[name](MazeGeometry.named(maze, robot), robot)
