@@ -109,7 +109,7 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
     )
 
 
-@pytest.mark.parametrize("sweep, jobs", [("quick", 42), ("full", 210), ("language", 6), ("ablations", 18)])
+@pytest.mark.parametrize("sweep, jobs", [("quick", 48), ("full", 240), ("language", 6), ("ablations", 18)])
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     grid = results.grid(sweep)
     assert len(grid) == jobs and len({tuple(job.items()) for job in grid}) == jobs

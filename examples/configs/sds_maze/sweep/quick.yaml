@@ -1,12 +1,12 @@
 # @package _global_
-# SDS against the paper's baselines on two PointMaze tasks, 3 seeds (docs/results.md)
+# SDS against the paper's baselines on two PointMaze tasks, 3 seeds; sds_blind is our variant (SDS, networks blind to the context) (docs/results.md)
 # python examples/sds_maze.py -m sweep=quick   (docs/sweeps.md; its page: python benchmarks/results.py quick)
 hydra:
   sweeper:
     params:
       seed: range(3)
       task: four_rooms,random_cells
-      labels: sds,oracle,context_agnostic,rp,uds_rp,pds,goal_prediction
+      labels: sds,oracle,context_agnostic,sds_blind,rp,uds_rp,pds,goal_prediction
 steps: 5000
 eval_every: 2500
 eval_episodes: 100
