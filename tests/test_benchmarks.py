@@ -72,7 +72,7 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
     (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
     cells = [cell.strip() for cell in row.split("|")[2:-1]]
     assert cells[0].strip("*").endswith("(2 seeds)") and cells[0].count("[") == 1  # sds: interval over 2 seeds
-    assert cells[2:] == ["-"] * 5  # the methods not run
+    assert cells[2:] == ["-"] * 6  # the methods not run
     page = json.loads((tmp_path / "results.json").read_text())
     assert sorted(page["four_rooms / other_rooms"]["sds"]["per_seed"]) == ["0", "1"]
     for picture in ("results.png", "results_curves.png"):
