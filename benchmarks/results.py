@@ -40,7 +40,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "examples" / "sds_maze.py"
 SWEEPS = ROOT / "examples" / "configs" / "sds_maze" / "sweep"
-METHODS = ["sds", "oracle", "context_agnostic", "rp", "uds_rp", "pds", "goal_prediction"]
+METHODS = ["sds", "oracle", "context_agnostic", "sds_blind", "rp", "uds_rp", "pds", "goal_prediction"]
 ANTMAZE_INTRO = (
     "The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded here, so the "
     "play data are recorded here the way D4RL made them, by a goal-reaching ant policy (trained with "
@@ -303,7 +303,8 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS) -> str:
     stats = statistics(cells, columns, reps)
     name, command = page["page"], f"python examples/sds_maze.py -m sweep={sweep}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
-    plot_bars(cells, stats, columns, context_blind(records, column), bars)
+    blind = context_blind(records, column)
+    plot_bars(cells, stats, columns, blind, bars)
     plot_curves(records, cells, column, columns, curves)
     (docs / f"{name}.json").write_text(
         json.dumps(
@@ -320,7 +321,6 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS) -> str:
     first = next(iter(records.values()))
     cfg = first["config"]
     done = counted(len(records), "run") + ("" if len(records) == planned else f" of {planned} planned")
-    blind = context_blind(records, column)
     text = (
         f"# {page['title']}\n\n"
         + page.get("intro", "")

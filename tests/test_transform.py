@@ -398,3 +398,16 @@ def test_bad_data_is_refused_when_it_enters_the_buffer(kind, entry, message):
     assert len(buffer) == 0
     with pytest.raises(ValueError, match=message.split(":")[0]):
         buffer.add(corrupt(kind, entry)[3])
+
+
+def test_upstream_new_unsafe_builds_what_the_checked_constructor_builds():
+    """Pins tensordict's private ``TensorDict._new_unsafe``, which ``batch_from_storage`` uses to skip
+    per-entry validation: the same TensorDict as the public constructor's, sharing the given tensors."""
+    observation, nested = torch.randn(4, 3), TensorDict(reward=torch.zeros(4, 1), batch_size=[4])
+    fields = {"observation": observation, "next": nested}
+    unchecked = TensorDict._new_unsafe(fields, batch_size=torch.Size([4]), device=None)
+    checked = TensorDict(fields, batch_size=[4])
+    assert type(unchecked) is TensorDict and unchecked.batch_size == checked.batch_size
+    assert set(unchecked.keys(True, True)) == set(checked.keys(True, True)) and (unchecked == checked).all()
+    assert unchecked["observation"].data_ptr() == observation.data_ptr()
+    assert unchecked["next"] is nested or unchecked["next", "reward"].data_ptr() == nested["reward"].data_ptr()
