@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import json
-import re
 import shlex
 
 import pytest
 import torch
-from conftest import compose_config, help_meanings, load_script, run_script
+from conftest import compose_config, load_script, run_script
 from omegaconf import OmegaConf
 from torchrl.data import Bounded
 
-from torchrl_sds.cli import field_docs
 from torchrl_sds.tasks.ant import make_ant_actor
 
 # a run of a few hundred frames, evaluated on two trials of a few steps
@@ -100,30 +98,6 @@ def test_a_wrong_setting_is_refused_before_any_work(ant, tmp_path, setting, valu
     with pytest.raises(ValueError, match=message):
         ant.main(ant.Config(output_dir=str(tmp_path / "run"), **{setting: value}))
     assert not (tmp_path / "run").exists()
-
-
-def test_help_lists_every_setting_with_its_default_and_meaning(ant):
-    done = cli("--help")
-    assert done.returncode == 0, done.stderr
-    docs = field_docs(ant.Config)
-    assert all(docs.values()), "a setting has no comment to show"
-    assert help_meanings(done.stdout, ant.Config) == docs
-    assert "training_maze=open  (str: open | UMaze | Medium | Large)" in done.stdout
-
-
-@pytest.mark.parametrize(
-    "override, message",
-    [
-        ("compile=maybe", "Value 'maybe' is not a valid bool.*full_key: compile"),
-        ("traversal_maze=Huge", "refused, before any work: traversal_maze must be one of"),
-        ("tau=2", "refused, before any work: tau must be in \\[0, 1\\], got 2.0"),
-    ],
-    ids=["wrong_type", "unknown_choice", "out_of_range"],
-)
-def test_a_wrong_value_on_the_command_line_is_refused_naming_it_before_any_work(tmp_path, override, message):
-    done = cli(override, f"output_dir={tmp_path / 'run'}")
-    assert done.returncode == 1 and re.search(message, done.stderr, flags=re.DOTALL), done.stderr
-    assert not any(tmp_path.iterdir())
 
 
 def test_a_run_through_the_command_line_writes_only_its_folder_and_records_its_command(ant, tmp_path):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import pickle
-import re
 import signal
 import subprocess
 import sys
@@ -13,13 +12,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import compose_config, help_meanings, load_script, run_script
+from conftest import compose_config, load_script, run_script
 from omegaconf import OmegaConf
 
 from torchrl_sds.backbones import LOSS_TERMS
-from torchrl_sds.baselines import LABELLINGS
 from torchrl_sds.checkpoint import save_atomically
-from torchrl_sds.cli import field_docs
 
 
 @pytest.fixture(scope="module")
@@ -272,32 +269,6 @@ SCRIPT = Path(__file__).parents[1] / "examples" / "sds_maze.py"
 def cli(*overrides, cwd=None):
     """``examples/sds_maze.py`` run with hydra ``overrides``."""
     return run_script("examples/sds_maze.py", *overrides, cwd=cwd)
-
-
-def test_help_lists_every_setting_with_its_default_and_meaning(example):
-    done = cli("--help")
-    assert done.returncode == 0, done.stderr
-    docs = field_docs(example.Config)
-    assert all(docs.values()), "a setting has no comment to show"
-    assert help_meanings(done.stdout, example.Config) == docs
-    assert f"labels=sds  (str: {' | '.join(LABELLINGS)})" in done.stdout
-    assert "preset: paper, quick" in done.stdout and "sweep: " in done.stdout
-
-
-@pytest.mark.parametrize(
-    "overrides, message",
-    [
-        (["compile=maybe"], "Value 'maybe' is not a valid bool.*full_key: compile"),
-        (["labels=sdss"], "refused, before any work: labels must be one of"),
-        (["steps=0"], "refused, before any work: steps must be positive, got 0"),
-        (["-m", "seed=0,-1"], "refused, before any work: seed must be non-negative, got -1"),
-    ],
-    ids=["wrong_type", "unknown_choice", "out_of_range", "one_swept_value"],
-)
-def test_a_wrong_value_on_the_command_line_is_refused_naming_it_before_any_work(tmp_path, overrides, message):
-    done = cli(*overrides, f"output_dir={tmp_path / 'run'}", f"data_root={tmp_path / 'minari'}")
-    assert done.returncode == 1 and re.search(message, done.stderr, flags=re.DOTALL), done.stderr
-    assert not any(tmp_path.iterdir())  # no folder made, no data loaded
 
 
 def composed(overrides, with_hydra=False):

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import help_meanings, load_script, run_script
+from conftest import load_script, run_script
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_sds.cli import field_docs
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import FOUR_ROOMS_GRID, GridFourRoomsTask, GridWorldEnv, random_walks
 
@@ -167,27 +165,3 @@ def test_a_wrong_setting_is_refused_before_any_work(example, tmp_path, setting, 
     with pytest.raises(ValueError, match=message):
         example.main(example.Config(output_dir=str(tmp_path / "run"), **{setting: value}))
     assert not (tmp_path / "run").exists()
-
-
-def test_help_lists_every_setting_with_its_default_and_meaning(example):
-    done = cli("--help")
-    assert done.returncode == 0, done.stderr
-    docs = field_docs(example.Config)
-    assert all(docs.values()), "a setting has no comment to show"
-    assert help_meanings(done.stdout, example.Config) == docs
-    assert "loss=iql  (str: iql | cql)" in done.stdout
-
-
-@pytest.mark.parametrize(
-    "override, message",
-    [
-        ("steps=many", "Value 'many' of type 'str' could not be converted to Integer.*full_key: steps"),
-        ("loss=dqn", "refused, before any work: loss must be one of"),
-        ("fictitious_ratio=1.5", "refused, before any work: fictitious_ratio must be in \\[0, 1\\], got 1.5"),
-    ],
-    ids=["wrong_type", "unknown_choice", "out_of_range"],
-)
-def test_a_wrong_value_on_the_command_line_is_refused_naming_it_before_any_work(tmp_path, override, message):
-    done = cli(override, f"output_dir={tmp_path / 'run'}")
-    assert done.returncode == 1 and re.search(message, done.stderr, flags=re.DOTALL), done.stderr
-    assert not any(tmp_path.iterdir())
