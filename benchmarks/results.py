@@ -65,6 +65,7 @@ PAGES = {
         page="results_antmaze_full", title="SDS against the paper's baselines on AntMaze (full)", intro=ANTMAZE_INTRO
     ),
     "ablations": dict(page="ablations", title="Ablations: SDS + IQL on four_rooms, one setting changed per row"),
+    "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels trained long on four_rooms"),
 }
 # sections of docs/results.md copied from other sweeps' pages: (header, sweep)
 APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
