@@ -65,7 +65,8 @@ PAGES = {
         page="results_antmaze_full", title="SDS against the paper's baselines on AntMaze (full)", intro=ANTMAZE_INTRO
     ),
     "ablations": dict(page="ablations", title="Ablations: SDS + IQL on four_rooms, one setting changed per row"),
-    "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels trained long on four_rooms"),
+    # the pilot's jobs are the quick sweep's first: its records are theirs
+    "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels on four_rooms", records="quick"),
 }
 # sections of docs/results.md copied from other sweeps' pages: (header, sweep)
 APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
@@ -110,7 +111,7 @@ def collect(sweep: str, records_dir: Path) -> tuple[dict, int]:
         jobs[other] = [job for job in grid(other) if all(job.get(k) == v for k, v in settings.items())]
     records = {}
     for name, planned in jobs.items():
-        records.update(load(records_dir / name, planned))
+        records.update(load(records_dir / PAGES[name].get("records", name), planned))
     return records, sum(map(len, jobs.values()))
 
 

@@ -49,7 +49,7 @@ from torchrl_sds.checkpoint import TrainingCheckpoint, write_text_atomically
 from torchrl_sds.cli import register, settings
 from torchrl_sds.data.maze_data import SIZES, dataset_id
 from torchrl_sds.data.play import KINDS
-from torchrl_sds.networks import make_networks
+from torchrl_sds.networks import ACTORS, make_networks
 from torchrl_sds.records import code_version, find_record, write_record
 from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate_test_sets, on_cpu
@@ -86,9 +86,12 @@ class Config:
     lr: float = 3e-4  # Adam's learning rate
     hidden: int = 256  # width of every network's hidden layers
     depth: int = 2  # hidden layers per network (the paper: 3)
+    # the actor's distribution: the IQL authors' Gaussian (a learned state-independent scale) or a TanhNormal
+    actor: str = "gaussian"
     gamma: float = 0.99  # discount
     expectile: float = 0.9  # IQL's expectile of the value regression
     temperature: float = 10.0  # IQL's beta, the advantage weighting of the actor
+    actor_grad_clip: float = 0.1  # the authors' bound on the norm of the actor's gradient (0: none)
     tau: float = 0.005  # target networks' exponential moving average
     compile: bool = False  # torch.compile the loss (the same maths, faster steps: docs/performance.md)
     device: str = "cpu"  # where the networks learn (cuda on a GPU); buffer and simulators stay on the CPU
@@ -129,6 +132,7 @@ CHOICES = {
     "goal_source": ("dataset", "oracle"),
     "reward_scheme": tuple(REWARD_SCHEMES),
     "actor_rows": ("separate", "relabelled", "all"),
+    "actor": ACTORS,
     "logger": ("csv", "tensorboard", "wandb", ""),
 }
 POSITIVE = (
@@ -153,7 +157,7 @@ def check_config(cfg: Config) -> None:
         cfg,
         choices=CHOICES,
         positive=POSITIVE,
-        non_negative=["seed"],
+        non_negative=["seed", "actor_grad_clip"],
         unit_interval=IN_UNIT_INTERVAL,
     )
 
@@ -214,6 +218,7 @@ def main(cfg: Config) -> dict:
             labelling.action_spec(loaded.action_spec),
             hidden=cfg.hidden,
             depth=cfg.depth,
+            actor=cfg.actor,
         )
     )
     policy = actor if labelling.goal_module is None else TensorDictSequential(labelling.goal_module, actor)
@@ -230,6 +235,7 @@ def main(cfg: Config) -> dict:
         temperature=cfg.temperature,
     )
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
+    actor_parameters = list(loss_module.actor_network_params.values(include_nested=True, leaves_only=True))
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
     # a fresh compile cache: in a process training run after run (a multirun's joblib worker) the old
     # runs' graphs would reach the recompile limit and fall back to eager
@@ -262,6 +268,8 @@ def main(cfg: Config) -> dict:
         losses = losses_of(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
         optimizer.zero_grad()
         sum(losses.values()).backward()
+        if cfg.actor_grad_clip:  # advantage weights reach 100: the authors clip the actor's steps
+            torch.nn.utils.clip_grad_norm_(actor_parameters, cfg.actor_grad_clip)
         optimizer.step()
         target_updater.step()
         if step % cfg.log_every == 0 or step == cfg.steps:  # one host sync per log_every steps

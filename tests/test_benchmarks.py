@@ -25,6 +25,7 @@ TINY = dict(
     eval_episodes=2,
     checkpoint_every=10,
     reward_model_steps=5,
+    compile=False,  # the sweep compiles its long runs; ten steps do not pay for it
 )
 
 
@@ -68,7 +69,7 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
 
     results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "200"])
     text = (tmp_path / "results.md").read_text()
-    assert "4 runs of 48 planned" in text and "All made by the current code" in text
+    assert "4 runs of 120 planned" in text and "All made by the current code" in text
     (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
     cells = [cell.strip() for cell in row.split("|")[2:-1]]
     assert cells[0].strip("*").endswith("(2 seeds)") and cells[0].count("[") == 1  # sds: interval over 2 seeds
@@ -109,7 +110,9 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
     )
 
 
-@pytest.mark.parametrize("sweep, jobs", [("quick", 48), ("full", 240), ("language", 6), ("ablations", 18)])
+@pytest.mark.parametrize(
+    "sweep, jobs", [("quick", 120), ("pilot", 10), ("full", 240), ("language", 6), ("ablations", 18)]
+)
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     grid = results.grid(sweep)
     assert len(grid) == jobs and len({tuple(job.items()) for job in grid}) == jobs
@@ -123,7 +126,7 @@ def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results,
     record(quick, seed=7, success=1.0)  # not a seed of the grid
     record(quick, labels="oracle", seed=0, success=0.2)
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
-    assert "4 runs of 48 planned" in text
+    assert "4 runs of 120 planned" in text
     assert "3 of 4 made by older code (`abc`, `older` and code from before records carried a version" in text
     (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
     sds, oracle = (cell.strip() for cell in row.split("|")[2:4])
@@ -135,7 +138,7 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
     record(tmp_path / "records" / "quick", task="four_rooms", success=0.6)
     record(tmp_path / "records" / "quick", task="four_rooms", labels="pds", success=0.1)  # not on that page
     text = results.build("language", tmp_path / "records", tmp_path, reps=100)
-    assert "2 runs of 12 planned" in text
+    assert "2 runs of 21 planned" in text  # 6 language jobs and the quick sweep's 15 SDS jobs
     rows = [line.split("|")[1].strip() for line in text.splitlines() if line.startswith("| four_rooms")]
     assert rows == ["four_rooms_language / other_rooms", "four_rooms / other_rooms"] and "pds" not in text
 

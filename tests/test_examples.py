@@ -231,7 +231,9 @@ def test_antmaze_runs_on_the_ant_state_and_torques(example, data_root, tmp_path,
     assert 0.0 <= summary["success"]["other_rooms"] <= 1.0
     weights = final_weights(tmp_path)
     actor_out = [v for k, v in weights.items() if k.startswith("actor_network_params") and k.endswith("weight")][-1]
-    assert actor_out.shape[0] == 2 * action_dims  # loc and scale of the ant's 8 torques (and SDS's a+ slot)
+    assert actor_out.shape[0] == action_dims  # the mean of the ant's 8 torques (and SDS's a+ slot)
+    (scale,) = [v for k, v in weights.items() if k.startswith("actor_network_params") and k.endswith("_scale")]
+    assert scale.shape == (action_dims,)  # the Gaussian actor's one scale for every state
     q_in = [v for k, v in weights.items() if k.startswith("qvalue_network_params") and k.endswith("weight")][0]
     v_in = [v for k, v in weights.items() if k.startswith("value_network_params") and k.endswith("weight")][0]
     assert q_in.shape[-1] - v_in.shape[-1] == action_dims  # Q reads (x, y, 27 ant dims, context) and the action
@@ -300,6 +302,7 @@ def test_presets_and_overrides(example, overrides, expected):
 )
 def test_every_sweep_sweeps_settings_and_records_each_job_by_its_overrides(example, sweep):
     config = composed([f"sweep={sweep}"], with_hydra=True)
+    sweep = {"pilot": "quick"}.get(sweep, sweep)  # the pilot's jobs are the quick sweep's first ones
     params = config.hydra.sweeper.params
     assert params and set(params) <= {f.name for f in dataclasses.fields(example.Config)} | {"ablation"}
     assert config.hydra.launcher._target_.endswith("JoblibLauncher")

@@ -41,6 +41,7 @@ class GoalGenerator(nn.Module):
             in_features=context_encoder.out_features,
             out_features=num_components * (1 + 2 * goal_dim),
             num_cells=[hidden, hidden],
+            activation_class=nn.ReLU,  # as every network of the benchmark (TorchRL's MLP defaults to Tanh)
         )
 
     def distribution(self, context: torch.Tensor) -> torch.distributions.MixtureSameFamily:

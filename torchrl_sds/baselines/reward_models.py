@@ -39,7 +39,9 @@ class RewardModel(nn.Module):
         self.context_encoder = context_encoder
         in_features = observation_dim + context_encoder.out_features
         self.members = nn.ModuleList(
-            MLP(in_features=in_features, out_features=1, num_cells=[hidden, hidden]) for _ in range(ensemble_size)
+            # ReLU, as every network of the benchmark (TorchRL's MLP defaults to Tanh)
+            MLP(in_features=in_features, out_features=1, num_cells=[hidden, hidden], activation_class=nn.ReLU)
+            for _ in range(ensemble_size)
         )
 
     def logits(self, observation: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
