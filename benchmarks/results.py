@@ -68,6 +68,16 @@ PAGES = {
     # the pilot's jobs are the quick sweep's first: its records are theirs
     "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels on four_rooms", records="quick"),
 }
+#: The paper's numbers, for reference only (arXiv 2408.07753, AntMaze on D4RL's data, success over
+#: its datasets and 5 seeds; ../shared/design/METHOD.md): another robot, other data, 2M steps.
+PAPER = {
+    ("original", "target"): {"sds": 0.708, "oracle": 0.666, "pds": 0.505, "goal_prediction": 0.312},
+    ("four_rooms", "other_rooms"): {"sds": 0.750, "oracle": 0.755, "pds": 0.306, "goal_prediction": 0.524},
+    ("random_cells", "same"): {"sds": 0.668, "oracle": 0.647, "pds": 0.555, "goal_prediction": 0.558},
+    ("random_cells", "shifted"): {"sds": 0.647, "oracle": 0.633, "pds": 0.499, "goal_prediction": 0.583},
+}
+#: The paper's baselines, which it claims SDS beats; the oracle labels are its reference, sds_blind is ours.
+BASELINES = ("context_agnostic", "rp", "uds_rp", "pds", "goal_prediction")
 # sections of docs/results.md copied from other sweeps' pages: (header, sweep)
 APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
 
@@ -225,6 +235,82 @@ def overall_table(stats: dict, columns: list[str], reps: int) -> str:
     return "\n".join(lines)
 
 
+def pairwise(cells: dict, columns: list[str], reps: int, reference: str = "sds") -> dict:
+    """``{(row, test_set): {column: (P(reference > it), [low, high])}}`` over seeds, where both have two or more."""
+    out = {}
+    for key, by_column in cells.items():
+        if len(by_column.get(reference, {})) < 2:
+            continue
+        first = np.array([[v] for _, v in sorted(by_column[reference].items())])
+        pairs = {
+            c: (first, np.array([[v] for _, v in sorted(by_column[c].items())]))
+            for c in columns
+            if c != reference and len(by_column.get(c, {})) >= 2
+        }
+        out[key] = improvement(pairs, reps=reps)
+    return out
+
+
+def improvement_table(better: dict, columns: list[str]) -> str:
+    """P(sds > it) [95% CI] per cell and column; 0.5 is a tie."""
+    shown = [c for c in columns if c != "sds" and any(c in by_column for by_column in better.values())]
+    lines = ["| task / test set | " + " | ".join(shown) + " |", "|---|" + "---|" * len(shown)]
+    for key, by_column in better.items():
+        row = [interval(*by_column[c]) if c in by_column else "-" for c in shown]
+        lines.append(f"| {' / '.join(key)} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def paper_table(cells: dict, columns: list[str]) -> str:
+    """The paper's numbers for the page's cells that it reports, in the page's column order."""
+    keys = [key for key in cells if key in PAPER]
+    shown = [c for c in columns if any(c in PAPER[key] for key in keys)]
+    lines = ["| task / test set | " + " | ".join(shown) + " |", "|---|" + "---|" * len(shown)]
+    for key in keys:
+        lines.append(
+            f"| {' / '.join(key)} | "
+            + " | ".join(f"{PAPER[key][c]:.2f}" if c in PAPER[key] else "-" for c in shown)
+            + " |"
+        )
+    return "\n".join(lines)
+
+
+def verdicts(better: dict, cells: dict) -> str:
+    """One sentence per claim of the paper and cell: whether the intervals support it, and which decides it."""
+
+    def probability(key, c):
+        p, (low, high) = better[key][c]
+        return (
+            f"P(sds > {c}) = {p:.2f} [{low:.2f}, {high:.2f}], {len(cells[key]['sds'])} and {len(cells[key][c])} seeds"
+        )
+
+    lines = []
+    for key in better:
+        where = " / ".join(key)
+        present = [c for c in BASELINES if c in better[key]]
+        if present:
+            above = [c for c in present if better[key][c][1][0] > 0.5]
+            below = [c for c in present if better[key][c][1][1] < 0.5]
+            tied = [c for c in present if c not in above and c not in below]
+            parts = []
+            if above:
+                parts.append("supported against " + "; ".join(f"{c} ({probability(key, c)})" for c in above))
+            if tied:
+                parts.append("undecided against " + "; ".join(f"{c} ({probability(key, c)})" for c in tied))
+            if below:
+                parts.append("contradicted by " + "; ".join(f"{c} ({probability(key, c)})" for c in below))
+            lines.append(f"- **SDS above each baseline**, {where}: " + "; ".join(parts) + ".")
+        if "oracle" in better[key]:
+            low, high = better[key]["oracle"][1]
+            verdict = (
+                "consistent with it: the interval holds 0.5 (a tie), which does not show them equal"
+                if low <= 0.5 <= high
+                else "contradicted: SDS is " + ("above" if low > 0.5 else "below") + " the oracle labels"
+            )
+            lines.append(f"- **SDS level with the oracle labels**, {where}: {verdict} ({probability(key, 'oracle')}).")
+    return "\n".join(lines)
+
+
 def panels(count: int, height: float):
     """A figure with ``count`` panels, at most four per row, and its axes in reading order."""
     columns = min(count, 4)
@@ -347,6 +433,8 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS) -> str:
             if column == "labels" and len(cells) > 1
             else ""
         )
+        + (claims_section(cells, columns, reps) if column == "labels" and "sds" in columns else "")
+        + (ratio_claim(cells, columns, reps) if column == "ablation" else "")
         + "\n\nThe context-blind play behaviour (each context's policy ignoring it): "
         + ", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items())
         + f".\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
@@ -354,6 +442,70 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS) -> str:
     )
     (docs / f"{name}.md").write_text(text)
     append_sections(docs)
+    return text
+
+
+#: The paper's ratio ablation (success %, original AntMaze): the share of fictitious rows per batch.
+PAPER_RATIOS = {0.1: 69.5, 0.3: 68.9, 0.5: 70.8, 0.7: 64.9, 0.9: 62.1}
+
+
+def ratio_claim(cells: dict, columns: list[str], reps: int) -> str:
+    """The ratio ablation's shape (flat from 0.1 to 0.5, lower at 0.7 and 0.9), judged against the default 0.5."""
+    ratios = [c for c in columns if c.startswith("fictitious_ratio_")]
+    better = pairwise(cells, ["default", *ratios], reps, reference="default")
+    lines = []
+    for key, by_column in better.items():
+        judged = []
+        for c in ratios:
+            if c not in by_column:
+                continue
+            p, (low, high) = by_column[c]
+            lower = float(c.rsplit("_", 1)[1]) > 0.5  # the paper's shape: lower above 0.5, level below
+            expected = "below 0.5's" if lower else "level with 0.5's"
+            if low > 0.5:
+                found, fits = "below", lower
+            elif high < 0.5:
+                found, fits = "above", False
+            else:
+                found, fits = "not separated from", not lower
+            judged.append(
+                f"{c.rsplit('_', 1)[1]} is {found} 0.5 (P(0.5 > it) = {p:.2f} [{low:.2f}, {high:.2f}]; "
+                f"the paper: {expected}, {'as here' if fits else 'not as here'})"
+            )
+        if judged:
+            lines.append(f"- **The ratio ablation's shape**, {' / '.join(key)}: " + "; ".join(judged) + ".")
+    if not lines:
+        return ""
+    paper = ", ".join(f"{ratio}: {value}" for ratio, value in PAPER_RATIOS.items())
+    return (
+        "\n\nThe paper's ratio ablation (success %, original AntMaze: "
+        + paper
+        + ") is flat from 0.1 to 0.5 and lower at 0.7 and 0.9; judged by the probability that a seed at the "
+        "default 0.5 scores above a seed at each ratio [95% stratified-bootstrap interval, rliable]:\n\n"
+        + "\n".join(lines)
+    )
+
+
+def claims_section(cells: dict, columns: list[str], reps: int) -> str:
+    """The probability that SDS beats each method per cell, the paper's claims judged by it, the paper's numbers."""
+    better = pairwise(cells, columns, reps)
+    text = ""
+    if better:
+        text += (
+            "\n\nPer cell, the probability that a seed of SDS scores above a seed of each method "
+            "[95% stratified-bootstrap interval, rliable; 0.5 is a tie]:\n\n" + improvement_table(better, columns)
+        )
+        text += (
+            "\n\nThe paper's claims, judged by those intervals (a claim is supported where the interval lies "
+            "above 0.5, contradicted where it lies below, undecided where it holds 0.5):\n\n" + verdicts(better, cells)
+        )
+    if any(key in PAPER for key in cells):
+        text += (
+            "\n\nThe paper's numbers beside ours, for reference only: AntMaze on D4RL's data, the mean over its "
+            "datasets and 5 seeds, 2M steps (arXiv 2408.07753); RP and UDS+RP scored about 0.00-0.01 on its "
+            "medium and large original AntMaze, and it reports no context-agnostic number beside these.\n\n"
+            + paper_table(cells, columns)
+        )
     return text
 
 

@@ -111,7 +111,7 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
 
 
 @pytest.mark.parametrize(
-    "sweep, jobs", [("quick", 120), ("pilot", 10), ("full", 240), ("language", 6), ("ablations", 18)]
+    "sweep, jobs", [("quick", 120), ("pilot", 10), ("full", 240), ("language", 6), ("ablations", 30)]
 )
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     grid = results.grid(sweep)
@@ -143,15 +143,59 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
     assert rows == ["four_rooms_language / other_rooms", "four_rooms / other_rooms"] and "pds" not in text
 
 
+@pytest.mark.parametrize(
+    ("rp", "pds", "oracle", "claims"),
+    [
+        (
+            [0.1, 0.2, 0.15],
+            [0.8, 0.9, 0.85],
+            [0.85, 0.8, 0.9],
+            [
+                "supported against rp (P(sds > rp) = 1.00 [1.00, 1.00], 3 and 3 seeds); undecided against pds",
+                "consistent",
+            ],
+        ),
+        (
+            [0.95, 0.97, 0.99],
+            [0.5, 0.6, 0.55],
+            [0.1, 0.2, 0.15],
+            ["supported against pds", "contradicted by rp", "above"],
+        ),
+    ],
+)
+def test_the_papers_claims_are_judged_by_the_probability_of_improvement_over_seeds(
+    results, tmp_path, rp, pds, oracle, claims
+):
+    quick = tmp_path / "records" / "quick"
+    for seed, success in enumerate([0.9, 0.8, 0.85]):
+        record(quick, seed=seed, success=success)
+    for labels, values in [("rp", rp), ("pds", pds), ("oracle", oracle)]:
+        for seed, success in enumerate(values):
+            record(quick, labels=labels, seed=seed, success=success)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=200)
+    (improvements,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms | ")][1:2]
+    assert improvements.count("[") == 3  # oracle, rp, pds: P(sds > it) with its interval
+    (above,) = [line for line in text.splitlines() if line.startswith("- **SDS above each baseline**")]
+    (level,) = [line for line in text.splitlines() if line.startswith("- **SDS level with the oracle labels**")]
+    assert all(claim in above + level for claim in claims), (above, level)
+    # the paper's row for the cell, its methods in the page's order
+    assert "| four_rooms / other_rooms | 0.75 | 0.76 | 0.31 | 0.52 |" in text
+
+
+def ablation_record(records: Path, ablation: str, seed: int, success: float) -> None:
+    """An ablation sweep's record: the run's record, named and overridden by its ablation."""
+    path = records / "ablations" / f"ablation={ablation},seed={seed}.json"
+    record(path.parent, seed=seed, success=success)
+    written = path.parent / f"labels=sds,seed={seed},task=four_rooms.json"
+    data = json.loads(written.read_text())
+    data["overrides"] = [f"ablation={ablation}", f"seed={seed}"]
+    written.unlink()
+    write_record(path, data)
+
+
 def test_ablations_are_one_row_each_with_every_seed(results, tmp_path):
     for ablation, seed, success in [("default", 0, 0.6), ("default", 1, 0.4), ("loss_cql", 0, 0.1)]:
-        path = tmp_path / "records" / "ablations" / f"ablation={ablation},seed={seed}.json"
-        record(path.parent, seed=seed, success=success)
-        written = path.parent / f"labels=sds,seed={seed},task=four_rooms.json"
-        data = json.loads(written.read_text())
-        data["overrides"] = [f"ablation={ablation}", f"seed={seed}"]
-        written.unlink()
-        write_record(path, data)
+        ablation_record(tmp_path / "records", ablation, seed, success)
     text = results.build("ablations", tmp_path / "records", tmp_path, reps=100)
     assert "| default | four_rooms / other_rooms | 2 | 0.60, 0.40 | 0.50 [" in text
     assert "| loss_cql | four_rooms / other_rooms | 1 | 0.10 | 0.10 | 0.10 |" in text
@@ -226,3 +270,18 @@ def test_benchmark_scripts_refuse_counts_below_one(script, argv):
     path = ROOT / "benchmarks" / f"{script}.py"
     done = subprocess.run([sys.executable, str(path), *argv], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "must be at least 1" in done.stderr
+
+
+def test_the_ratio_ablations_shape_is_judged_against_the_default_ratio(results, tmp_path):
+    runs = {
+        "default": [0.8, 0.85, 0.9],
+        "fictitious_ratio_0.1": [0.8, 0.9, 0.85],
+        "fictitious_ratio_0.9": [0.1, 0.2, 0.15],
+    }
+    for ablation, values in runs.items():
+        for seed, success in enumerate(values):
+            ablation_record(tmp_path / "records", ablation, seed, success)
+    text = results.build("ablations", tmp_path / "records", tmp_path, reps=200)
+    (claim,) = [line for line in text.splitlines() if line.startswith("- **The ratio ablation's shape**")]
+    assert "0.1 is not separated from 0.5" in claim and "0.9 is below 0.5 (P(0.5 > it) = 1.00" in claim
+    assert claim.count("as here") == 2 and "not as here" not in claim

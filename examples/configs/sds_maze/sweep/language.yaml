@@ -7,9 +7,10 @@ hydra:
       seed: range(3)
       task: four_rooms_language,random_cells_language
       labels: sds
-steps: 5000
-eval_every: 2500
+steps: 30000  # the quick sweep's budget (the pilot's plateau)
+eval_every: 3000
 eval_episodes: 100
 data_size: quick
+compile: true
 output_dir: outputs/sweeps/language
 record: docs/records/language/${hydra:job.override_dirname}.json
