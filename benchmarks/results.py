@@ -349,13 +349,53 @@ def mean_curve(histories: list, test_set: str) -> tuple[list, list]:
     return steps, [sum(h[step][test_set] for h in by_step) / len(by_step) for step in steps]
 
 
+#: A mean curve has reached its plateau where it moves by less than this over the last third of training.
+PLATEAU = 0.05
+
+
+def histories_of(records: dict, column: str, value: str, row: str) -> list:
+    return [r["history"] for job, r in records.items() if dict(job)[column] == value and row_of(job, r, column) == row]
+
+
+def plateau_note(records: dict, cells: dict, column: str, columns: list[str]) -> str:
+    """How far each mean curve moves (max - min) over the evaluations of the last third of its steps."""
+    moves = {}
+    for row, test_set in cells:
+        for c in columns:
+            histories = histories_of(records, column, c, row)
+            if histories:
+                steps, means = mean_curve(histories, test_set)
+                last = [m for step, m in zip(steps, means) if step >= steps[-1] * 2 / 3]
+                moves[(row, test_set, c)] = (max(last) - min(last), len(steps))
+    if not moves:
+        return ""
+    flat = [key for key, (move, _) in moves.items() if move < PLATEAU]
+    points = min(n for _, n in moves.values())
+    text = ", ".join(f"{c} {' / '.join((row, t))} {move:.2f}" for (row, t, c), (move, _) in moves.items())
+    return (
+        f"\n\nThe plateau: over the last third of training each mean curve (over seeds) moves by {text} "
+        f"(max - min of its evaluations there; at least {points} evaluations per curve); "
+        f"{len(flat)} of {len(moves)} curves move by less than {PLATEAU}."
+    )
+
+
+def speed_note(records: dict) -> str:
+    """Gradient steps per second of each run's loop, its evaluations included, and the CPU-hours in all."""
+    rates = sorted(r["config"]["steps"] / r["train_seconds"] for r in records.values() if r["train_seconds"])
+    hours = sum(r["train_seconds"] for r in records.values()) / 3600
+    if not rates:
+        return ""
+    return (
+        f" The runs' loops made {rates[0]:.0f}-{rates[-1]:.0f} gradient steps per second, evaluations included "
+        f"({hours:.1f} hours of one core each in all)."
+    )
+
+
 def plot_curves(records: dict, cells: dict, column: str, columns: list[str], path: Path) -> None:
     fig, axes = panels(len(cells), 3.5)
     for ax, (row, test_set) in zip(axes, cells):
         for k, c in enumerate(columns):
-            histories = [
-                r["history"] for job, r in records.items() if dict(job)[column] == c and row_of(job, r, column) == row
-            ]
+            histories = histories_of(records, column, c, row)
             if histories:
                 ax.plot(*mean_curve(histories, test_set), marker="o", color=plt.cm.tab10(k), label=c)
         ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success")
@@ -437,7 +477,10 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS) -> str:
         + (ratio_claim(cells, columns, reps) if column == "ablation" else "")
         + "\n\nThe context-blind play behaviour (each context's policy ignoring it): "
         + ", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items())
-        + f".\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
+        + "."
+        + plateau_note(records, cells, column, columns)
+        + speed_note(records)
+        + f"\n\n![success per method]({bars.name})\n\n![learning curves]({curves.name})\n"
         + value_maps(records, docs, name)
     )
     (docs / f"{name}.md").write_text(text)

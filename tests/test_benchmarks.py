@@ -70,7 +70,7 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
     results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "200"])
     text = (tmp_path / "results.md").read_text()
     assert "4 runs of 120 planned" in text and "All made by the current code" in text
-    (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
+    row = results_row(text, "four_rooms / other_rooms")
     cells = [cell.strip() for cell in row.split("|")[2:-1]]
     assert cells[0].strip("*").endswith("(2 seeds)") and cells[0].count("[") == 1  # sds: interval over 2 seeds
     assert cells[2:] == ["-"] * 6  # the methods not run
@@ -78,6 +78,11 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
     assert sorted(page["four_rooms / other_rooms"]["sds"]["per_seed"]) == ["0", "1"]
     for picture in ("results.png", "results_curves.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
+
+
+def results_row(text: str, cell: str) -> str:
+    """The cell's row of a page's results table (the first table; the paper's numbers come later)."""
+    return next(line for line in text.splitlines() if line.startswith(f"| {cell} |"))
 
 
 def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, code="abc", **config):
@@ -128,7 +133,7 @@ def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results,
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
     assert "4 runs of 120 planned" in text
     assert "3 of 4 made by older code (`abc`, `older` and code from before records carried a version" in text
-    (row,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms")]
+    row = results_row(text, "four_rooms / other_rooms")
     sds, oracle = (cell.strip() for cell in row.split("|")[2:4])
     assert sds.startswith("**0.50 [") and sds.endswith("**") and oracle == "0.20 (1 seed)"
 
@@ -139,7 +144,8 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
     record(tmp_path / "records" / "quick", task="four_rooms", labels="pds", success=0.1)  # not on that page
     text = results.build("language", tmp_path / "records", tmp_path, reps=100)
     assert "2 runs of 21 planned" in text  # 6 language jobs and the quick sweep's 15 SDS jobs
-    rows = [line.split("|")[1].strip() for line in text.splitlines() if line.startswith("| four_rooms")]
+    table = text.split("\n\n|", 1)[1].split("\n\n", 1)[0]  # the results table, before the paper's
+    rows = [line.split("|")[1].strip() for line in table.splitlines() if line.startswith("| four_rooms")]
     assert rows == ["four_rooms_language / other_rooms", "four_rooms / other_rooms"] and "pds" not in text
 
 
@@ -285,3 +291,17 @@ def test_the_ratio_ablations_shape_is_judged_against_the_default_ratio(results, 
     (claim,) = [line for line in text.splitlines() if line.startswith("- **The ratio ablation's shape**")]
     assert "0.1 is not separated from 0.5" in claim and "0.9 is below 0.5 (P(0.5 > it) = 1.00" in claim
     assert claim.count("as here") == 2 and "not as here" not in claim
+
+
+@pytest.mark.parametrize(("late", "moved", "flat"), [((0.9, 1.0), "0.10", 0), ((0.98, 1.0), "0.02", 1)])
+def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results, tmp_path, late, moved, flat):
+    quick = tmp_path / "records" / "quick"
+    for seed in range(2):
+        record(quick, seed=seed, success=late[1])
+        path = quick / f"labels=sds,seed={seed},task=four_rooms.json"
+        data = json.loads(path.read_text())
+        data["history"] = [[step, {"other_rooms": value}] for step, value in zip((10, 20, 30, 40), (0.2, 0.5, *late))]
+        write_record(path, data)  # the last third: steps 30 and 40
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    assert f"moves by sds four_rooms / other_rooms {moved} (" in text and "at least 4 evaluations" in text
+    assert f"{flat} of 1 curves move by less than 0.05" in text
