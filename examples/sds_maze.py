@@ -92,6 +92,8 @@ class Config:
     expectile: float = 0.9  # IQL's expectile of the value regression
     temperature: float = 10.0  # IQL's beta, the advantage weighting of the actor
     actor_grad_clip: float = 0.1  # the authors' bound on the norm of the actor's gradient (0: none)
+    # the actor's learning rate: IQL's authors' cosine decay from lr to 0 over the steps, or lr throughout
+    actor_lr_schedule: str = "cosine"
     tau: float = 0.005  # target networks' exponential moving average
     compile: bool = False  # torch.compile the loss (the same maths, faster steps: docs/performance.md)
     device: str = "cpu"  # where the networks learn (cuda on a GPU); buffer and simulators stay on the CPU
@@ -133,6 +135,7 @@ CHOICES = {
     "reward_scheme": tuple(REWARD_SCHEMES),
     "actor_rows": ("separate", "relabelled", "all"),
     "actor": ACTORS,
+    "actor_lr_schedule": ("cosine", "constant"),
     "logger": ("csv", "tensorboard", "wandb", ""),
 }
 POSITIVE = (
@@ -234,8 +237,11 @@ def main(cfg: Config) -> dict:
         expectile=cfg.expectile,
         temperature=cfg.temperature,
     )
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
     actor_parameters = list(loss_module.actor_network_params.values(include_nested=True, leaves_only=True))
+    in_actor = {id(p) for p in actor_parameters}
+    critic_parameters = [p for p in loss_module.parameters() if id(p) not in in_actor]
+    # the actor in a parameter group of its own, whose learning rate the schedule sets
+    optimizer = torch.optim.Adam([{"params": actor_parameters}, {"params": critic_parameters}], lr=cfg.lr)
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
     # a fresh compile cache: in a process training run after run (a multirun's joblib worker) the old
     # runs' graphs would reach the recompile limit and fall back to eager
@@ -264,6 +270,8 @@ def main(cfg: Config) -> dict:
     # 5. The training loop: sample, minimize the backbone's terms, update the targets; log, evaluate, checkpoint.
     start = time.perf_counter()
     for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
+        if cfg.actor_lr_schedule == "cosine":  # a function of the step alone, so a resumed run goes on with it
+            optimizer.param_groups[0]["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / cfg.steps))
         batch = labelling.buffer.sample().to(cfg.device)
         losses = losses_of(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
         optimizer.zero_grad()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import pickle
 import signal
 import subprocess
@@ -52,11 +53,13 @@ def final_weights(output_dir):
 
 
 def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
-    example.main(tiny_config(example, data_root, tmp_path / "straight"))
+    # the interruption is a run to 20 steps, so the actor's rate must not follow the steps (cosine would)
+    constant = dict(actor_lr_schedule="constant")
+    example.main(tiny_config(example, data_root, tmp_path / "straight", **constant))
     # "interrupted" after 20 steps (checkpoints at 10 and 20), moved, then run again to 30
-    example.main(tiny_config(example, data_root, tmp_path / "interrupted", steps=20))
+    example.main(tiny_config(example, data_root, tmp_path / "interrupted", steps=20, **constant))
     (tmp_path / "interrupted").rename(tmp_path / "resumed")
-    example.main(tiny_config(example, data_root, tmp_path / "resumed"))
+    example.main(tiny_config(example, data_root, tmp_path / "resumed", **constant))
     straight, resumed = final_weights(tmp_path / "straight"), final_weights(tmp_path / "resumed")
     assert straight.keys() == resumed.keys()
     for key in straight:
@@ -65,6 +68,17 @@ def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
     fresh = tiny_config(example, data_root, tmp_path / "short", steps=10)
     example.main(fresh)
     assert any(not torch.equal(final_weights(tmp_path / "short")[k], straight[k]) for k in straight)
+
+
+@pytest.mark.parametrize("schedule", ["cosine", "constant"])
+def test_the_actors_learning_rate_follows_its_schedule_and_the_critics_stays(example, data_root, tmp_path, schedule):
+    cfg = tiny_config(example, data_root, tmp_path, steps=20, lr=1e-3, actor_lr_schedule=schedule)
+    example.main(cfg)
+    actor, critics = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["optimizer"]["param_groups"]
+    last = 0.5 * (1 + math.cos(math.pi * 19 / 20)) if schedule == "cosine" else 1.0  # the rate of step 20
+    assert actor["lr"] == pytest.approx(1e-3 * last) and critics["lr"] == 1e-3
+    weights = final_weights(tmp_path)
+    assert len(actor["params"]) == sum(k.startswith("actor_network_params") for k in weights)
 
 
 def test_logs_after_a_resume_hold_each_step_once(example, data_root, tmp_path):
