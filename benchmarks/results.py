@@ -67,6 +67,7 @@ PAGES = {
     "ablations": dict(page="ablations", title="Ablations: SDS + IQL on four_rooms, one setting changed per row"),
     # the pilot's jobs are the quick sweep's first: its records are theirs
     "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels on four_rooms", records="quick"),
+    "pilot_long": dict(page="results_pilot_long", title="Budget pilot, longer: the oracle labels at 60k steps"),
 }
 #: The paper's numbers, for reference only (arXiv 2408.07753, AntMaze on D4RL's data, success over
 #: its datasets and 5 seeds; ../shared/design/METHOD.md): another robot, other data, 2M steps.
@@ -76,6 +77,8 @@ PAPER = {
     ("random_cells", "same"): {"sds": 0.668, "oracle": 0.647, "pds": 0.555, "goal_prediction": 0.558},
     ("random_cells", "shifted"): {"sds": 0.647, "oracle": 0.633, "pds": 0.499, "goal_prediction": 0.583},
 }
+#: Seeds each side needs before a claim is judged (the issue's minimum for the main table).
+MIN_SEEDS = 5
 #: The paper's baselines, which it claims SDS beats; the oracle labels are its reference, sds_blind is ours.
 BASELINES = ("context_agnostic", "rp", "uds_rp", "pds", "goal_prediction")
 # sections of docs/results.md copied from other sweeps' pages: (header, sweep)
@@ -284,10 +287,14 @@ def verdicts(better: dict, cells: dict) -> str:
             f"P(sds > {c}) = {p:.2f} [{low:.2f}, {high:.2f}], {len(cells[key]['sds'])} and {len(cells[key][c])} seeds"
         )
 
-    lines = []
+    def judged(key, c):  # a bootstrap over fewer seeds is too coarse to decide anything
+        return min(len(cells[key]["sds"]), len(cells[key][c])) >= MIN_SEEDS
+
+    lines, unjudged = [], []
     for key in better:
         where = " / ".join(key)
-        present = [c for c in BASELINES if c in better[key]]
+        unjudged += [f"{c} on {where}" for c in better[key] if not judged(key, c)]
+        present = [c for c in BASELINES if c in better[key] and judged(key, c)]
         if present:
             above = [c for c in present if better[key][c][1][0] > 0.5]
             below = [c for c in present if better[key][c][1][1] < 0.5]
@@ -300,7 +307,7 @@ def verdicts(better: dict, cells: dict) -> str:
             if below:
                 parts.append("contradicted by " + "; ".join(f"{c} ({probability(key, c)})" for c in below))
             lines.append(f"- **SDS above each baseline**, {where}: " + "; ".join(parts) + ".")
-        if "oracle" in better[key]:
+        if "oracle" in better[key] and judged(key, "oracle"):
             low, high = better[key]["oracle"][1]
             verdict = (
                 "consistent with it: the interval holds 0.5 (a tie), which does not show them equal"
@@ -308,6 +315,8 @@ def verdicts(better: dict, cells: dict) -> str:
                 else "contradicted: SDS is " + ("above" if low > 0.5 else "below") + " the oracle labels"
             )
             lines.append(f"- **SDS level with the oracle labels**, {where}: {verdict} ({probability(key, 'oracle')}).")
+    if unjudged:
+        lines.append(f"- Not judged, fewer than {MIN_SEEDS} seeds on a side: " + ", ".join(unjudged) + ".")
     return "\n".join(lines)
 
 

@@ -153,19 +153,26 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
     ("rp", "pds", "oracle", "claims"),
     [
         (
-            [0.1, 0.2, 0.15],
-            [0.8, 0.9, 0.85],
-            [0.85, 0.8, 0.9],
+            [0.1, 0.2, 0.15, 0.1, 0.2],
+            [0.8, 0.9, 0.85, 0.95, 0.88],
+            [0.85, 0.8, 0.9, 0.95, 0.88],
             [
-                "supported against rp (P(sds > rp) = 1.00 [1.00, 1.00], 3 and 3 seeds); undecided against pds",
+                "supported against rp (P(sds > rp) = 1.00 [1.00, 1.00], 5 and 5 seeds); undecided against pds",
                 "consistent",
             ],
         ),
         (
-            [0.95, 0.97, 0.99],
-            [0.5, 0.6, 0.55],
-            [0.1, 0.2, 0.15],
+            [0.95, 0.97, 0.99, 0.98, 0.99],
+            [0.5, 0.6, 0.55, 0.5, 0.6],
+            [0.1, 0.2, 0.15, 0.1, 0.2],
             ["supported against pds", "contradicted by rp", "above"],
+        ),
+        # too few seeds of a baseline to judge it: said so, and the others still judged
+        (
+            [0.1, 0.2],
+            [0.5, 0.6, 0.55, 0.5, 0.6],
+            [0.1, 0.2, 0.15, 0.1, 0.2],
+            ["Not judged, fewer than 5 seeds", "rp on"],
         ),
     ],
 )
@@ -173,7 +180,7 @@ def test_the_papers_claims_are_judged_by_the_probability_of_improvement_over_see
     results, tmp_path, rp, pds, oracle, claims
 ):
     quick = tmp_path / "records" / "quick"
-    for seed, success in enumerate([0.9, 0.8, 0.85]):
+    for seed, success in enumerate([0.9, 0.8, 0.85, 0.95, 0.88]):
         record(quick, seed=seed, success=success)
     for labels, values in [("rp", rp), ("pds", pds), ("oracle", oracle)]:
         for seed, success in enumerate(values):
@@ -181,9 +188,9 @@ def test_the_papers_claims_are_judged_by_the_probability_of_improvement_over_see
     text = results.build("quick", tmp_path / "records", tmp_path, reps=200)
     (improvements,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms | ")][1:2]
     assert improvements.count("[") == 3  # oracle, rp, pds: P(sds > it) with its interval
-    (above,) = [line for line in text.splitlines() if line.startswith("- **SDS above each baseline**")]
-    (level,) = [line for line in text.splitlines() if line.startswith("- **SDS level with the oracle labels**")]
-    assert all(claim in above + level for claim in claims), (above, level)
+    judged = "\n".join(line for line in text.splitlines() if line.startswith("- "))
+    assert all(claim in judged for claim in claims), judged
+    assert judged.count("**SDS above each baseline**") == 1 and judged.count("**SDS level with the oracle") == 1
     # the paper's row for the cell, its methods in the page's order
     assert "| four_rooms / other_rooms | 0.75 | 0.76 | 0.31 | 0.52 |" in text
 
