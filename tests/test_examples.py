@@ -294,7 +294,7 @@ def composed(overrides, with_hydra=False):
 @pytest.mark.parametrize(
     "overrides, expected",
     [
-        ([], {"steps": 5000, "batch_size": 256, "depth": 2, "actor_rows": "separate"}),
+        ([], {"steps": 15000, "eval_every": 5000, "batch_size": 256, "depth": 2, "actor_rows": "separate"}),
         (["preset=paper"], {"steps": 2_000_000, "batch_size": 1024, "lr": 1e-4, "depth": 3, "data_size": "full"}),
         (
             ["preset=paper", "steps=10", "actor_rows=relabelled"],
