@@ -172,11 +172,16 @@ def table_rows(records: dict, column: str) -> dict:
     return cells
 
 
+def seed_scores(by_seed: dict) -> np.ndarray:
+    """A cell's ``{seed: success}`` as rliable's ``[seeds, 1]`` score array, in seed order."""
+    return np.array([[v] for _, v in sorted(by_seed.items())])
+
+
 def statistics(cells: dict, columns: list[str], reps: int) -> dict:
     """Mean and IQM with intervals per cell, and over all of a column's cells (seeds that every cell has)."""
     stats = {}
     for key, by_column in cells.items():
-        scores = {c: np.array([[v] for _, v in sorted(by_column[c].items())]) for c in columns if c in by_column}
+        scores = {c: seed_scores(by_column[c]) for c in columns if c in by_column}
         stats[key] = mean_and_iqm(scores, reps=reps)
     overall = {}
     for c in columns:
@@ -244,11 +249,9 @@ def pairwise(cells: dict, columns: list[str], reps: int, reference: str = "sds")
     for key, by_column in cells.items():
         if len(by_column.get(reference, {})) < 2:
             continue
-        first = np.array([[v] for _, v in sorted(by_column[reference].items())])
+        first = seed_scores(by_column[reference])
         pairs = {
-            c: (first, np.array([[v] for _, v in sorted(by_column[c].items())]))
-            for c in columns
-            if c != reference and len(by_column.get(c, {})) >= 2
+            c: (first, seed_scores(by_column[c])) for c in columns if c != reference and len(by_column.get(c, {})) >= 2
         }
         out[key] = improvement(pairs, reps=reps)
     return out
