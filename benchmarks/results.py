@@ -43,7 +43,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "examples" / "sds_maze.py"
 DOCS = ROOT / "docs"
 SWEEPS = ROOT / "examples" / "configs" / "sds_maze" / "sweep"
-METHODS = ["sds", "oracle", "context_agnostic", "sds_blind", "rp", "uds_rp", "pds", "goal_prediction"]
+METHODS = [
+    *("sds", "oracle", "context_agnostic", "sds_blind", "rp", "uds_rp", "pds"),
+    *("goal_prediction", "goal_prediction_state"),
+]
 ANTMAZE_INTRO = (
     "The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded here, so the "
     "play data are recorded here the way D4RL made them, by a goal-reaching ant policy (trained with "
@@ -82,8 +85,9 @@ PAPER = {
 }
 #: Seeds each side needs before a claim is judged (the issue's minimum for the main table).
 MIN_SEEDS = 5
-#: The paper's baselines, which it claims SDS beats; the oracle labels are its reference, sds_blind is ours.
-BASELINES = ("context_agnostic", "rp", "uds_rp", "pds", "goal_prediction")
+#: The paper's baselines, which it claims SDS beats (GP in two readings: docs/baselines.md); the oracle labels
+#: are its reference, sds_blind is ours.
+BASELINES = ("context_agnostic", "rp", "uds_rp", "pds", "goal_prediction", "goal_prediction_state")
 # sections of docs/results.md copied from other sweeps' pages: (header, sweep)
 APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
 

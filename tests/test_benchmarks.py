@@ -69,11 +69,11 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
 
     results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "200"])
     text = (tmp_path / "results.md").read_text()
-    assert "4 runs of 120 planned" in text and "All made by the current code" in text
+    assert "4 runs of 135 planned" in text and "All made by the current code" in text
     row = results_row(text, "four_rooms / other_rooms")
     cells = [cell.strip() for cell in row.split("|")[2:-1]]
     assert cells[0].strip("*").endswith("(2 seeds)") and cells[0].count("[") == 1  # sds: interval over 2 seeds
-    assert cells[2:] == ["-"] * 6  # the methods not run
+    assert cells[2:] == ["-"] * 7  # the methods not run
     page = json.loads((tmp_path / "results.json").read_text())
     assert sorted(page["four_rooms / other_rooms"]["sds"]["per_seed"]) == ["0", "1"]
     for picture in ("results.png", "results_curves.png"):
@@ -116,7 +116,7 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
 
 
 @pytest.mark.parametrize(
-    "sweep, jobs", [("quick", 120), ("pilot", 10), ("pilot_long", 2), ("full", 240), ("language", 6), ("ablations", 30)]
+    "sweep, jobs", [("quick", 135), ("pilot", 10), ("pilot_long", 2), ("full", 270), ("language", 6), ("ablations", 30)]
 )
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     grid = results.grid(sweep)
@@ -131,7 +131,7 @@ def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results,
     record(quick, seed=7, success=1.0)  # not a seed of the grid
     record(quick, labels="oracle", seed=0, success=0.2)
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
-    assert "4 runs of 120 planned" in text
+    assert "4 runs of 135 planned" in text
     assert "3 of 4 made by older code (`abc`, `older` and code from before records carried a version" in text
     row = results_row(text, "four_rooms / other_rooms")
     sds, oracle = (cell.strip() for cell in row.split("|")[2:4])

@@ -231,6 +231,7 @@ def test_a_checkpoint_written_before_a_setting_existed_resumes_at_its_default(ex
         ("uds_rp", "iql"),
         ("pds", "iql"),
         ("goal_prediction", "iql"),
+        ("goal_prediction_state", "iql"),
     ],
 )
 def test_every_labelling_and_loss_trains_and_logs(example, data_root, tmp_path, labels, loss):

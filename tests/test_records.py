@@ -58,7 +58,8 @@ LABELLINGS = list(baselines.LABELLINGS)
     [
         ("baselines/rp.py", {"rp"}),
         ("baselines/reward_models.py", {"rp", "uds_rp", "pds"}),
-        ("baselines/hindsight.py", {"goal_prediction"}),  # imported by goal_prediction.py
+        ("baselines/hindsight.py", {"goal_prediction", "goal_prediction_state"}),  # imported by goal_prediction.py
+        ("baselines/goal_prediction.py", {"goal_prediction", "goal_prediction_state"}),  # one module, both
         ("baselines/labelling.py", set(LABELLINGS)),
         ("baselines/__init__.py", set(LABELLINGS)),  # make_labelling
         ("transform.py", set(LABELLINGS)),

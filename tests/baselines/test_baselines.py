@@ -10,6 +10,7 @@ from torchrl.envs import GymEnv, TransformedEnv
 
 from torchrl_sds import REWARD_SCHEMES, ContextEncoder, ContextGoalDataset
 from torchrl_sds.baselines import (
+    GeometricHERReplayBuffer,
     GoalGenerator,
     GoalReachedReward,
     PredictedGoalSet,
@@ -227,3 +228,88 @@ class TestGoalPrediction:
     def test_hindsight_transitions_needs_a_flat_batch(self):
         with pytest.raises(ValueError, match="flat batch"):
             hindsight_transitions(dynamics().reshape(8, 8), lambda o: o)
+
+
+def numbered_episodes(num_episodes, length):
+    """Play data whose state is (row number, episode): every state of the data is distinct."""
+    rows = num_episodes * length
+    episode = torch.arange(rows) // length
+    row = torch.arange(rows, dtype=torch.float32)
+    return TensorDict(
+        observation=torch.stack([row, episode.float()], -1),
+        episode=episode,
+        action=torch.zeros(rows, 2),
+        next=TensorDict(observation=torch.stack([row + 1, episode.float()], -1), batch_size=[rows]),
+        batch_size=[rows],
+    )
+
+
+class TestGeometricHERReplayBuffer:
+    def sample(self, play, batch_size, reward_scheme="minus_one_zero", **mixture):
+        torch.manual_seed(0)
+        buffer = GeometricHERReplayBuffer(
+            GoalReachedReward(0.0, reward_scheme=reward_scheme),
+            storage=LazyTensorStorage(play.numel()),
+            batch_size=batch_size,
+            **mixture,
+        )
+        buffer.extend(hindsight_transitions(play, lambda observation: observation))
+        return buffer, buffer.sample()
+
+    @pytest.mark.parametrize("reward_scheme", sorted(REWARD_SCHEMES))
+    def test_the_next_state_as_goal_is_reached_and_ends_the_episode(self, reward_scheme):
+        _, batch = self.sample(numbered_episodes(3, 10), 64, reward_scheme, p_next=1.0, p_future=0.0)
+        assert torch.equal(batch["desired_goal"], batch["next", "observation"])
+        assert (batch["next", "reward"] == REWARD_SCHEMES[reward_scheme][0]).all()
+        assert batch["next", "terminated"].all() and batch["next", "done"].all()
+
+    @pytest.mark.parametrize("discount", [0.5, 0.9])
+    def test_future_goals_are_a_geometric_number_of_steps_on_in_the_episode(self, discount):
+        length = 1000
+        _, batch = self.sample(numbered_episodes(2, length), 20_000, p_next=0.0, p_future=1.0, discount=discount)
+        row, episode = batch["observation"].unbind(-1)
+        goal_row, goal_episode = batch["desired_goal"].unbind(-1)
+        assert torch.equal(goal_episode, episode)
+        ahead = goal_row - (row + 1)  # the goal is s_{t+1+ahead}
+        last = (episode + 1) * length - 1  # the episode's last row, whose next state is its last state
+        assert (ahead >= 0).all() and (row + ahead <= last).all()
+        uncut = ahead[row + 60 < last]  # rows far enough from the end that the draw is not cut
+        assert abs((uncut == 0).float().mean() - (1 - discount)) < 0.02
+        assert abs(uncut.mean() / (discount / (1 - discount)) - 1) < 0.05
+        reached = ahead == 0
+        assert torch.equal(batch["next", "reward"].squeeze(-1), torch.where(reached, 0.0, -1.0))
+        assert torch.equal(batch["next", "terminated"].squeeze(-1), reached)
+        assert torch.equal(batch["next", "done"].squeeze(-1), reached | (row == last))  # or the data's cut
+
+    def test_random_goals_come_from_the_whole_storage(self):
+        _, batch = self.sample(numbered_episodes(4, 50), 8000, p_next=0.0, p_future=0.0)
+        counts = torch.bincount(batch["desired_goal"][:, 1].long(), minlength=4)
+        assert ((counts / 8000 - 0.25).abs() < 0.03).all()  # any episode, as often
+
+    def test_the_mixture_draws_each_kind_as_often_as_asked(self):
+        _, batch = self.sample(numbered_episodes(10, 200), 20_000, p_next=0.2, p_future=0.5, discount=0.9)
+        row, episode = batch["observation"].unbind(-1)
+        goal_row, goal_episode = batch["desired_goal"].unbind(-1)
+        same_episode_future = (goal_episode == episode) & (goal_row > row)
+        # next-state goals (0.2) and the geometric draws of ahead 0 (0.5 * 0.1), and random hits (small)
+        assert abs((goal_row == row + 1).float().mean() - 0.25) < 0.02
+        assert abs(same_episode_future.float().mean() - (0.7 + 0.3 * 0.1 / 2)) < 0.02
+
+    def test_sampling_leaves_the_stored_episode_ends(self):
+        play = numbered_episodes(3, 10)
+        buffer, _ = self.sample(play, 64, p_next=1.0, p_future=0.0)
+        stored = buffer.storage[:]
+        assert torch.equal(stored["next", "done"].squeeze(-1), (torch.arange(30) % 10) == 9)
+        assert not stored["next", "terminated"].any()
+
+    @pytest.mark.parametrize(
+        "mixture, match",
+        [
+            ({"discount": 1.0}, "discount must be in"),
+            ({"p_next": -0.1}, "probabilities"),
+            ({"p_next": 0.6, "p_future": 0.6}, "probabilities"),
+        ],
+    )
+    def test_bad_settings_are_refused(self, mixture, match):
+        with pytest.raises(ValueError, match=match):
+            GeometricHERReplayBuffer(GoalReachedReward(0.0), storage=LazyTensorStorage(8), **mixture)

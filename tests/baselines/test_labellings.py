@@ -42,7 +42,9 @@ def test_every_labelling_gives_batches_the_networks_read(loaded, name):
     batch = labelling.buffer.sample()
     if labelling.goal_module is not None:  # goal prediction: the policy's goal from the context
         goal = labelling.goal_module(TensorDict(context=loaded.goal_data.contexts[:3], batch_size=[3]))
-        assert goal["desired_goal"].shape == (3, 2)
+        state_dims = loaded.play["observation"].shape[-1]
+        goal_dims = state_dims if name == "goal_prediction_state" else 2  # a whole state, a position
+        assert goal["desired_goal"].shape == (3, goal_dims)
     batch = labelling.conditioning(batch)
     rows = BATCH * (2 if name in ("sds", "sds_blind") else 1)  # SDS: the actor's batch after the critic's
     real = ACTION_SPECS["point"]

@@ -17,7 +17,10 @@ evaluation stay the same; only the labelling differs.
   :class:`PredictedGoalSet`) rewards them: fitted to the positives only, with dynamics
   negatives, or as a pessimistic ensemble;
 - ``goal_prediction``: a goal generator (:class:`GoalGenerator`) and a goal-conditioned policy
-  learned with hindsight relabelling (:func:`hindsight_transitions`, :class:`GoalReachedReward`).
+  learned with hindsight relabelling (:func:`hindsight_transitions`, :class:`GoalReachedReward`),
+  goals being positions reached within half a cell;
+- ``goal_prediction_state``: the same with whole states as goals, reached only there, drawn as
+  offline goal-conditioned RL draws them (:class:`GeometricHERReplayBuffer`): no task knowledge.
 
 A new baseline is one module of this package holding its ``label_with_...(loaded, settings)``
 function, and one line of :data:`LABELLINGS`.
@@ -48,8 +51,8 @@ from collections.abc import Callable
 
 from torchrl_sds.baselines.context_agnostic import label_context_agnostic
 from torchrl_sds.baselines.goal_generator import GoalGenerator, fit_goal_generator
-from torchrl_sds.baselines.goal_prediction import label_with_goal_prediction
-from torchrl_sds.baselines.hindsight import GoalReachedReward, hindsight_transitions
+from torchrl_sds.baselines.goal_prediction import label_with_goal_prediction, label_with_goal_prediction_state
+from torchrl_sds.baselines.hindsight import GeometricHERReplayBuffer, GoalReachedReward, hindsight_transitions
 from torchrl_sds.baselines.labelling import Labelling, LabellingSettings, label_with_sds
 from torchrl_sds.baselines.oracle import label_with_oracle
 from torchrl_sds.baselines.pds import label_with_pds
@@ -62,6 +65,7 @@ from torchrl_sds.suite import LoadedTask
 
 __all__ = [
     "LABELLINGS",
+    "GeometricHERReplayBuffer",
     "GoalGenerator",
     "GoalReachedReward",
     "Labelling",
@@ -84,6 +88,7 @@ LABELLINGS: dict[str, Callable[[LoadedTask, LabellingSettings], Labelling]] = {
     "uds_rp": label_with_uds_rp,
     "pds": label_with_pds,
     "goal_prediction": label_with_goal_prediction,
+    "goal_prediction_state": label_with_goal_prediction_state,
     "sds_blind": label_with_blind_sds,
 }
 

@@ -1,15 +1,17 @@
-"""Goal-conditioned data for TorchRL's ``HERReplayBuffer``: dynamics transitions and their reward."""
+"""Goal-conditioned data for TorchRL's ``HERReplayBuffer``: dynamics transitions, their reward, the goals' mixture."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase, unravel_key
+from torchrl.data import HERReplayBuffer
 
 from torchrl_sds.transform import REWARD_SCHEMES, _under_next
 
-__all__ = ["GoalReachedReward", "hindsight_transitions"]
+__all__ = ["GeometricHERReplayBuffer", "GoalReachedReward", "hindsight_transitions"]
 
 
 def hindsight_transitions(
@@ -86,8 +88,106 @@ class GoalReachedReward:
         self.reward_scheme = reward_scheme
         self.goal_key, self.achieved_goal_key = unravel_key(goal_key), unravel_key(achieved_goal_key)
 
-    def __call__(self, tensordict: TensorDictBase) -> torch.Tensor:
+    def reached(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Whether the next achieved goal is within ``radius`` of the goal, of shape ``(*batch, 1)``."""
         achieved = tensordict.get(_under_next(self.achieved_goal_key))
-        reached = (achieved - tensordict.get(self.goal_key)).norm(dim=-1, keepdim=True) <= self.radius
+        return (achieved - tensordict.get(self.goal_key)).norm(dim=-1, keepdim=True) <= self.radius
+
+    def __call__(self, tensordict: TensorDictBase) -> torch.Tensor:
         goal_reward, step_reward = REWARD_SCHEMES[self.reward_scheme]
-        return torch.where(reached, goal_reward, step_reward).to(achieved.dtype)
+        dtype = tensordict.get(self.goal_key).dtype
+        return torch.where(self.reached(tensordict), goal_reward, step_reward).to(dtype)
+
+
+class GeometricHERReplayBuffer(HERReplayBuffer):
+    """TorchRL's ``HERReplayBuffer`` with the goals of offline goal-conditioned RL: states of the data.
+
+    Every sampled transition ``(s_t, a_t, s_{t+1})`` of an episode ending at ``s_T`` is given
+    as its goal the next achieved goal (under ``"next"``) of a row of the storage:
+
+    - with probability ``p_next``, its own: the goal is ``s_{t+1}``, reached by this step;
+    - with probability ``p_future``, that ``k`` steps on in the same episode: the goal is
+      ``s_{t+1+k}``, ``k >= 0`` geometric with ``P(k) = (1 - discount) discount^k`` (a mean of
+      ``discount / (1 - discount)`` steps), cut at ``s_T``;
+    - otherwise that of a row drawn uniformly from the whole storage.
+
+    ``goal_reached`` (a :class:`GoalReachedReward`, typically with ``radius=0``: the goal is
+    reached only at that very state) gives the reward, and a reached goal ends the episode:
+    ``("next", "terminated")`` is where it is reached and ``("next", "done")`` where it is or the
+    data's episode is cut (``("next", "truncated")``). TorchRL's ``"future"`` strategy instead
+    draws ``k`` uniformly over the rest of the episode, so in long episodes a state-valued goal
+    would almost never be reached.
+
+    The data are laid out as :func:`hindsight_transitions` lays them out. Episode ends are read
+    at ``("next", "done")`` as by ``HERReplayBuffer``, before the batch's own are set.
+
+    Args:
+        goal_reached (GoalReachedReward): the reward, and the test of a reached goal.
+
+    Keyword Args:
+        discount (float): sets the geometric distribution of the future goals, in ``(0, 1)``;
+            take the learner's discount. Default: ``0.99``.
+        p_next (float): the probability of the next state as the goal. Default: ``0.2``.
+        p_future (float): of a geometric future state. Default: ``0.5``. The rest, ``1 - p_next
+            - p_future``, is that of a random state.
+        **kwargs: forwarded to ``HERReplayBuffer`` (``storage``, ``batch_size``, ...).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage
+        >>> steps = torch.arange(40.0).unsqueeze(-1)  # two episodes of 20 steps; a state is its row number
+        >>> play = TensorDict(observation=steps, episode=torch.arange(40) // 20, action=torch.zeros(40, 1),
+        ...                   next=TensorDict(observation=steps + 1, batch_size=[40]), batch_size=[40])
+        >>> buffer = GeometricHERReplayBuffer(GoalReachedReward(0.0), discount=0.9, storage=LazyTensorStorage(40),
+        ...                                   batch_size=8)
+        >>> _ = buffer.extend(hindsight_transitions(play, lambda observation: observation))
+        >>> _ = torch.manual_seed(0)
+        >>> batch = buffer.sample()
+        >>> torch.equal(batch["next", "terminated"], batch["next", "reward"] == 1)  # reached: rewarded and ended
+        True
+        >>> bool(torch.isin(batch["desired_goal"], steps + 1).all())  # every goal is a next state of the data
+        True
+    """
+
+    def __init__(
+        self,
+        goal_reached: GoalReachedReward,
+        *,
+        discount: float = 0.99,
+        p_next: float = 0.2,
+        p_future: float = 0.5,
+        **kwargs,
+    ):
+        if not 0.0 < discount < 1.0:
+            raise ValueError(f"discount must be in (0, 1), got {discount}.")
+        if p_next < 0 or p_future < 0 or p_next + p_future > 1:
+            raise ValueError(f"p_next and p_future must be probabilities summing to at most 1: {p_next}, {p_future}.")
+        # the goal rows' next achieved goal: row t + k holds s_{t+1+k}, and the episode's last row s_T
+        achieved = _under_next(goal_reached.achieved_goal_key)
+        super().__init__(
+            goal_reached,
+            her_ratio=1.0,
+            strategy="future",
+            goal_key=goal_reached.goal_key,
+            achieved_goal_key=achieved,
+            **kwargs,
+        )
+        self.goal_reached, self.discount, self.p_next, self.p_future = goal_reached, discount, p_next, p_future
+
+    def _sample_goal_indices(self, her_idx, ep_starts, ep_ends, storage_len):
+        n = len(her_idx)
+        choice = torch.rand(n)
+        # inverse CDF of the geometric distribution on {0, 1, ...}; 1 - U lies in (0, 1]
+        ahead = (torch.log1p(-torch.rand(n)) / math.log(self.discount)).floor().long()
+        ahead = torch.where(choice < self.p_next, 0, torch.minimum(ahead, ep_ends - her_idx))
+        anywhere = torch.randint(storage_len, (n,))
+        return torch.where(choice < self.p_next + self.p_future, her_idx + ahead, anywhere)
+
+    def _sample(self, batch_size):
+        data, info = super()._sample(batch_size)
+        reached = self.goal_reached.reached(data)
+        with data.unlock_():
+            data.set_(("next", "terminated"), reached)
+            data.set_(("next", "done"), reached | data.get(("next", "truncated")))
+        return data, info

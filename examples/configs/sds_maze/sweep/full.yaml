@@ -6,7 +6,7 @@ hydra:
     params:
       seed: range(10)
       task: original,four_rooms,random_cells
-      labels: sds,oracle,context_agnostic,sds_blind,rp,uds_rp,pds,goal_prediction
+      labels: sds,oracle,context_agnostic,sds_blind,rp,uds_rp,pds,goal_prediction,goal_prediction_state
 steps: 100_000
 eval_every: 10_000
 eval_episodes: 100
