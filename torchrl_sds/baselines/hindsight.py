@@ -72,6 +72,16 @@ class GoalReachedReward:
     Returns the goal reward of ``reward_scheme`` where it has and the step reward elsewhere,
     of shape ``(*batch, 1)``. Reaching a goal does not end the episode: staying there keeps
     earning the goal reward, so values still rank paths by their length.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> reward = GoalReachedReward(0.5, reward_scheme="minus_one_zero")
+        >>> batch = TensorDict(desired_goal=torch.zeros(3, 2),
+        ...                    next=TensorDict(achieved_goal=torch.tensor([[0.3, 0.4], [0.0, 0.6], [0.1, 0.0]]),
+        ...                                    batch_size=[3]), batch_size=[3])
+        >>> reward(batch).squeeze(-1)  # distances 0.5, 0.6 and 0.1 to the goal
+        tensor([ 0., -1.,  0.])
     """
 
     def __init__(

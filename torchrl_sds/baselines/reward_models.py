@@ -149,6 +149,20 @@ class PredictedGoalSet:
             Defaults to 0.
         observation_key (NestedKey, optional): the goal examples' observation. Defaults to
             ``"observation"``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import Categorical
+        >>> from torchrl_sds import ContextGoalDataset
+        >>> _ = torch.manual_seed(0)
+        >>> contexts = torch.arange(2).repeat(100)
+        >>> goals = torch.stack([2.0 * contexts - 1, torch.zeros(200)], -1) + 0.1 * torch.randn(200, 2)
+        >>> goal_data = ContextGoalDataset(contexts, goals)  # context 0's goals near (-1, 0), context 1's near (1, 0)
+        >>> model = RewardModel(2, ContextEncoder(Categorical(2, dtype=torch.int64)), hidden=32)
+        >>> model = fit_reward_model(model, goal_data, negatives=torch.rand(400, 2) * 4 - 2, steps=300, batch_size=64)
+        >>> is_goal = PredictedGoalSet(model, goal_data, percentile=5.0)
+        >>> is_goal(torch.tensor([[-1.0, 0.0], [1.0, 0.0]]), torch.tensor([0, 0]))
+        tensor([ True, False])
     """
 
     def __init__(
