@@ -54,8 +54,8 @@ ANTMAZE_INTRO = (
     "They start anywhere rather than in one corner, and the evaluation starts at the maze's central "
     "junction. The paper's own numbers on D4RL's data are in arXiv 2408.07753.\n\n"
 )
-# How each sweep's page reads; "with" adds runs of another sweep: (its name, the settings they have);
-# "readme": its table is the README's too
+# How each sweep's page reads; "with_runs" adds runs of another sweep: (its name, {setting: the values
+# its runs may have}, {setting: value} they stand for on this page); "readme": its table is the README's too
 PAGES = {
     "quick": dict(page="results", title="SDS against the paper's baselines (quick sweep)", readme=True),
     "full": dict(page="results_full", title="SDS against the paper's baselines (full sweep)"),
@@ -65,13 +65,23 @@ PAGES = {
         intro="Each `*_language` task is the task below it with its contexts replaced by encoded "
         "instructions (docs/language.md). The rows without `_language` are the quick sweep's SDS runs "
         "(room ids, 2D points).\n\n",
-        with_runs=("quick", {"labels": "sds"}),
+        with_runs=("quick", {"labels": ("sds",)}, {}),
     ),
     "antmaze": dict(page="results_antmaze", title="SDS against the paper's baselines on AntMaze", intro=ANTMAZE_INTRO),
     "antmaze_full": dict(
         page="results_antmaze_full", title="SDS against the paper's baselines on AntMaze (full)", intro=ANTMAZE_INTRO
     ),
-    "ablations": dict(page="ablations", title="Ablations: SDS + IQL on four_rooms, one setting changed per row"),
+    "ablations": dict(
+        page="ablations",
+        title="Ablations: SDS + IQL on four_rooms, one setting changed per row",
+        intro="The `default` row is the quick sweep's SDS runs on `four_rooms`, seeds 0-2: the same settings, "
+        "trained once.\n\n",
+        with_runs=(
+            "quick",
+            {"labels": ("sds",), "task": ("four_rooms",), "seed": ("0", "1", "2")},
+            {"ablation": "default"},
+        ),
+    ),
     "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels on four_rooms at 30k steps"),
     "pilot_long": dict(page="results_pilot_long", title="Budget pilot, longer: the oracle labels at 60k steps"),
 }
@@ -124,14 +134,20 @@ def load(records: Path, jobs: list[dict]) -> dict[tuple, dict]:
 
 def collect(sweep: str, records_dir: Path) -> tuple[dict, int]:
     """The page's records, ``{job: record}``, and how many jobs its grid (and the runs it adds) plan."""
-    jobs = {sweep: grid(sweep)}
+    jobs, standing = {sweep: grid(sweep)}, {}
     extra = PAGES[sweep].get("with_runs")
     if extra is not None:
-        other, settings = extra
-        jobs[other] = [job for job in grid(other) if all(job.get(k) == v for k, v in settings.items())]
+        other, values, standing = extra
+        jobs[other] = [job for job in grid(other) if all(job.get(k) in v for k, v in values.items())]
+    keys = list(jobs[sweep][0])
     records = {}
     for name, planned in jobs.items():
-        records.update(load(records_dir / PAGES[name].get("records", name), planned))
+        found = load(records_dir / PAGES[name].get("records", name), planned)
+        if name != sweep:  # named as this page's jobs: its swept settings, with the values the runs stand for
+            found = {
+                tuple((k, v) for k, v in {**dict(job), **standing}.items() if k in keys): r for job, r in found.items()
+            }
+        records.update(found)
     return records, sum(map(len, jobs.values()))
 
 

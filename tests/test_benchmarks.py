@@ -116,7 +116,7 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
 
 
 @pytest.mark.parametrize(
-    "sweep, jobs", [("quick", 135), ("pilot", 10), ("pilot_long", 2), ("full", 270), ("language", 6), ("ablations", 30)]
+    "sweep, jobs", [("quick", 135), ("pilot", 10), ("pilot_long", 2), ("full", 270), ("language", 6), ("ablations", 27)]
 )
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     grid = results.grid(sweep)
@@ -149,7 +149,7 @@ def test_the_readme_shows_the_quick_pages_table_and_keeps_the_rest(results, tmp_
     readme = tmp_path / "README.md"
     before = f"# title\n\nintro\n\n{start}\n| an old | table |\n{end}\n\nafter\n"
     readme.write_text(before)
-    record(tmp_path / "records" / sweep, success=0.6, ablation="default")
+    record(tmp_path / "records" / sweep, success=0.6, ablation="loss_cql")
     for success in (0.9, 0.2):  # a second build replaces the first's table
         record(tmp_path / "records" / "quick", labels="oracle", success=success)
         text = results.build(sweep, tmp_path / "records", tmp_path, reps=100, readme=readme)
@@ -241,7 +241,11 @@ def test_the_papers_claims_are_judged_by_the_probability_of_improvement_over_see
 
 
 def ablation_record(records: Path, ablation: str, seed: int, success: float) -> None:
-    """An ablation sweep's record: the run's record, named and overridden by its ablation."""
+    """An ablation sweep's record: the run's record, named and overridden by its ablation; the
+    default's runs are the quick sweep's."""
+    if ablation == "default":
+        record(records / "quick", seed=seed, success=success)
+        return
     path = records / "ablations" / f"ablation={ablation},seed={seed}.json"
     record(path.parent, seed=seed, success=success)
     written = path.parent / f"labels=sds,seed={seed},task=four_rooms.json"

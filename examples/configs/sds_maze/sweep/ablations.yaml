@@ -1,11 +1,12 @@
 # @package _global_
-# SDS + IQL on four_rooms with one setting changed from the defaults per ablation, 3 seeds
+# SDS + IQL on four_rooms with one setting changed from the defaults per ablation, 3 seeds; the defaults'
+# runs are the quick sweep's (labels=sds task=four_rooms seed=0,1,2), which its page adds
 # python examples/sds_maze.py -m sweep=ablations   (docs/sweeps.md; its page: python benchmarks/results.py ablations)
 hydra:
   sweeper:
     params:
       seed: range(3)
-      ablation: default,fictitious_ratio_0.1,fictitious_ratio_0.3,fictitious_ratio_0.7,fictitious_ratio_0.9,reward_scheme_zero_one,actor_rows_relabelled,actor_rows_all,actor_tanh_normal,loss_cql
+      ablation: fictitious_ratio_0.1,fictitious_ratio_0.3,fictitious_ratio_0.7,fictitious_ratio_0.9,reward_scheme_zero_one,actor_rows_relabelled,actor_rows_all,actor_tanh_normal,loss_cql
 task: four_rooms
 steps: 60000  # the quick sweep's budget (the pilots' plateau)
 eval_every: 6000
