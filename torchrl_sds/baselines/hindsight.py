@@ -178,7 +178,7 @@ class GeometricHERReplayBuffer(HERReplayBuffer):
         super().__init__(
             goal_reached,
             her_ratio=1.0,
-            strategy="future",
+            strategy="future",  # a valid name for the parent; the draw is _sample_goal_indices' below
             goal_key=goal_reached.goal_key,
             achieved_goal_key=achieved,
             **kwargs,
