@@ -202,15 +202,7 @@ class TestGoalPrediction:
 
     def test_hindsight_goals_come_from_the_same_episode_future(self):
         """HERReplayBuffer over hindsight_transitions: goal = a later achieved goal of the episode."""
-        episode = torch.arange(5).repeat_interleave(20)
-        position = torch.arange(100.0)  # the achieved goal is the row number
-        play = TensorDict(
-            observation=torch.stack([position, episode.float()], -1),
-            episode=episode,
-            action=torch.zeros(100, 2),
-            next=TensorDict(observation=torch.stack([position + 1, episode.float()], -1), batch_size=[100]),
-            batch_size=[100],
-        )
+        play = numbered_episodes(5, 20)  # the achieved goal (the first entry) is the row number
         reward_fn = GoalReachedReward(0.5, reward_scheme="minus_one_zero")
         rb = HERReplayBuffer(
             reward_fn, her_ratio=1.0, strategy="future", storage=LazyTensorStorage(100), batch_size=256
