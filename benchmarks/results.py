@@ -207,18 +207,26 @@ def seed_scores(by_seed: dict) -> np.ndarray:
 
 
 def statistics(cells: dict, columns: list[str], reps: int) -> dict:
-    """Mean and IQM with intervals per cell, and over all of a column's cells (seeds that every cell has)."""
+    """Mean and IQM with intervals per cell, and over the cells that every column has (per column, the
+    seeds that all those cells have): while a grid fills, each aggregate covers the same cells."""
     stats = {}
     for key, by_column in cells.items():
         scores = {c: seed_scores(by_column[c]) for c in columns if c in by_column}
         stats[key] = mean_and_iqm(scores, reps=reps)
+    present = [c for c in columns if any(c in by_column for by_column in cells.values())]
+    shared = [key for key, by_column in cells.items() if all(c in by_column for c in present)]
     overall = {}
-    for c in columns:
-        per_cell = [by_column[c] for by_column in cells.values() if c in by_column]
+    for c in present:
+        per_cell = [cells[key][c] for key in shared]
         seeds = sorted(set.intersection(*(set(s) for s in per_cell))) if per_cell else []
         if seeds:
             overall[c] = np.array([[by_seed[s] for by_seed in per_cell] for s in seeds])
-    return {"cells": stats, "overall": mean_and_iqm(overall, reps=reps), "overall_scores": overall}
+    return {
+        "cells": stats,
+        "overall": mean_and_iqm(overall, reps=reps),
+        "overall_scores": overall,
+        "overall_cells": shared,
+    }
 
 
 def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
@@ -502,7 +510,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
                 }
                 for key, by_column in cells.items()
             }
-            | {"overall": stats["overall"]},
+            | {"overall": stats["overall"], "overall_cells": [" / ".join(key) for key in stats["overall_cells"]]},
             indent=1,
         )
     )
@@ -526,10 +534,12 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         "interval, rliable], the best mean in bold; a cell with fewer seeds than planned says how many.\n\n"
         + table
         + (
-            "\n\nOver all task / test-set cells (seeds that every cell has), the interquartile mean and the mean "
+            "\n\nOver the task / test-set cells that every method has ("
+            + ", ".join(" / ".join(key) for key in stats["overall_cells"])
+            + "; per method, the seeds that all of them have), the interquartile mean and the mean "
             f"[95% stratified-bootstrap intervals], and the probability that {columns[0]} beats each:\n\n"
             + overall_table(stats, columns, reps)
-            if column == "labels" and len(cells) > 1
+            if column == "labels" and len(stats["overall_cells"]) > 1
             else ""
         )
         + (claims_section(cells, columns, reps) if column == "labels" and "sds" in columns else "")

@@ -289,6 +289,27 @@ def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold)
     assert oracle.strip("*") == f"{means[1]:.2f} (1 seed)" and pds == "-"
 
 
+@pytest.mark.parametrize(
+    "oracle_random_cells, shared, sds_mean, oracle_mean",
+    [
+        (None, [("four_rooms", "other_rooms")], 0.9, 0.5),  # a cell the oracle lacks counts for no method
+        ({0: 0.2, 1: 0.2}, [("four_rooms", "other_rooms"), ("random_cells", "same")], 0.5, 0.35),
+        ({0: 0.2}, [("four_rooms", "other_rooms"), ("random_cells", "same")], 0.5, 0.4),  # its seeds in both
+    ],
+)
+def test_the_aggregate_covers_the_cells_every_method_has(results, oracle_random_cells, shared, sds_mean, oracle_mean):
+    cells = {
+        ("four_rooms", "other_rooms"): {"sds": {0: 1.0, 1: 0.8}, "oracle": {0: 0.6, 1: 0.4}},
+        ("random_cells", "same"): {"sds": {0: 0.0, 1: 0.2}},
+    }
+    if oracle_random_cells is not None:
+        cells["random_cells", "same"]["oracle"] = oracle_random_cells
+    stats = results.statistics(cells, ["sds", "oracle", "pds"], reps=100)  # pds: no record at all
+    assert stats["overall_cells"] == shared and set(stats["overall"]) == {"sds", "oracle"}
+    assert stats["overall"]["sds"]["mean"] == pytest.approx(sds_mean)
+    assert stats["overall"]["oracle"]["mean"] == pytest.approx(oracle_mean)
+
+
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
     histories = [
         [(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
