@@ -449,7 +449,7 @@ def speed_note(records: dict) -> str:
 def plot_curves(records: dict, cells: dict, column: str, columns: list[str], path: Path) -> None:
     """Per cell, each column's mean curve over seeds, the band from its lowest to its highest seed,
     and the last third of training shaded (where the plateau is measured)."""
-    fig, axes = panels(len(cells), 3.5)
+    fig, axes = panels(len(cells), 5.0)
     for ax, (row, test_set) in zip(axes, cells):
         last = 0
         for k, c in enumerate(columns):
@@ -464,7 +464,8 @@ def plot_curves(records: dict, cells: dict, column: str, columns: list[str], pat
         ax.axvspan(last * 2 / 3, last, color="grey", alpha=0.1, lw=0)
         ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success")
         ax.set_title(f"{row} / {test_set}", fontsize=9)
-        ax.legend(fontsize=7)
+        # below the panel: nine curves that reach 1.0 leave no free corner inside it
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
