@@ -52,7 +52,7 @@ from torchrl_sds.data.play import KINDS
 from torchrl_sds.networks import ACTORS, make_networks
 from torchrl_sds.records import code_version, find_record, write_record
 from torchrl_sds.suite import load_task
-from torchrl_sds.tasks.evaluation import WanderingPolicy, evaluate_test_sets, on_cpu
+from torchrl_sds.tasks.evaluation import Evaluator, WanderingPolicy, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
 from torchrl_sds.tasks.registry import TASK_NAMES
 from torchrl_sds.tasks.training_plots import plot_training_run, plot_value_maps
@@ -251,15 +251,13 @@ def main(cfg: Config) -> dict:
         torch.compiler.reset()
     losses_of = torch.compile(losses_of) if cfg.compile else losses_of
 
+    # the mazes are built once: every evaluation meets the same episodes in them
+    evaluator = Evaluator(
+        task, cfg.maze, num_episodes=cfg.eval_episodes, seed=cfg.seed + 1, augmented_actions=augmented
+    )
+
     def evaluate_policy(policy):
-        return evaluate_test_sets(
-            task,
-            cfg.maze,
-            on_cpu(policy),
-            num_episodes=cfg.eval_episodes,
-            seed=cfg.seed + 1,
-            augmented_actions=augmented,
-        )
+        return evaluator(on_cpu(policy))
 
     blind = evaluate_policy(WanderingPolicy(task, labelling.action_space, seed=cfg.seed))  # the context-blind reference
     logger = get_logger(cfg.logger, logger_name=str(out), experiment_name="logs")
@@ -303,6 +301,7 @@ def main(cfg: Config) -> dict:
             run.save(step, loss_module, optimizer, history, train_seconds=earlier_seconds + time.perf_counter() - start)
     if first_step > cfg.steps:  # a finished run, resumed: evaluate its final weights again
         results = evaluate_policy(policy)
+    evaluator.close()
     train_seconds = earlier_seconds + time.perf_counter() - start
 
     # 6. The evaluation's summary, the weights and the plots (run() records the summary: that marks the run finished).

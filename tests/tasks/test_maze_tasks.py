@@ -13,11 +13,13 @@ from torchrl.envs import GymWrapper
 
 from torchrl_sds import AugmentedActionSpace
 from torchrl_sds.tasks.evaluation import (
+    Evaluator,
     OraclePolicy,
     WanderingPolicy,
     _VectorGymWrapper,
     draw_episodes,
     evaluate,
+    evaluate_test_sets,
     make_eval_env,
     wilson_interval,
 )
@@ -308,6 +310,21 @@ class TestSameEpisodesForEveryPolicy:
         assert torch.equal(oracle["episode_start_xy"], wanderer["episode_start_xy"])
         assert len(oracle["episode_start_xy"].unique(dim=0)) == 7  # the reset noise differs per episode
         assert (task.maze.xy_to_cell(oracle["episode_start_xy"]) == task.start_cell).all()
+
+    @pytest.mark.parametrize("name", ["four_rooms", "random_cells"])
+    def test_an_evaluator_meets_in_its_mazes_what_new_mazes_meet_call_after_call(self, name):
+        task = make_task(name, "UMaze")
+        space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
+        wanderer = lambda: WanderingPolicy(task, space, seed=1)  # noqa: E731 (a fresh one: it draws as it goes)
+        expected = evaluate_test_sets(task, "UMaze", wanderer(), num_episodes=7, seed=5)
+        with Evaluator(task, "UMaze", num_episodes=7, seed=5) as evaluator:
+            calls = [evaluator(wanderer()), evaluator(OraclePolicy(task, space)), evaluator(wanderer())]
+        assert list(calls[0]) == list(task.test_sets)
+        for result in (calls[0], calls[2]):  # before and after another policy's episodes in the same mazes
+            for test_set, run in result.items():
+                for key in ("episode_success", "episode_length", "episode_context", "episode_start_xy"):
+                    assert torch.equal(run[key], expected[test_set][key]), (test_set, key)
+        assert all(run["success"] == 1.0 for run in calls[1].values())
 
     def test_another_seed_draws_other_episodes(self):
         task = make_task("random_cells", "UMaze")

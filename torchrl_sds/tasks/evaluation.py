@@ -30,6 +30,7 @@ from torchrl_sds.tasks.gym_mazes import make_maze_gym_env
 from torchrl_sds.tasks.maze_tasks import MazeTask
 
 __all__ = [
+    "Evaluator",
     "GoalSetTermination",
     "OraclePolicy",
     "WanderingPolicy",
@@ -329,8 +330,7 @@ def evaluate(
         True
     """
     test_set = test_set or next(iter(task.test_sets))
-    episodes = draw_episodes(task, test_set, num_episodes, num_envs=num_envs, seed=seed)
-    surplus = torch.Generator().manual_seed(seed)  # contexts of unrecorded resets, if any
+    surplus = torch.Generator()
     env = make_eval_env(
         task,
         maze_name,
@@ -340,14 +340,23 @@ def evaluate(
         base_env=base_env,
         transforms=transforms,
     )
-    horizon = task.max_time_limit()
-    batches = []
     try:
-        for contexts, env_seed in zip(episodes["contexts"].split(num_envs), episodes["env_seeds"]):
-            env.set_seed(env_seed)
-            batches.append(_first_episodes(env, policy, contexts, horizon))
+        return _run_test_set(task, env, policy, test_set, num_episodes, seed, surplus)
     finally:
         env.close()
+
+
+def _run_test_set(task: MazeTask, env, policy, test_set: str, num_episodes: int, seed: int, surplus) -> dict:
+    """:func:`evaluate`'s result, from ``env``, whose context sampler draws ``test_set``'s
+    contexts from ``surplus`` (re-seeded here, so that a reused env meets what a new one would)."""
+    num_envs = env.batch_size.numel()
+    episodes = draw_episodes(task, test_set, num_episodes, num_envs=num_envs, seed=seed)
+    surplus.manual_seed(seed)  # contexts of unrecorded resets, if any
+    horizon = task.max_time_limit()
+    batches = []
+    for contexts, env_seed in zip(episodes["contexts"].split(num_envs), episodes["env_seeds"]):
+        env.set_seed(env_seed)
+        batches.append(_first_episodes(env, policy, contexts, horizon))
     success = torch.cat([b["success"] for b in batches])[:num_episodes]
     context = episodes["contexts"][:num_episodes]
     result = {
@@ -370,6 +379,71 @@ def evaluate(
     return result
 
 
+class Evaluator:
+    """Evaluates policies on each of a task's test sets, in one batch of mazes built once.
+
+    A call returns what :func:`evaluate_test_sets` does with the same arguments (the same
+    episodes, the same results), without building the mazes again: a training run that
+    evaluates every few thousand steps builds them once. Building 50 MuJoCo mazes takes
+    seconds, and the C allocator keeps much of their memory when they close, so a process that
+    built them at every evaluation grew by gigabytes over a run (docs/performance.md).
+    ``close()`` (or a ``with`` block) closes the mazes.
+
+    Args:
+        task (MazeTask): the task whose test sets are evaluated.
+        maze_name (str): the gymnasium-robotics maze, e.g. ``"Medium"``.
+
+    Keyword Args:
+        num_episodes (int): episodes per test set; up to 50 mazes run side by side.
+        seed (int): draws every call's episodes (:func:`draw_episodes`).
+        augmented_actions (bool): whether the policy acts in SDS's augmented action space.
+
+    Examples:
+        >>> from torchrl_sds.tasks.registry import make_task
+        >>> task = make_task("four_rooms", "UMaze")
+        >>> with Evaluator(task, "UMaze", num_episodes=4, augmented_actions=False) as evaluator:
+        ...     first, again = evaluator(OraclePolicy(task)), evaluator(OraclePolicy(task))
+        >>> first["other_rooms"]["success"], torch.equal(first["other_rooms"]["episode_start_xy"],
+        ...     again["other_rooms"]["episode_start_xy"])
+        (1.0, True)
+    """
+
+    def __init__(
+        self, task: MazeTask, maze_name: str, *, num_episodes: int = 100, seed: int = 0, augmented_actions: bool = True
+    ):
+        self.task, self.num_episodes, self.seed = task, num_episodes, seed
+        self._test_set = next(iter(task.test_sets))  # the test set a call is running
+        self._surplus = torch.Generator()
+        self._env = make_eval_env(
+            task,
+            maze_name,
+            num_envs=min(50, num_episodes),
+            augmented_actions=augmented_actions,
+            context_sampler=lambda n: task.test_sets[self._test_set](n, self._surplus),
+        )
+
+    @torch.no_grad()
+    def __call__(self, policy) -> dict[str, dict]:
+        """``{test set: result}``: :func:`evaluate`'s result on each test set, the policy deterministic."""
+        results = {}
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            for test_set in self.task.test_sets:
+                self._test_set = test_set  # what the mazes' context sampler draws from
+                results[test_set] = _run_test_set(
+                    self.task, self._env, policy, test_set, self.num_episodes, self.seed, self._surplus
+                )
+        return results
+
+    def close(self) -> None:
+        self._env.close()
+
+    def __enter__(self) -> Evaluator:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def evaluate_test_sets(
     task: MazeTask,
     maze_name: str,
@@ -382,22 +456,11 @@ def evaluate_test_sets(
     """``{test set: result}``: :func:`evaluate` on each of ``task``'s test sets, the policy deterministic.
 
     Up to 50 envs run side by side; every test set's episodes are drawn from the same ``seed``
-    (:func:`draw_episodes`), so every policy evaluated with it meets the same episodes.
+    (:func:`draw_episodes`), so every policy evaluated with it meets the same episodes. To
+    evaluate again and again (during training), build a :class:`Evaluator` once.
     """
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return {
-            name: evaluate(
-                task,
-                maze_name,
-                policy,
-                test_set=name,
-                num_episodes=num_episodes,
-                num_envs=min(50, num_episodes),
-                seed=seed,
-                augmented_actions=augmented_actions,
-            )
-            for name in task.test_sets
-        }
+    with Evaluator(task, maze_name, num_episodes=num_episodes, seed=seed, augmented_actions=augmented_actions) as e:
+        return e(policy)
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
