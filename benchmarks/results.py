@@ -267,17 +267,25 @@ def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> 
 
 def overall_table(stats: dict, columns: list[str], reps: int) -> str:
     """Per column over all task / test-set cells: IQM and mean [95% CI], and P(first column > it)."""
-    overall, scores = stats["overall"], stats["overall_scores"]
+    overall = stats["overall"]
     shown = [c for c in columns if c in overall]
     first = shown[0]
-    pairs = {c: (scores[first], scores[c]) for c in shown[1:] if scores[c].shape == scores[first].shape}
-    better = improvement(pairs, reps=reps)
+    better = overall_improvement(stats, shown, reps)
     lines = [f"| | IQM [95% CI] | mean [95% CI] | P({first} > it) [95% CI] |", "|---|---|---|---|"]
     for c in shown:
         e = overall[c]
         p = interval(*better[c]) if c in better else ""
         lines.append(f"| {c} | {interval(e['iqm'], e['iqm_ci'])} | {interval(e['mean'], e['mean_ci'])} | {p} |")
     return "\n".join(lines)
+
+
+def overall_improvement(stats: dict, columns: list[str], reps: int) -> dict:
+    """``{column: (P(first column > it), [low, high])}`` over the cells every method has, for each
+    column with the first one's seeds (rliable's average over cells of the per-cell probability)."""
+    scores = {c: stats["overall_scores"][c] for c in columns if c in stats["overall_scores"]}
+    first, *others = scores
+    pairs = {c: (scores[first], scores[c]) for c in others if scores[c].shape == scores[first].shape}
+    return improvement(pairs, reps=reps)
 
 
 def pairwise(cells: dict, columns: list[str], reps: int, reference: str = "sds") -> dict:
@@ -318,43 +326,43 @@ def paper_table(cells: dict, columns: list[str]) -> str:
     return "\n".join(lines)
 
 
-def verdicts(better: dict, cells: dict) -> str:
-    """One sentence per claim of the paper and cell: whether the intervals support it, and which decides it."""
+def improvement_text(c: str, better: dict, seeds: dict) -> str:
+    """``P(sds > c)`` with its interval and the seeds on each side."""
+    p, (low, high) = better[c]
+    return f"P(sds > {c}) = {p:.2f} [{low:.2f}, {high:.2f}], {seeds['sds']} and {seeds[c]} seeds"
 
-    def probability(key, c):
-        p, (low, high) = better[key][c]
-        return (
-            f"P(sds > {c}) = {p:.2f} [{low:.2f}, {high:.2f}], {len(cells[key]['sds'])} and {len(cells[key][c])} seeds"
-        )
 
-    def judged(key, c):  # a bootstrap over fewer seeds is too coarse to decide anything
-        return min(len(cells[key]["sds"]), len(cells[key][c])) >= MIN_SEEDS
-
+def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
+    """One sentence per claim of the paper and place (a cell, or the aggregate over cells): whether the
+    intervals support it, and which decides it. ``judged_where`` holds ``(where, {column: (P(sds > it),
+    [low, high])}, {column: seeds})`` per place."""
     lines, unjudged = [], []
-    for key in better:
-        where = " / ".join(key)
-        unjudged += [f"{c} on {where}" for c in better[key] if not judged(key, c)]
-        present = [c for c in BASELINES if c in better[key] and judged(key, c)]
+    for where, better, seeds in judged_where:
+        probability = functools.partial(improvement_text, better=better, seeds=seeds)
+        # a bootstrap over fewer seeds is too coarse to decide anything
+        judged = [c for c in better if min(seeds["sds"], seeds[c]) >= MIN_SEEDS]
+        unjudged += [f"{c} {where}" for c in better if c not in judged]
+        present = [c for c in BASELINES if c in judged]
         if present:
-            above = [c for c in present if better[key][c][1][0] > 0.5]
-            below = [c for c in present if better[key][c][1][1] < 0.5]
+            above = [c for c in present if better[c][1][0] > 0.5]
+            below = [c for c in present if better[c][1][1] < 0.5]
             tied = [c for c in present if c not in above and c not in below]
             parts = []
             if above:
-                parts.append("supported against " + "; ".join(f"{c} ({probability(key, c)})" for c in above))
+                parts.append("supported against " + "; ".join(f"{c} ({probability(c)})" for c in above))
             if tied:
-                parts.append("undecided against " + "; ".join(f"{c} ({probability(key, c)})" for c in tied))
+                parts.append("undecided against " + "; ".join(f"{c} ({probability(c)})" for c in tied))
             if below:
-                parts.append("contradicted by " + "; ".join(f"{c} ({probability(key, c)})" for c in below))
+                parts.append("contradicted by " + "; ".join(f"{c} ({probability(c)})" for c in below))
             lines.append(f"- **SDS above each baseline**, {where}: " + "; ".join(parts) + ".")
-        if "oracle" in better[key] and judged(key, "oracle"):
-            low, high = better[key]["oracle"][1]
+        if "oracle" in judged:
+            low, high = better["oracle"][1]
             verdict = (
                 "consistent with it: the interval holds 0.5 (a tie), which does not show them equal"
                 if low <= 0.5 <= high
                 else "contradicted: SDS is " + ("above" if low > 0.5 else "below") + " the oracle labels"
             )
-            lines.append(f"- **SDS level with the oracle labels**, {where}: {verdict} ({probability(key, 'oracle')}).")
+            lines.append(f"- **SDS level with the oracle labels**, {where}: {verdict} ({probability('oracle')}).")
     if unjudged:
         lines.append(f"- Not judged, fewer than {MIN_SEEDS} seeds on a side: " + ", ".join(unjudged) + ".")
     return "\n".join(lines)
@@ -543,7 +551,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
             if column == "labels" and len(stats["overall_cells"]) > 1
             else ""
         )
-        + (claims_section(cells, columns, reps) if column == "labels" and "sds" in columns else "")
+        + (claims_section(cells, stats, columns, reps) if column == "labels" and "sds" in columns else "")
         + (ratio_claim(cells, columns, reps) if column == "ablation" else "")
         + "\n\nThe context-blind play behaviour (each context's policy ignoring it): "
         + ", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items())
@@ -619,9 +627,18 @@ def ratio_claim(cells: dict, columns: list[str], reps: int) -> str:
     )
 
 
-def claims_section(cells: dict, columns: list[str], reps: int) -> str:
-    """The probability that SDS beats each method per cell, the paper's claims judged by it, the paper's numbers."""
+def claims_section(cells: dict, stats: dict, columns: list[str], reps: int) -> str:
+    """The probability that SDS beats each method per cell, the paper's claims judged by it over the
+    cells every method has and per cell, the paper's numbers."""
     better = pairwise(cells, columns, reps)
+    judged_where = [
+        (f"on {' / '.join(key)}", by_column, {c: len(cells[key][c]) for c in ["sds", *by_column]})
+        for key, by_column in better.items()
+    ]
+    if len(stats["overall_cells"]) > 1 and columns[0] == "sds":
+        overall = overall_improvement(stats, columns, reps)
+        seeds = {c: len(stats["overall_scores"][c]) for c in ["sds", *overall]}
+        judged_where.insert(0, (f"over the {len(stats['overall_cells'])} cells every method has", overall, seeds))
     text = ""
     if better:
         text += (
@@ -630,7 +647,7 @@ def claims_section(cells: dict, columns: list[str], reps: int) -> str:
         )
         text += (
             "\n\nThe paper's claims, judged by those intervals (a claim is supported where the interval lies "
-            "above 0.5, contradicted where it lies below, undecided where it holds 0.5):\n\n" + verdicts(better, cells)
+            "above 0.5, contradicted where it lies below, undecided where it holds 0.5):\n\n" + verdicts(judged_where)
         )
     if any(key in PAPER for key in cells):
         text += (

@@ -240,6 +240,23 @@ def test_the_papers_claims_are_judged_by_the_probability_of_improvement_over_see
     assert "| four_rooms / other_rooms | 0.75 | 0.76 | 0.31 | 0.52 |" in text
 
 
+def test_the_aggregate_over_cells_decides_what_no_single_cell_does(results, tmp_path):
+    # the same five seeds on three cells: a cell's interval holds 0.5, the aggregate's lies above it
+    quick = tmp_path / "records" / "quick"
+    for task in ("four_rooms", "random_cells", "original"):
+        for labels, values in [("sds", [0.6, 0.5, 0.7, 0.55, 0.65]), ("pds", [0.5, 0.52, 0.6, 0.45, 0.58])]:
+            for seed, success in enumerate(values):
+                record(quick, labels=labels, seed=seed, task=task, success=success)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=1000)
+    judged = [line for line in text.splitlines() if line.startswith("- **SDS above each baseline**")]
+    assert len(judged) == 4 and judged[0].startswith("- **SDS above each baseline**, over the 3 cells every method")
+    assert "supported against pds (P(sds > pds) = 0.76 [" in judged[0] and "5 and 5 seeds" in judged[0]
+    assert all("undecided against pds (P(sds > pds) = 0.76 [" in line for line in judged[1:])
+    # the sentence's interval is the aggregate table's
+    (row,) = [line for line in text.splitlines() if line.startswith("| pds | ")]
+    assert row.split("|")[4].strip() in judged[0]
+
+
 def ablation_record(records: Path, ablation: str, seed: int, success: float) -> None:
     """An ablation sweep's record: the run's record, named and overridden by its ablation; the
     default's runs are the quick sweep's."""
