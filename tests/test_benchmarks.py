@@ -3,6 +3,7 @@ pages from the runs' records."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -121,6 +122,22 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     grid = results.grid(sweep)
     assert len(grid) == jobs and len({tuple(job.items()) for job in grid}) == jobs
+
+
+QUICK_LABELS = "sds,oracle,context_agnostic,sds_blind,rp,uds_rp,pds,goal_prediction,goal_prediction_state"
+
+
+@pytest.mark.parametrize(
+    "sweep, axes",
+    [
+        ("quick", dict(seed="0,1,2,3,4", task="four_rooms,random_cells,original", labels=QUICK_LABELS)),
+        ("language", dict(seed="0,1,2", task="four_rooms_language,random_cells_language", labels="sds")),
+    ],
+)
+def test_a_grid_is_every_combination_of_its_swept_values(results, sweep, axes):
+    expected = [dict(zip(axes, values)) for values in itertools.product(*(v.split(",") for v in axes.values()))]
+    grid = results.grid(sweep)
+    assert {frozenset(job.items()) for job in grid} == {frozenset(job.items()) for job in expected}
 
 
 def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results, tmp_path):

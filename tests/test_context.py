@@ -58,8 +58,10 @@ def test_in_a_buffer_after_sds_the_root_and_next_are_joined(kind, batch_shape):
         assert joined.shape == (*batch_shape, 5 + features)
         torch.testing.assert_close(joined[..., :5], batch[(*where, "observation")])
         torch.testing.assert_close(joined[..., 5:], encoded(batch[(*where, "context")], spec))
-    sampled = rb.sample(8)
-    assert sampled["observation_context"].shape == (8, 5 + features)
+    sampled = rb.sample(8)  # the buffer's own pipeline joins the same way
+    for where in ((), ("next",)):
+        expected = torch.cat([sampled[(*where, "observation")], encoded(sampled[(*where, "context")], spec)], -1)
+        torch.testing.assert_close(sampled[(*where, "observation_context")], expected)
 
 
 def test_in_an_env_after_context_transform_every_step_is_joined():

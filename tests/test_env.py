@@ -261,6 +261,7 @@ class TestAugmentedActionTransform:
 
         rollout = env.rollout(4, policy)
         assert (rollout["action"] == a_plus).all()  # the policy's action is what is logged
+        assert len(recorder.actions) == rollout.shape[-1]  # every step reached the base env
         assert all((action == placeholder.to(action.dtype)).all() for action in recorder.actions)
 
     def test_real_actions_pass_unchanged(self, env_name, kwargs, a_plus, placeholder):
@@ -271,5 +272,6 @@ class TestAugmentedActionTransform:
         real_actions = [space.base_spec.rand() for _ in range(4)]
         actions = iter(real_actions)
         env.rollout(4, lambda td: td.set("action", space.embed(next(actions))), break_when_any_done=False)
+        assert len(recorder.actions) == len(real_actions)
         for sent, received in zip(real_actions, recorder.actions):
             assert (received == sent).all()

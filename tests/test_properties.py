@@ -10,6 +10,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from tensordict.utils import unravel_key
 from test_transform import ACTION_SPECS, GOAL_CONTEXTS, assert_sds_semantics, make_dynamics, make_goal_data
 from torchrl.data import (
     LazyTensorStorage,
@@ -198,8 +199,7 @@ def test_any_keys_are_written_where_asked(context_key, fictitious_key, action_ke
     numel = math.prod(batch_shape)
     data = dynamics(batch_shape, "bounded", torch.float32)
     action = data.pop("action")
-    # distinct keys, none nested under another (a collision is the user's error, tested elsewhere)
-    assume(len(keys) == 3 and not any(isinstance(a, tuple) and a[0] == b for a in keys for b in keys))
+    assume(len(keys) == 3)  # distinct keys (a collision is the user's error, tested elsewhere)
     data[action_key] = action
     transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS["bounded"](), **transform_kwargs)
     if separate and numel % 2:
@@ -212,5 +212,9 @@ def test_any_keys_are_written_where_asked(context_key, fictitious_key, action_ke
     assert int(flat[fictitious_key].sum()) == round(ratio * critic_rows)
     assert flat[context_key].shape == (numel,) and flat["next", context_key].shape == (numel,)
     assert flat[action_key].shape == (numel, 3)
-    for default in {"context", "is_fictitious"} - {context_key, fictitious_key}:
-        assert default not in flat.keys()
+    # the keys written are the ones asked for (and the actor batch's mask), no other
+    written = {unravel_key(key) for key in batch.keys(True, True)} - {unravel_key(k) for k in data.keys(True, True)}
+    asked = {context_key, ("next", context_key), fictitious_key} | ({"is_actor_batch"} if separate else set())
+    assert written == {unravel_key(key) for key in asked}
+    is_fictitious = flat[fictitious_key]
+    assert (flat[action_key][is_fictitious] == transform.action_space.fictitious((int(is_fictitious.sum()),))).all()
