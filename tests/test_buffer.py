@@ -56,6 +56,7 @@ class TestSDSReplayBuffer:
     @pytest.mark.parametrize("storage", [LazyTensorStorage, LazyMemmapStorage])
     def test_fast_path_gives_the_batches_of_the_storage_get_path(self, kind, storage):
         buffer, _ = self.make(kind, storage)
+        assert buffer._rows_are_gatherable()  # else both batches would come from the storage's get path
         batches = []
         for gather in (buffer._rows_are_gatherable, lambda: False):
             buffer._rows_are_gatherable = gather
@@ -67,6 +68,7 @@ class TestSDSReplayBuffer:
     @pytest.mark.parametrize("fast_path", [True, False])
     def test_draws_only_the_relabelled_rows(self, fast_path):
         buffer, _ = self.make(fictitious_ratio=0.75)
+        assert buffer._rows_are_gatherable()
         if not fast_path:
             buffer._rows_are_gatherable = lambda: False
         drawn = []
@@ -130,6 +132,7 @@ def test_multi_agent_layout(fast_path):
     transform = make_multi_agent_transform()
     buffer = SDSReplayBuffer(transform, storage=LazyTensorStorage(32))
     buffer.extend(make_multi_agent_dynamics(32))
+    assert buffer._rows_are_gatherable()
     if not fast_path:
         buffer._rows_are_gatherable = lambda: False
     assert_multi_agent_semantics(buffer.sample(10), transform, 10)

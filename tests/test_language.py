@@ -57,9 +57,12 @@ class TestSentenceEncoder:
         assert len(reloaded) == 2 and reloaded.dim == 384
         torch.testing.assert_close(reloaded(["close it", "open the door"]), written.flip(0))
 
-    @pytest.mark.parametrize("bad, error", [("one string", TypeError), ([""], ValueError), ([3], ValueError)])
-    def test_bad_input(self, encoder, bad, error):
-        with pytest.raises(error):
+    @pytest.mark.parametrize(
+        "bad, error, match",
+        [("one string", TypeError, "not one string"), ([""], ValueError, "non-empty"), ([3], ValueError, "non-empty")],
+    )
+    def test_bad_input(self, encoder, bad, error, match):
+        with pytest.raises(error, match=match):
             encoder(bad)
 
     def test_goal_data_from_instructions(self, encoder):

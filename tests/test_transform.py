@@ -205,14 +205,14 @@ def test_is_a_replay_buffer_transform():
     assert transform.goal_data_on(torch.device("cpu")) is transform.goal_data_on(torch.device("cpu"))
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_same_seed_same_batches(seed):
+def test_same_seed_same_batches_another_seed_others():
     batches = []
-    for _ in range(2):
+    for seed in (0, 0, 1):
         torch.manual_seed(seed)
         buffer, _ = make_buffer(make_transform("categorical"), "categorical")
         batches.append(buffer.sample(64))
     assert (batches[0] == batches[1]).all()
+    assert not (batches[0] == batches[2]).all()
 
 
 def test_uniform_draws_over_goal_rows():
