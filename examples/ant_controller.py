@@ -18,7 +18,7 @@ Training checkpoints everything it needs to go on (networks, optimizers, the rep
 disk, the frame count and RNG), so a rerun of the same command resumes; it can run in the
 background for as long as it takes (docs/mazes.md has its pace and the shipped run's history). At the end it
 measures the policy on 100 open-space goals and on 100 traversals of AntMaze_Medium through
-the planner's waypoints (start to the farthest cell), and writes the weights with a record of
+the planner's waypoints (the ``original`` task's start to its target), and writes the weights with a record of
 both (``ant_controller.pt``, ``ant_controller.json``); copied into ``torchrl_sds/tasks/``
 they are the controller the package ships (``torchrl_sds.tasks.ant.load_ant_controller``).
 
@@ -90,7 +90,7 @@ class Config:
     eval_trials: int = 20  # open-space trials of each evaluation during training (the final one runs final_trials)
     final_trials: int = 100  # open-space trials, and maze traversals, of the final evaluation
     trial_steps: int = 400  # an open-space trial's step limit: 20 s to reach a goal 2-4 m away
-    traversal_maze: str = "Medium"  # the maze the final evaluation traverses, from its start to its farthest cell
+    traversal_maze: str = "Medium"  # the maze the final evaluation traverses, from the original task's start to its target
     traversal_steps_per_cell: int = 200  # the traversals' time limit: 1.5 x this per cell of the path
     checkpoint_every: int = 20_000  # environment steps between checkpoints (also at the end); a rerun resumes there
     seed: int = 0  # seeds initialisation, the simulator, batches and evaluation
@@ -165,10 +165,10 @@ def evaluate_open_space(cfg: Config, actor, trials: int, seed: int) -> dict:
 
 @torch.no_grad()
 def evaluate_traversal(cfg: Config, actor, trials: int, seed: int) -> dict:
-    """Success of ``trials`` traversals of the maze from its start to its farthest cell.
+    """Success of ``trials`` traversals of the maze from the ``original`` task's start to its target.
 
     The policy follows the planner's waypoints (:class:`AntWaypointController`, no noise); a
-    traversal succeeds within 0.5 m of the far cell's centre, within the time limit of
+    traversal succeeds within the task's radius of the target, within the time limit of
     ``traversal_steps_per_cell``. Also returns the median steps per cell of the successes:
     the pace behind the ant's time limits in the CGO tasks.
     """

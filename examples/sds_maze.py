@@ -81,7 +81,7 @@ class Config:
     # which rows the actor trains on: a separate batch of batch_size relabelled rows (the authors' code),
     # the relabelled rows of the critic's batch, or all rows, a+ included (a stock update: it collapses)
     actor_rows: str = "separate"
-    steps: int = 5_000  # gradient steps; a resumed run goes on to them (the quick budget: docs/results.md)
+    steps: int = 5_000  # gradient steps; a resumed run goes on to them (preset=quick and the sweeps set their own)
     batch_size: int = 256  # rows per critic batch
     lr: float = 3e-4  # Adam's learning rate
     hidden: int = 256  # width of every network's hidden layers
