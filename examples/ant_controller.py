@@ -90,7 +90,7 @@ class Config:
     eval_trials: int = 20  # open-space trials of each evaluation during training (the final one runs final_trials)
     final_trials: int = 100  # open-space trials, and maze traversals, of the final evaluation
     trial_steps: int = 400  # an open-space trial's step limit: 20 s to reach a goal 2-4 m away
-    traversal_maze: str = "Medium"  # the maze the final evaluation traverses, from the original task's start to its target
+    traversal_maze: str = "Medium"  # the maze the final evaluation traverses: the original task's start to target
     traversal_steps_per_cell: int = 200  # the traversals' time limit: 1.5 x this per cell of the path
     checkpoint_every: int = 20_000  # environment steps between checkpoints (also at the end); a rerun resumes there
     seed: int = 0  # seeds initialisation, the simulator, batches and evaluation
