@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from conftest import load_script
 
 from torchrl_sds.records import code_version, write_record
@@ -427,3 +428,18 @@ def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
     assert f"moves by sds four_rooms / other_rooms {moved} (" in text and "at least 4 evaluations" in text
     assert f"{flat} of 1 curves move by less than 0.05" in text
+
+
+@pytest.mark.parametrize("room", [1, 2, 3])
+def test_the_play_data_route_is_a_shortest_path_from_the_start_into_the_room(room):
+    from torchrl_sds.tasks.registry import make_task
+
+    task = make_task("four_rooms", "Medium")
+    path = torch.tensor(load_script("benchmarks/play_data.py").route_to_room(task, room))
+    maze = task.maze
+    assert path[0].tolist() == task.start_cell.tolist()
+    assert ((path[1:] - path[:-1]).abs().sum(-1) == 1).all() and (maze.cell_index(path) >= 0).all()
+    low, high = task.rooms[room]
+    assert ((maze.cell_to_xy(path[-1]) >= low) & (maze.cell_to_xy(path[-1]) <= high)).all()
+    assert not any(((maze.cell_to_xy(cell) >= low) & (maze.cell_to_xy(cell) <= high)).all() for cell in path[:-1])
+    assert len(path) - 1 == maze.distance[maze.cell_index(task.start_cell), maze.cell_index(path[-1])]
