@@ -36,6 +36,11 @@ def results():
     return load_script("benchmarks/results.py")
 
 
+@pytest.fixture(scope="module")
+def lanes():
+    return load_script("benchmarks/lanes.py")
+
+
 def multirun(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
     """A multirun of the quick sweep on the tiny data, two jobs at a time, recorded under tmp_path/records."""
     settings = [f"{key}={value}" for key, value in TINY.items()]
@@ -51,7 +56,7 @@ def multirun(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
     return done
 
 
-def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_built(results, tmp_path):
+def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_built(results, lanes, tmp_path):
     multirun(tmp_path, "seed=0,1", "task=four_rooms", "labels=sds,oracle")
     records = sorted((tmp_path / "records" / "quick").glob("*.json"))
     assert len(records) == 4
@@ -64,6 +69,9 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
         run = tmp_path / "runs" / path.stem
         assert (run / "summary.json").exists() and (run / ".hydra" / "overrides.yaml").exists()
         assert "data_root" not in path.stem and f"seed={record['config']['seed']}" in path.stem
+        # named as benchmarks/lanes.py finds it: by the settings that change what is learned
+        job = {key: str(record["config"][key]) for key in ("seed", "task", "labels", *TINY) if key != "compile"}
+        assert lanes.record_path("quick", job, tmp_path / "records") == path and lanes.recorded(path)
     # a rerun, as after an interruption: every job finds its record and trains nothing
     again = multirun(tmp_path, "seed=0,1", "task=four_rooms", "labels=sds,oracle")
     assert again.stdout.count("finished: ") == 4 and "sds + iql" not in again.stderr
@@ -139,6 +147,22 @@ def test_a_grid_is_every_combination_of_its_swept_values(results, sweep, axes):
     expected = [dict(zip(axes, values)) for values in itertools.product(*(v.split(",") for v in axes.values()))]
     grid = results.grid(sweep)
     assert {frozenset(job.items()) for job in grid} == {frozenset(job.items()) for job in expected}
+
+
+@pytest.mark.parametrize("lane_count", [1, 3])
+def test_lanes_share_the_grids_once_each_leaving_out_what_the_current_code_made(results, lanes, tmp_path, lane_count):
+    script = ROOT / "examples" / "sds_maze.py"
+    record(tmp_path / "quick", labels="sds", code=code_version(script, labelling="sds"))
+    record(tmp_path / "quick", labels="oracle", code="older")  # stale: to be trained again
+    shares = [lanes.lane_jobs(["quick", "ablations"], lane, lane_count, tmp_path) for lane in range(lane_count)]
+    dealt = [(sweep, frozenset(job.items())) for share in shares for sweep, job in share]
+    planned = [(sweep, frozenset(job.items())) for sweep in ("quick", "ablations") for job in results.grid(sweep)]
+    planned.remove(("quick", frozenset(dict(seed="0", task="four_rooms", labels="sds").items())))
+    assert sorted(dealt, key=str) == sorted(planned, key=str) and len(set(dealt)) == len(dealt)
+    # dealt in the grid's order: the recorded first job is left out of lane 0, the stale second is lane 1's first
+    second = ("quick", dict(seed="0", task="four_rooms", labels="oracle"))
+    assert shares[min(1, lane_count - 1)][0] == second
+    assert shares[-1][-1][0] == "ablations"
 
 
 def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results, tmp_path):
@@ -383,6 +407,7 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
         ("kill_resume", ["--trials", "0"]),
         ("results", ["--reps", "0"]),
         ("evaluation_speed", ["--episodes", "0"]),
+        ("lanes", ["quick", "--lane", "0", "--lanes", "0"]),
     ],
 )
 def test_benchmark_scripts_refuse_counts_below_one(script, argv):
