@@ -81,12 +81,14 @@ def main(argv=None) -> None:
             return
         overrides = [f"{k}={v}" for k, v in job.items()]
         print(f"{time.strftime('%F %T')} start sweep={sweep} {' '.join(overrides)}", flush=True)
-        with open(LANES / f"job-{args.lane}.log", "w") as log:
-            done = subprocess.run(
-                [sys.executable, str(SCRIPT), "-m", f"sweep={sweep}", *overrides], cwd=ROOT, stdout=log, stderr=log
-            )
+        log = LANES / f"job-{args.lane}.log"
+        with open(log, "w") as output:
+            command = [sys.executable, str(SCRIPT), "-m", f"sweep={sweep}", *overrides]
+            done = subprocess.run(command, cwd=ROOT, stdout=output, stderr=output)
         path = record_path(sweep, job)
         print(f"{time.strftime('%F %T')} exit {done.returncode}: {path.relative_to(ROOT)}", flush=True)
+        if done.returncode != 0:  # the next job overwrites the log: keep why this one failed
+            print("".join(log.read_text().splitlines(keepends=True)[-20:]), flush=True)
         if args.commit and done.returncode == 0 and recorded(path):
             commit(path, f"Record: {sweep} sweep, {', '.join(overrides)}")
 
