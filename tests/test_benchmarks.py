@@ -159,7 +159,7 @@ def test_lanes_share_the_grids_once_each_leaving_out_what_the_current_code_made(
     planned = [(sweep, frozenset(job.items())) for sweep in ("quick", "ablations") for job in results.grid(sweep)]
     planned.remove(("quick", frozenset(dict(seed="0", task="four_rooms", labels="sds").items())))
     assert sorted(dealt, key=str) == sorted(planned, key=str) and len(set(dealt)) == len(dealt)
-    # dealt in the grid's order: the recorded first job is left out of lane 0, the stale second is lane 1's first
+    # dealt in the grid's order: the recorded first job left out of lane 0, the stale second first in the next lane
     second = ("quick", dict(seed="0", task="four_rooms", labels="oracle"))
     assert shares[min(1, lane_count - 1)][0] == second
     assert shares[-1][-1][0] == "ablations"
