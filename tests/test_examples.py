@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import compose_config, load_script, run_script
+from conftest import compose_config, load_script
 from omegaconf import OmegaConf
 
 from torchrl_sds.backbones import LOSS_TERMS
@@ -292,11 +292,6 @@ def test_a_wrong_setting_is_refused_before_any_work(example, data_root, tmp_path
 
 
 SCRIPT = Path(__file__).parents[1] / "examples" / "sds_maze.py"
-
-
-def cli(*overrides, cwd=None):
-    """``examples/sds_maze.py`` run with hydra ``overrides``."""
-    return run_script("examples/sds_maze.py", *overrides, cwd=cwd)
 
 
 def composed(overrides, with_hydra=False):
