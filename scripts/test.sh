@@ -4,4 +4,5 @@
 source "$(dirname "$0")/env.sh" test
 ruff check .
 ruff format --check .
-python -m pytest -q "$@"
+# One worker per core (at most 4), each file on one worker, so a module's fixtures are built once.
+python -m pytest -q -n auto --maxprocesses 4 --dist loadfile "$@"

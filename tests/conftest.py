@@ -1,12 +1,20 @@
 import dataclasses
 import importlib.util
 import itertools
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+
+# Under pytest-xdist the cores are shared out among the workers (and the scripts they run):
+# torch's default of one thread per core in every worker would oversubscribe them.
+if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
+    THREADS = max(1, len(os.sched_getaffinity(0)) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+    os.environ["OMP_NUM_THREADS"] = str(THREADS)
+    torch.set_num_threads(THREADS)
 
 DEVICES = [torch.device("cpu")] + ([torch.device("cuda:0")] if torch.cuda.is_available() else [])
 
