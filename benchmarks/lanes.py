@@ -5,8 +5,8 @@ to ``--lanes`` lanes in turn; this process runs lane ``--lane``'s jobs one after
 a one-job multirun of ``examples/sds_maze.py`` (docs/sweeps.md), so that a job's memory goes
 with its process. A job whose record the current code made is skipped without starting its
 process; any other resumes from its checkpoint if it has one, so a killed lane loses at most a
-checkpoint's steps when it is started again. With ``--commit`` each record is committed as its job finishes, under a
-lock that the lanes share.
+checkpoint's steps when it is started again. With ``--commit`` each record is committed as its
+job finishes, under a lock that the lanes share.
 
 Two lanes on two cores, one thread each, the main table first:
 

@@ -12,7 +12,8 @@ import torch
 # Under pytest-xdist the cores are shared out among the workers (and the scripts they run):
 # torch's default of one thread per core in every worker would oversubscribe them.
 if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
-    THREADS = max(1, len(os.sched_getaffinity(0)) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+    CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()  # as xdist counts
+    THREADS = max(1, CORES // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
     os.environ["OMP_NUM_THREADS"] = str(THREADS)
     torch.set_num_threads(THREADS)
 
