@@ -12,7 +12,7 @@ import torch
 # Under pytest-xdist the cores are shared out among the workers (and the scripts they run):
 # torch's default of one thread per core in every worker would oversubscribe them.
 if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
-    CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()  # as xdist counts
+    CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()  # usable cores
     THREADS = max(1, CORES // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
     os.environ["OMP_NUM_THREADS"] = str(THREADS)
     torch.set_num_threads(THREADS)
