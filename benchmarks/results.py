@@ -421,7 +421,7 @@ def histories_of(records: dict, column: str, value: str, row: str) -> list:
 
 
 def plateau_note(records: dict, cells: dict, column: str, columns: list[str]) -> str:
-    """How far each mean curve moves (max - min) over the evaluations of the last third of its steps."""
+    """A table of how far each mean curve moves (max - min) over the evaluations of the last third of its steps."""
     moves = {}
     for row, test_set in cells:
         for c in columns:
@@ -434,11 +434,14 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str]) ->
         return ""
     flat = [key for key, (move, _) in moves.items() if move < PLATEAU]
     points = min(n for _, n in moves.values())
-    text = ", ".join(f"{c} {' / '.join((row, t))} {move:.2f}" for (row, t, c), (move, _) in moves.items())
+    lines = ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+    for key in cells:
+        row = [f"{moves[(*key, c)][0]:.2f}" if (*key, c) in moves else "-" for c in columns]
+        lines.append(f"| {' / '.join(key)} | " + " | ".join(row) + " |")
     return (
-        f"\n\nThe plateau: over the last third of training each mean curve (over seeds) moves by {text} "
-        f"(max - min of its evaluations there; at least {points} evaluations per curve); "
-        f"{len(flat)} of {len(moves)} curves move by less than {PLATEAU}."
+        "\n\nThe plateau: how far each mean curve (over seeds) moves over the last third of training (max - min "
+        f"of its evaluations there; at least {points} evaluations per curve). {len(flat)} of {len(moves)} curves "
+        f"move by less than {PLATEAU}.\n\n" + "\n".join(lines)
     )
 
 
@@ -556,8 +559,8 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         + "\n\nThe context-blind play behaviour (each context's policy ignoring it): "
         + ", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items())
         + "."
-        + plateau_note(records, cells, column, columns)
         + speed_note(records)
+        + plateau_note(records, cells, column, columns)
         + f"\n\n![success per method]({bars.name})\n\nLearning curves: the mean over seeds, a band from the lowest "
         "to the highest seed, and in grey the last third of training, over which the plateau is measured."
         f"\n\n![learning curves]({curves.name})\n" + value_maps(records, docs, name)

@@ -451,7 +451,7 @@ def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results
         data["history"] = [[step, {"other_rooms": value}] for step, value in zip((10, 20, 30, 40), (0.2, 0.5, *late))]
         write_record(path, data)  # the last third: steps 30 and 40
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
-    assert f"moves by sds four_rooms / other_rooms {moved} (" in text and "at least 4 evaluations" in text
+    assert f"| four_rooms / other_rooms | {moved} | - |" in text and "at least 4 evaluations" in text
     assert f"{flat} of 1 curves move by less than 0.05" in text
 
 
