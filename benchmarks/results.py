@@ -229,6 +229,11 @@ def statistics(cells: dict, columns: list[str], reps: int) -> dict:
     }
 
 
+def table_header(columns: list[str]) -> list[str]:
+    """The first two lines of a markdown table with a row per task / test set and a column per ``columns``."""
+    return ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+
+
 def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
     """One row per ablation: its seeds, each seed's success, the mean and the IQM [95% CI]."""
     lines = [
@@ -249,7 +254,7 @@ def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
 
 def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> str:
     """Mean [95% CI] per column; a cell with fewer than ``seeds`` seeds says how many; the best in bold."""
-    lines = ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+    lines = table_header(columns)
     for key, by_column in cells.items():
         estimates = stats["cells"][key]
         best = max(e["mean"] for e in estimates.values())
@@ -305,7 +310,7 @@ def pairwise(cells: dict, columns: list[str], reps: int, reference: str = "sds")
 def improvement_table(better: dict, columns: list[str]) -> str:
     """P(sds > it) [95% CI] per cell and column; 0.5 is a tie."""
     shown = [c for c in columns if c != "sds" and any(c in by_column for by_column in better.values())]
-    lines = ["| task / test set | " + " | ".join(shown) + " |", "|---|" + "---|" * len(shown)]
+    lines = table_header(shown)
     for key, by_column in better.items():
         row = [interval(*by_column[c]) if c in by_column else "-" for c in shown]
         lines.append(f"| {' / '.join(key)} | " + " | ".join(row) + " |")
@@ -316,7 +321,7 @@ def paper_table(cells: dict, columns: list[str]) -> str:
     """The paper's numbers for the page's cells that it reports, in the page's column order."""
     keys = [key for key in cells if key in PAPER]
     shown = [c for c in columns if any(c in PAPER[key] for key in keys)]
-    lines = ["| task / test set | " + " | ".join(shown) + " |", "|---|" + "---|" * len(shown)]
+    lines = table_header(shown)
     for key in keys:
         lines.append(
             f"| {' / '.join(key)} | "
@@ -434,7 +439,7 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str]) ->
         return ""
     flat = [key for key, (move, _) in moves.items() if move < PLATEAU]
     points = min(n for _, n in moves.values())
-    lines = ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+    lines = table_header(columns)
     for key in cells:
         row = [f"{moves[(*key, c)][0]:.2f}" if (*key, c) in moves else "-" for c in columns]
         lines.append(f"| {' / '.join(key)} | " + " | ".join(row) + " |")
