@@ -234,6 +234,11 @@ def table_header(columns: list[str]) -> list[str]:
     return ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
 
 
+def markdown_row(key: tuple, values: list[str]) -> str:
+    """The markdown line of task / test set ``key`` in a table that :func:`table_header` began."""
+    return f"| {' / '.join(key)} | " + " | ".join(values) + " |"
+
+
 def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
     """One row per ablation: its seeds, each seed's success, the mean and the IQM [95% CI]."""
     lines = [
@@ -266,7 +271,7 @@ def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> 
             e, n = estimates[c], len(by_column[c])
             text = interval(e["mean"], e["mean_ci"]) + ("" if n >= seeds else f" ({counted(n, 'seed')})")
             row.append(f"**{text}**" if e["mean"] == best > 0 else text)  # a row of zeros has no best
-        lines.append(f"| {' / '.join(key)} | " + " | ".join(row) + " |")
+        lines.append(markdown_row(key, row))
     return "\n".join(lines)
 
 
@@ -313,7 +318,7 @@ def improvement_table(better: dict, columns: list[str]) -> str:
     lines = table_header(shown)
     for key, by_column in better.items():
         row = [interval(*by_column[c]) if c in by_column else "-" for c in shown]
-        lines.append(f"| {' / '.join(key)} | " + " | ".join(row) + " |")
+        lines.append(markdown_row(key, row))
     return "\n".join(lines)
 
 
@@ -323,11 +328,7 @@ def paper_table(cells: dict, columns: list[str]) -> str:
     shown = [c for c in columns if any(c in PAPER[key] for key in keys)]
     lines = table_header(shown)
     for key in keys:
-        lines.append(
-            f"| {' / '.join(key)} | "
-            + " | ".join(f"{PAPER[key][c]:.2f}" if c in PAPER[key] else "-" for c in shown)
-            + " |"
-        )
+        lines.append(markdown_row(key, [f"{PAPER[key][c]:.2f}" if c in PAPER[key] else "-" for c in shown]))
     return "\n".join(lines)
 
 
@@ -442,7 +443,7 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str]) ->
     lines = table_header(columns)
     for key in cells:
         row = [f"{moves[(*key, c)][0]:.2f}" if (*key, c) in moves else "-" for c in columns]
-        lines.append(f"| {' / '.join(key)} | " + " | ".join(row) + " |")
+        lines.append(markdown_row(key, row))
     return (
         "\n\nThe plateau: how far each mean curve (over seeds) moves over the last third of training (max - min "
         f"of its evaluations there; at least {points} evaluations per curve). {len(flat)} of {len(moves)} curves "
