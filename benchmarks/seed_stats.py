@@ -46,7 +46,11 @@ def mean_and_iqm(scores: dict[str, np.ndarray], reps: int = REPS, seed: int = 0)
 
 def improvement(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int = REPS, seed: int | None = 0) -> dict:
     """``{name: (P(X > Y), [low, high])}`` for ``pairs = {name: (X, Y)}`` of ``[seeds, tasks]`` arrays
-    (``seed=None`` goes on with NumPy's generator as it is)."""
+    (``seed=None`` goes on with NumPy's generator as it is).
+
+    A pair with one seed on a side has its point value and no interval (``None``), as in
+    :func:`mean_and_iqm`: resampling a single seed can only return it.
+    """
     from rliable import library, metrics
 
     if not pairs:
@@ -54,7 +58,13 @@ def improvement(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int = REP
     if seed is not None:
         np.random.seed(seed)
     points, intervals = library.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
-    return {name: (float(np.ravel(points[name])[0]), [float(v) for v in np.ravel(intervals[name])]) for name in pairs}
+    return {
+        name: (
+            float(np.ravel(points[name])[0]),
+            [float(v) for v in np.ravel(intervals[name])] if min(len(x), len(y)) > 1 else None,
+        )
+        for name, (x, y) in pairs.items()
+    }
 
 
 def interval(value: float, ci: list | None) -> str:

@@ -369,6 +369,20 @@ def test_the_aggregate_covers_the_cells_every_method_has(results, oracle_random_
     assert stats["overall"]["oracle"]["mean"] == pytest.approx(oracle_mean)
 
 
+@pytest.mark.parametrize("seeds, intervals", [(1, 0), (2, 3)])
+def test_the_aggregate_has_intervals_only_over_two_seeds_or_more(results, seeds, intervals):
+    cells = {
+        ("four_rooms", "other_rooms"): {"sds": {0: 1.0, 1: 0.9}, "oracle": {0: 0.6, 1: 0.5}},
+        ("random_cells", "same"): {"sds": {0: 0.4, 1: 0.3}, "oracle": {0: 0.4, 1: 0.3}},
+    }
+    cells = {key: {c: dict(list(by_seed.items())[:seeds]) for c, by_seed in row.items()} for key, row in cells.items()}
+    stats = results.statistics(cells, ["sds", "oracle"], reps=100)
+    table = results.overall_table(stats, ["sds", "oracle"], reps=100)
+    (oracle,) = [line for line in table.splitlines() if line.startswith("| oracle |")]
+    assert oracle.split(" | ")[3].startswith("0.75")  # a win in one cell and a tie in the other: (1 + 0.5) / 2
+    assert oracle.count("[") == intervals  # IQM, mean and P(sds > it)
+
+
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
     histories = [
         [(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
