@@ -12,6 +12,7 @@ grid's runs it holds and which code made them.
     python benchmarks/results.py            # docs/results.md (and the README's table) from docs/records/quick
     python benchmarks/results.py ablations  # docs/ablations.md
     python benchmarks/results.py language   # docs/results_language.md (with the quick sweep's SDS runs)
+    python benchmarks/results.py held_out   # docs/results_held_out.md
     python benchmarks/results.py antmaze    # docs/results_antmaze.md; also full, antmaze_full
 """
 
@@ -67,6 +68,13 @@ PAGES = {
         "(room ids, 2D points).\n\n",
         with_runs=("quick", {"labels": ("sds",)}, {}),
     ),
+    "held_out": dict(
+        page="results_held_out",
+        title="SDS on an area held out of training (held_out sweep)",
+        intro="`random_cells_held_out` is our variant of `random_cells` (docs/mazes.md): no training context "
+        "and no goal example lies in the quarter of the free cells farthest from the start or next to it, and "
+        "`held_out` tests there; `same` tests the training distribution.\n\n",
+    ),
     "antmaze": dict(page="results_antmaze", title="SDS against the paper's baselines on AntMaze", intro=ANTMAZE_INTRO),
     "antmaze_full": dict(
         page="results_antmaze_full", title="SDS against the paper's baselines on AntMaze (full)", intro=ANTMAZE_INTRO
@@ -99,7 +107,11 @@ MIN_SEEDS = 5
 #: are its reference, sds_blind is ours.
 BASELINES = ("context_agnostic", "rp", "uds_rp", "pds", "goal_prediction", "goal_prediction_state")
 # sections of docs/results.md copied from other sweeps' pages: (header, sweep)
-APPENDED = [("## Instructions as contexts", "language"), ("## AntMaze", "antmaze")]
+APPENDED = [
+    ("## Instructions as contexts", "language"),
+    ("## An area held out of training", "held_out"),
+    ("## AntMaze", "antmaze"),
+]
 
 
 def grid(sweep: str) -> list[dict]:

@@ -126,7 +126,16 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
 
 
 @pytest.mark.parametrize(
-    "sweep, jobs", [("quick", 135), ("pilot", 10), ("pilot_long", 2), ("full", 270), ("language", 6), ("ablations", 27)]
+    "sweep, jobs",
+    [
+        ("quick", 135),
+        ("pilot", 10),
+        ("pilot_long", 2),
+        ("full", 270),
+        ("language", 6),
+        ("ablations", 27),
+        ("held_out", 12),
+    ],
 )
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     grid = results.grid(sweep)
