@@ -1,6 +1,6 @@
 # @package _global_
 # Our variant random_cells_held_out (docs/mazes.md): random_cells trained without its far quarter and tested
-# there too, SDS and the oracle labels against goal prediction (which is given the goal sets' shape), 3 seeds,
+# there too, SDS and the oracle labels against both readings of goal prediction (docs/baselines.md), 3 seeds,
 # at the quick sweep's budget and evaluation
 # python examples/sds_maze.py -m sweep=held_out   (docs/sweeps.md; its page: python benchmarks/results.py held_out)
 defaults:
