@@ -460,8 +460,7 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str]) ->
         "\n\nThe plateau: how far each mean curve (over seeds) moves over the last third of training (max - min "
         f"of its evaluations there; at least {points} evaluations per curve; every evaluation of a run meets the "
         "same episodes, so what moves is the policy, not the draw of episodes). "
-        f"{len(flat)} of {len(moves)} curves "
-        f"move by less than {PLATEAU}.\n\n" + "\n".join(lines)
+        f"{len(flat)} of {len(moves)} curves move by less than {PLATEAU}.\n\n" + "\n".join(lines)
     )
 
 
