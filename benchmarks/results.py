@@ -288,16 +288,19 @@ def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> 
 
 
 def overall_table(stats: dict, columns: list[str], reps: int) -> str:
-    """Per column over all task / test-set cells: IQM and mean [95% CI], and P(first column > it)."""
+    """Per column over all task / test-set cells: its seeds there, IQM and mean [95% CI], and P(first
+    column > it); one seed has no interval."""
     overall = stats["overall"]
     shown = [c for c in columns if c in overall]
     first = shown[0]
     better = overall_improvement(stats, shown, reps)
-    lines = [f"| | IQM [95% CI] | mean [95% CI] | P({first} > it) [95% CI] |", "|---|---|---|---|"]
+    lines = [f"| | seeds | IQM [95% CI] | mean [95% CI] | P({first} > it) [95% CI] |", "|---|---|---|---|---|"]
     for c in shown:
-        e = overall[c]
+        e, seeds = overall[c], len(stats["overall_scores"][c])
         p = interval(*better[c]) if c in better else ""
-        lines.append(f"| {c} | {interval(e['iqm'], e['iqm_ci'])} | {interval(e['mean'], e['mean_ci'])} | {p} |")
+        lines.append(
+            f"| {c} | {seeds} | {interval(e['iqm'], e['iqm_ci'])} | {interval(e['mean'], e['mean_ci'])} | {p} |"
+        )
     return "\n".join(lines)
 
 
@@ -359,7 +362,8 @@ def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
         probability = functools.partial(improvement_text, better=better, seeds=seeds)
         # a bootstrap over fewer seeds is too coarse to decide anything
         judged = [c for c in better if min(seeds["sds"], seeds[c]) >= MIN_SEEDS]
-        unjudged += [f"{c} {where}" for c in better if c not in judged]
+        if len(judged) < len(better):
+            unjudged.append(f"{where}, " + ", ".join(c for c in better if c not in judged))
         present = [c for c in BASELINES if c in judged]
         if present:
             above = [c for c in present if better[c][1][0] > 0.5]
@@ -382,7 +386,7 @@ def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
             )
             lines.append(f"- **SDS level with the oracle labels**, {where}: {verdict} ({probability('oracle')}).")
     if unjudged:
-        lines.append(f"- Not judged, fewer than {MIN_SEEDS} seeds on a side: " + ", ".join(unjudged) + ".")
+        lines.append(f"- Not judged, fewer than {MIN_SEEDS} seeds on a side: " + "; ".join(unjudged) + ".")
     return "\n".join(lines)
 
 

@@ -268,7 +268,7 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
             [0.1, 0.2],
             [0.5, 0.6, 0.55, 0.5, 0.6],
             [0.1, 0.2, 0.15, 0.1, 0.2],
-            ["Not judged, fewer than 5 seeds", "rp on"],
+            ["Not judged, fewer than 5 seeds on a side: on four_rooms / other_rooms, rp."],
         ),
     ],
 )
@@ -305,7 +305,7 @@ def test_the_aggregate_over_cells_decides_what_no_single_cell_does(results, tmp_
     assert all("undecided against pds (P(sds > pds) = 0.76 [" in line for line in judged[1:])
     # the sentence's interval is the aggregate table's
     (row,) = [line for line in text.splitlines() if line.startswith("| pds | ")]
-    assert row.split("|")[4].strip() in judged[0]
+    assert row.split("|")[5].strip() in judged[0]
 
 
 def ablation_record(records: Path, ablation: str, seed: int, success: float) -> None:
@@ -388,7 +388,8 @@ def test_the_aggregate_has_intervals_only_over_two_seeds_or_more(results, seeds,
     stats = results.statistics(cells, ["sds", "oracle"], reps=100)
     table = results.overall_table(stats, ["sds", "oracle"], reps=100)
     (oracle,) = [line for line in table.splitlines() if line.startswith("| oracle |")]
-    assert oracle.split(" | ")[3].startswith("0.75")  # a win in one cell and a tie in the other: (1 + 0.5) / 2
+    assert oracle.split(" | ")[1] == str(seeds)
+    assert oracle.split(" | ")[4].startswith("0.75")  # a win in one cell and a tie in the other: (1 + 0.5) / 2
     assert oracle.count("[") == intervals  # IQM, mean and P(sds > it)
 
 
