@@ -362,8 +362,9 @@ def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
         probability = functools.partial(improvement_text, better=better, seeds=seeds)
         # a bootstrap over fewer seeds is too coarse to decide anything
         judged = [c for c in better if min(seeds["sds"], seeds[c]) >= MIN_SEEDS]
-        if len(judged) < len(better):
-            unjudged.append(f"{where}, " + ", ".join(c for c in better if c not in judged))
+        too_few = [c for c in better if c not in judged]
+        if too_few:
+            unjudged.append(f"{where}, " + ", ".join(too_few))
         present = [c for c in BASELINES if c in judged]
         if present:
             above = [c for c in present if better[c][1][0] > 0.5]
