@@ -220,7 +220,8 @@ def seed_scores(by_seed: dict) -> np.ndarray:
 
 def statistics(cells: dict, columns: list[str], reps: int) -> dict:
     """Mean and IQM with intervals per cell, and over the cells that every column has (per column, the
-    seeds that all those cells have): while a grid fills, each aggregate covers the same cells."""
+    seeds that all those cells have): while a grid fills, each aggregate covers the same cells. Over
+    two cells or more, also the probability that the first column beats each (``overall_better``)."""
     stats = {}
     for key, by_column in cells.items():
         scores = {c: seed_scores(by_column[c]) for c in columns if c in by_column}
@@ -238,6 +239,7 @@ def statistics(cells: dict, columns: list[str], reps: int) -> dict:
         "overall": mean_and_iqm(overall, reps=reps),
         "overall_scores": overall,
         "overall_cells": shared,
+        "overall_better": overall_improvement(overall, reps) if len(shared) > 1 and overall else {},
     }
 
 
@@ -287,13 +289,12 @@ def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> 
     return "\n".join(lines)
 
 
-def overall_table(stats: dict, columns: list[str], reps: int) -> str:
+def overall_table(stats: dict, columns: list[str]) -> str:
     """Per column over all task / test-set cells: its seeds there, IQM and mean [95% CI], and P(first
     column > it); one seed has no interval."""
-    overall = stats["overall"]
+    overall, better = stats["overall"], stats["overall_better"]
     shown = [c for c in columns if c in overall]
     first = shown[0]
-    better = overall_improvement(stats, shown, reps)
     lines = [f"| | seeds | IQM [95% CI] | mean [95% CI] | P({first} > it) [95% CI] |", "|---|---|---|---|---|"]
     for c in shown:
         e, seeds = overall[c], len(stats["overall_scores"][c])
@@ -304,10 +305,10 @@ def overall_table(stats: dict, columns: list[str], reps: int) -> str:
     return "\n".join(lines)
 
 
-def overall_improvement(stats: dict, columns: list[str], reps: int) -> dict:
-    """``{column: (P(first column > it), [low, high])}`` over the cells every method has, for each
-    column with the first one's seeds (rliable's average over cells of the per-cell probability)."""
-    scores = {c: stats["overall_scores"][c] for c in columns if c in stats["overall_scores"]}
+def overall_improvement(scores: dict[str, np.ndarray], reps: int) -> dict:
+    """``{column: (P(first column > it), [low, high])}`` over the cells every method has, from each
+    column's ``[seeds, cells]`` scores, for each column with the first one's seeds (rliable's average
+    over cells of the per-cell probability)."""
     first, *others = scores
     pairs = {c: (scores[first], scores[c]) for c in others if scores[c].shape == scores[first].shape}
     return improvement(pairs, reps=reps)
@@ -574,7 +575,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
             + ", ".join(" / ".join(key) for key in stats["overall_cells"])
             + "; per method, the seeds that all of them have), the interquartile mean and the mean "
             f"[95% stratified-bootstrap intervals], and the probability that {columns[0]} beats each:\n\n"
-            + overall_table(stats, columns, reps)
+            + overall_table(stats, columns)
             if column == "labels" and len(stats["overall_cells"]) > 1
             else ""
         )
@@ -663,7 +664,7 @@ def claims_section(cells: dict, stats: dict, columns: list[str], reps: int) -> s
         for key, by_column in better.items()
     ]
     if len(stats["overall_cells"]) > 1 and columns[0] == "sds":
-        overall = overall_improvement(stats, columns, reps)
+        overall = stats["overall_better"]
         seeds = {c: len(stats["overall_scores"][c]) for c in ["sds", *overall]}
         judged_where.insert(0, (f"over the {len(stats['overall_cells'])} cells every method has", overall, seeds))
     text = ""

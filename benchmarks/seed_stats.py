@@ -44,6 +44,15 @@ def mean_and_iqm(scores: dict[str, np.ndarray], reps: int = REPS, seed: int = 0)
     return out
 
 
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
+    """rliable's ``metrics.probability_of_improvement``: per task, the share of (run of X, run of Y)
+    pairs where X scores higher, ties counting half (the Mann-Whitney U over ``m * n``), averaged over
+    tasks. Computed on all pairs at once, since the bootstrap calls it ``reps`` times per pair and a
+    Mann-Whitney test per task and call dominated the pages' build."""
+    x, y = scores_x[:, None, :], scores_y[None, :, :]
+    return float(np.mean((x > y).mean(axis=(0, 1)) + 0.5 * (x == y).mean(axis=(0, 1))))
+
+
 def improvement(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int = REPS, seed: int | None = 0) -> dict:
     """``{name: (P(X > Y), [low, high])}`` for ``pairs = {name: (X, Y)}`` of ``[seeds, tasks]`` arrays
     (``seed=None`` goes on with NumPy's generator as it is).
@@ -51,13 +60,13 @@ def improvement(pairs: dict[str, tuple[np.ndarray, np.ndarray]], reps: int = REP
     A pair with one seed on a side has its point value and no interval (``None``), as in
     :func:`mean_and_iqm`: resampling a single seed can only return it.
     """
-    from rliable import library, metrics
+    from rliable import library
 
     if not pairs:
         return {}
     if seed is not None:
         np.random.seed(seed)
-    points, intervals = library.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+    points, intervals = library.get_interval_estimates(pairs, probability_of_improvement, reps=reps)
     return {
         name: (
             float(np.ravel(points[name])[0]),

@@ -386,7 +386,7 @@ def test_the_aggregate_has_intervals_only_over_two_seeds_or_more(results, seeds,
     }
     cells = {key: {c: dict(list(by_seed.items())[:seeds]) for c, by_seed in row.items()} for key, row in cells.items()}
     stats = results.statistics(cells, ["sds", "oracle"], reps=100)
-    table = results.overall_table(stats, ["sds", "oracle"], reps=100)
+    table = results.overall_table(stats, ["sds", "oracle"])
     (oracle,) = [line for line in table.splitlines() if line.startswith("| oracle |")]
     assert oracle.split(" | ")[1] == str(seeds)
     assert oracle.split(" | ")[4].startswith("0.75")  # a win in one cell and a tie in the other: (1 + 0.5) / 2
