@@ -203,14 +203,22 @@ def row_of(job: tuple, record: dict, column: str) -> str:
     return " ".join(v for k, v in job if k not in ("seed", column)) or record["config"]["task"]
 
 
-def table_rows(records: dict, column: str) -> dict:
-    """``{(row, test_set): {column value: {seed: success}}}``."""
+def table_rows(records: dict, column: str, score=lambda record: record["success"]) -> dict:
+    """``{(row, test_set): {column value: {seed: success}}}``, success per test set as ``score`` reads it
+    from a record (by default its final evaluation)."""
     cells = {}
     for job, record in records.items():
-        for test_set, success in record["success"].items():
+        for test_set, success in score(record).items():
             by_seed = cells.setdefault((row_of(job, record, column), test_set), {}).setdefault(dict(job)[column], {})
             by_seed[int(record["config"]["seed"])] = success
     return cells
+
+
+def late_success(record: dict) -> dict:
+    """``{test_set: success}`` averaged over the run's evaluations in the last third of its steps."""
+    history = record["history"]
+    late = [by_test_set for step, by_test_set in history if step >= history[-1][0] * 2 / 3]
+    return {test_set: float(np.mean([e[test_set] for e in late])) for test_set in late[-1]}
 
 
 def seed_scores(by_seed: dict) -> np.ndarray:
@@ -532,31 +540,42 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
     if column == "labels":
         columns.sort(key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
     seeds = len({job["seed"] for job in jobs})
-    cells = table_rows(records, column)
-    stats = statistics(cells, columns, reps)
+    cells, late = table_rows(records, column), table_rows(records, column, late_success)
+    stats, late_stats = statistics(cells, columns, reps), statistics(late, columns, reps)
     name, command = page["page"], f"python examples/sds_maze.py -m sweep={sweep}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
     blind = context_blind(records, column)
     plot_bars(cells, stats, columns, blind, bars)
     plot_curves(records, cells, column, columns, curves)
+
+    def by_cell(cells: dict, stats: dict) -> dict:
+        return {
+            " / ".join(key): {
+                c: {"per_seed": by_column[c], **stats["cells"][key][c]} for c in columns if c in by_column
+            }
+            for key, by_column in cells.items()
+        }
+
     (docs / f"{name}.json").write_text(
         json.dumps(
-            {
-                " / ".join(key): {
-                    c: {"per_seed": by_column[c], **stats["cells"][key][c]} for c in columns if c in by_column
-                }
-                for key, by_column in cells.items()
-            }
-            | {"overall": stats["overall"], "overall_cells": [" / ".join(key) for key in stats["overall_cells"]]},
+            by_cell(cells, stats)
+            | {"overall": stats["overall"], "overall_cells": [" / ".join(key) for key in stats["overall_cells"]]}
+            | {"late_average": by_cell(late, late_stats)},
             indent=1,
         )
     )
     first = next(iter(records.values()))
     cfg = first["config"]
     done = counted(len(records), "run") + ("" if len(records) == planned else f" of {planned} planned")
-    table = (
-        markdown_table(cells, stats, columns, seeds) if column == "labels" else ablation_table(cells, stats, columns)
-    )
+
+    def table_of(cells: dict, stats: dict) -> str:
+        return (
+            markdown_table(cells, stats, columns, seeds)
+            if column == "labels"
+            else ablation_table(cells, stats, columns)
+        )
+
+    table = table_of(cells, stats)
     text = (
         f"# {page['title']}\n\n"
         + page.get("intro", "")
@@ -586,6 +605,10 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         + "."
         + speed_note(records)
         + plateau_note(records, cells, column, columns)
+        + "\n\nEach run's success averaged over its evaluations in the last third of training, then over seeds as "
+        "above: a check on the final evaluation, which on a curve that still swings is one draw of it (the claims "
+        "are judged on the final evaluation).\n\n"
+        + table_of(late, late_stats)
         + f"\n\n![success per method]({bars.name})\n\nLearning curves: the mean over seeds, a band from the lowest "
         "to the highest seed, and in grey the last third of training, over which the plateau is measured."
         f"\n\n![learning curves]({curves.name})\n" + value_maps(records, docs, name)

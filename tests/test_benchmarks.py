@@ -479,6 +479,22 @@ def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results
     assert f"{flat} of 1 curves move by less than 0.05" in text
 
 
+def test_the_late_average_is_each_runs_mean_over_its_last_third_then_over_seeds(results, tmp_path):
+    quick = tmp_path / "records" / "quick"
+    for seed, late in enumerate([(0.2, 0.6, 1.0), (0.4, 0.4, 0.4)]):  # run means 0.6 and 0.4 over steps 40-60
+        record(quick, seed=seed, success=late[-1])
+        path = quick / f"labels=sds,seed={seed},task=four_rooms.json"
+        data = json.loads(path.read_text())
+        data["history"] = [[step, {"other_rooms": value}] for step, value in zip((20, 30, 40, 50, 60), (0, 0, *late))]
+        write_record(path, data)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    final, late = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms | **")][:2]
+    assert final.startswith("| four_rooms / other_rooms | **0.70 [")  # the final evaluations, 1.0 and 0.4
+    assert late.startswith("| four_rooms / other_rooms | **0.50 [")
+    saved = json.loads((tmp_path / "results.json").read_text())["late_average"]["four_rooms / other_rooms"]["sds"]
+    assert saved["per_seed"] == {"0": pytest.approx(0.6), "1": pytest.approx(0.4)}
+
+
 @pytest.mark.parametrize("room", [1, 2, 3])
 def test_the_play_data_route_is_a_shortest_path_from_the_start_into_the_room(room):
     from torchrl_sds.tasks.registry import make_task
