@@ -92,6 +92,9 @@ PAGES = {
     ),
     "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels on four_rooms at 30k steps"),
     "pilot_long": dict(page="results_pilot_long", title="Budget pilot, longer: the oracle labels at 60k steps"),
+    "pilot_original": dict(
+        page="results_pilot_original", title="Budget pilot on original: SDS and the oracle labels at 120k steps"
+    ),
 }
 #: The paper's numbers, for reference only (arXiv 2408.07753, AntMaze on D4RL's data, success over
 #: its datasets and 5 seeds; ../shared/design/METHOD.md): another robot, other data, 2M steps.
