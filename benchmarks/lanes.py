@@ -13,13 +13,16 @@ Two lanes on two cores, one thread each, the main table first:
     OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations language held_out --lane 0 --commit &
     OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations language held_out --lane 1 --commit &
 
-``touch outputs/lanes/stop`` ends each lane when its current job is done.
+``touch outputs/lanes/stop`` ends each lane when its current job is done; a SIGTERM (``kill``) or
+Ctrl-C ends a lane at once, with its job's whole process group.
 """
 
 from __future__ import annotations
 
 import argparse
 import fcntl
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -63,6 +66,34 @@ def commit(path: Path, message: str) -> None:
         subprocess.run(["git", "commit", "-q", "-m", message, "--", str(path)], cwd=ROOT, check=True)
 
 
+def run_job(command: list[str], log: Path, grace_seconds: float = 30.0) -> int:
+    """Runs a job's ``command`` in a process group of its own, its output into ``log``, and returns its
+    exit status. A SIGTERM or SIGINT to the lane ends the job's whole group (SIGKILL after
+    ``grace_seconds``), then the lane: hydra's joblib workers outlive a killed parent, and one left
+    training would write the job's checkpoint beside the job's next start."""
+    with open(log, "w") as output:
+        job = subprocess.Popen(command, cwd=ROOT, stdout=output, stderr=output, start_new_session=True)
+
+        def end_job(signum, frame):
+            os.killpg(job.pid, signal.SIGTERM)
+            try:
+                job.wait(timeout=grace_seconds)
+            except subprocess.TimeoutExpired:
+                pass
+            try:  # the leader gone, its workers may linger
+                os.killpg(job.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            raise SystemExit(128 + signum)
+
+        previous = {s: signal.signal(s, end_job) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            return job.wait()
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("sweeps", nargs="+", choices=sorted(PAGES), help="sweeps whose jobs to run, in this order")
@@ -82,14 +113,12 @@ def main(argv=None) -> None:
         overrides = [f"{k}={v}" for k, v in job.items()]
         print(f"{time.strftime('%F %T')} start sweep={sweep} {' '.join(overrides)}", flush=True)
         log = LANES / f"job-{args.lane}.log"
-        with open(log, "w") as output:
-            command = [sys.executable, str(SCRIPT), "-m", f"sweep={sweep}", *overrides]
-            done = subprocess.run(command, cwd=ROOT, stdout=output, stderr=output)
+        status = run_job([sys.executable, str(SCRIPT), "-m", f"sweep={sweep}", *overrides], log)
         path = record_path(sweep, job)
-        print(f"{time.strftime('%F %T')} exit {done.returncode}: {path.relative_to(ROOT)}", flush=True)
-        if done.returncode != 0:  # the next job overwrites the log: keep why this one failed
+        print(f"{time.strftime('%F %T')} exit {status}: {path.relative_to(ROOT)}", flush=True)
+        if status != 0:  # the next job overwrites the log: keep why this one failed
             print("".join(log.read_text().splitlines(keepends=True)[-20:]), flush=True)
-        if args.commit and done.returncode == 0 and recorded(path):
+        if args.commit and status == 0 and recorded(path):
             commit(path, f"Record: {sweep} sweep, {', '.join(overrides)}")
 
 

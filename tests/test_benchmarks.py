@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import itertools
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -173,6 +175,45 @@ def test_lanes_share_the_grids_once_each_leaving_out_what_the_current_code_made(
     second = ("quick", dict(seed="0", task="four_rooms", labels="oracle"))
     assert shares[min(1, lane_count - 1)][0] == second
     assert shares[-1][-1][0] == "ablations"
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, dead but not yet reaped, does not)."""
+    status = Path(f"/proc/{pid}/status")
+    try:
+        return "\tZ" not in next(line for line in status.read_text().splitlines() if line.startswith("State:"))
+    except FileNotFoundError:
+        return False
+
+
+def test_a_stopped_lane_ends_its_jobs_workers_too(tmp_path):  # SIGINT goes to the same handler
+    # the job starts a worker of its own and waits on it, as a hydra job does its joblib worker
+    worker = tmp_path / "worker.pid"
+    job = (
+        "import subprocess, sys; w = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)']); "
+        f"open({str(worker)!r}, 'w').write(str(w.pid)); w.wait()"
+    )
+    lane = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"import sys; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); from pathlib import Path; import lanes; "
+            f"lanes.run_job([sys.executable, '-c', {job!r}], Path({str(tmp_path / 'job.log')!r}))",
+        ]
+    )
+    for _ in range(600):  # the lane imports the benchmark's modules first
+        if worker.exists() and worker.read_text():
+            break
+        time.sleep(0.1)
+    worker_pid = int(worker.read_text())
+    assert alive(worker_pid)
+    lane.send_signal(signal.SIGTERM)
+    assert lane.wait(timeout=60) == 128 + signal.SIGTERM
+    for _ in range(100):
+        if not alive(worker_pid):
+            break
+        time.sleep(0.1)
+    assert not alive(worker_pid)
 
 
 def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results, tmp_path):
