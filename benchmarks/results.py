@@ -93,7 +93,11 @@ PAGES = {
     "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels on four_rooms at 30k steps"),
     "pilot_long": dict(page="results_pilot_long", title="Budget pilot, longer: the oracle labels at 60k steps"),
     "pilot_original": dict(
-        page="results_pilot_original", title="Budget pilot on original: SDS and the oracle labels at 120k steps"
+        page="results_pilot_original",
+        title="Budget pilot on original: SDS and the oracle labels at 120k steps",
+        intro="At the quick sweep's 60k steps the `original` curves swing between evaluations (results.md's "
+        "plateau table). This pilot trains SDS and the oracle labels there for twice as long, evaluated as often: "
+        "if that flattened their curves, `original` would get the longer budget, for every method.\n\n",
     ),
 }
 #: The paper's numbers, for reference only (arXiv 2408.07753, AntMaze on D4RL's data, success over
