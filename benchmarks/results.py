@@ -233,14 +233,18 @@ def seed_scores(by_seed: dict) -> np.ndarray:
     return np.array([[v] for _, v in sorted(by_seed.items())])
 
 
+def cell_statistics(cells: dict, columns: list[str], reps: int) -> dict:
+    """``{(row, test_set): {column: mean and IQM with intervals}}`` over each cell's seeds."""
+    return {
+        key: mean_and_iqm({c: seed_scores(by_column[c]) for c in columns if c in by_column}, reps=reps)
+        for key, by_column in cells.items()
+    }
+
+
 def statistics(cells: dict, columns: list[str], reps: int) -> dict:
     """Mean and IQM with intervals per cell, and over the cells that every column has (per column, the
     seeds that all those cells have): while a grid fills, each aggregate covers the same cells. Over
     two cells or more, also the probability that the first column beats each (``overall_better``)."""
-    stats = {}
-    for key, by_column in cells.items():
-        scores = {c: seed_scores(by_column[c]) for c in columns if c in by_column}
-        stats[key] = mean_and_iqm(scores, reps=reps)
     present = [c for c in columns if any(c in by_column for by_column in cells.values())]
     shared = [key for key, by_column in cells.items() if all(c in by_column for c in present)]
     overall = {}
@@ -250,7 +254,7 @@ def statistics(cells: dict, columns: list[str], reps: int) -> dict:
         if seeds:
             overall[c] = np.array([[by_seed[s] for by_seed in per_cell] for s in seeds])
     return {
-        "cells": stats,
+        "cells": cell_statistics(cells, columns, reps),
         "overall": mean_and_iqm(overall, reps=reps),
         "overall_scores": overall,
         "overall_cells": shared,
@@ -548,7 +552,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         columns.sort(key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
     seeds = len({job["seed"] for job in jobs})
     cells, late = table_rows(records, column), table_rows(records, column, late_success)
-    stats, late_stats = statistics(cells, columns, reps), statistics(late, columns, reps)
+    stats, late_stats = statistics(cells, columns, reps), {"cells": cell_statistics(late, columns, reps)}
     name, command = page["page"], f"python examples/sds_maze.py -m sweep={sweep}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
     blind = context_blind(records, column)
