@@ -58,7 +58,15 @@ ANTMAZE_INTRO = (
 # How each sweep's page reads; "with_runs" adds runs of another sweep: (its name, {setting: the values
 # its runs may have}, {setting: value} they stand for on this page); "readme": its table is the README's too
 PAGES = {
-    "quick": dict(page="results", title="SDS against the paper's baselines (quick sweep)", readme=True),
+    "quick": dict(
+        page="results",
+        title="SDS against the paper's baselines (quick sweep)",
+        intro="Every task gets the 60k steps at which the pilots' curves on `four_rooms` flattened "
+        "(results_pilot.md, results_pilot_long.md). On `original` neither 60k nor 120k flattens SDS's or the "
+        "oracle labels' curves (results_pilot_original.md), so it keeps the same budget and its cells are "
+        "read with the plateau table below.\n\n",
+        readme=True,
+    ),
     "full": dict(page="results_full", title="SDS against the paper's baselines (full sweep)"),
     "language": dict(
         page="results_language",
@@ -97,7 +105,11 @@ PAGES = {
         title="Budget pilot on original: SDS and the oracle labels at 120k steps",
         intro="At the quick sweep's 60k steps the `original` curves swing between evaluations (results.md's "
         "plateau table). This pilot trains SDS and the oracle labels there for twice as long, evaluated as often: "
-        "if that flattened their curves, `original` would get the longer budget, for every method.\n\n",
+        "if that flattened their curves, `original` would get the longer budget, for every method. It does not: "
+        "over the last third of training both mean curves still move by more than 0.05 (the plateau table below), "
+        "as at 60k, so `original` keeps the quick sweep's 60k steps. The longer budget does move the final "
+        "numbers (SDS up, the oracle labels down, against results.md's 60k cells), a reason to read `original`'s "
+        "cells there as a snapshot of curves that still swing.\n\n",
     ),
 }
 #: The paper's numbers, for reference only (arXiv 2408.07753, AntMaze on D4RL's data, success over

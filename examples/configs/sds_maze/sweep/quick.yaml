@@ -1,7 +1,7 @@
 # @package _global_
 # SDS against the paper's baselines (GP in two readings) on the paper's three PointMaze settings, 5 seeds, trained to the
-# plateau the pilots found (sweep=pilot at 30k, sweep=pilot_long at 60k: its first jobs); sds_blind is our variant (SDS, networks blind
-# to the context) (docs/results.md)
+# plateau the pilots found (sweep=pilot at 30k, sweep=pilot_long at 60k: its first jobs; on original no budget tried flattens,
+# sweep=pilot_original at 120k); sds_blind is our variant (SDS, networks blind to the context) (docs/results.md)
 # python examples/sds_maze.py -m sweep=quick   (docs/sweeps.md; its page: python benchmarks/results.py quick)
 hydra:
   sweeper:
