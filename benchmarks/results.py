@@ -338,11 +338,10 @@ def overall_table(stats: dict, columns: list[str]) -> str:
 
 def overall_improvement(scores: dict[str, np.ndarray], reps: int) -> dict:
     """``{column: (P(first column > it), [low, high])}`` over the cells every method has, from each
-    column's ``[seeds, cells]`` scores, for each column with the first one's seeds (rliable's average
-    over cells of the per-cell probability)."""
+    column's ``[seeds, cells]`` scores (rliable's average over cells of the per-cell probability, which
+    compares any two seed counts, so a column a seed ahead of another is still compared with it)."""
     first, *others = scores
-    pairs = {c: (scores[first], scores[c]) for c in others if scores[c].shape == scores[first].shape}
-    return improvement(pairs, reps=reps)
+    return improvement({c: (scores[first], scores[c]) for c in others}, reps=reps)
 
 
 def pairwise(cells: dict, columns: list[str], reps: int, reference: str = "sds") -> dict:

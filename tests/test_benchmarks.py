@@ -435,6 +435,17 @@ def test_the_aggregate_has_intervals_only_over_two_seeds_or_more(results, seeds,
     assert oracle.count("[") == intervals  # IQM, mean and P(sds > it)
 
 
+def test_the_aggregate_compares_columns_a_seed_apart(results):
+    cells = {
+        ("four_rooms", "other_rooms"): {"sds": {0: 1.0, 1: 0.9, 2: 0.8}, "oracle": {0: 0.6, 1: 0.5}},
+        ("random_cells", "same"): {"sds": {0: 0.4, 1: 0.3, 2: 0.2}, "oracle": {0: 0.4, 1: 0.3}},
+    }
+    stats = results.statistics(cells, ["sds", "oracle"], reps=100)
+    p, (low, high) = stats["overall_better"]["oracle"]
+    # a win in one cell; in the other, 2 of the 6 seed pairs (a tie counting half)
+    assert p == pytest.approx((1 + 2 / 6) / 2) and low <= p <= high
+
+
 def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
     histories = [
         [(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
