@@ -384,6 +384,11 @@ def improvement_text(c: str, better: dict, seeds: dict) -> str:
     return f"P(sds > {c}) = {p:.2f} [{low:.2f}, {high:.2f}], {seeds['sds']} and {seeds[c]} seeds"
 
 
+def listed(items: list[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    return " and ".join(filter(None, [", ".join(items[:-1]), items[-1]]))
+
+
 def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
     """One sentence per claim of the paper and place (a cell, or the aggregate over cells): whether the
     intervals support it, and which decides it. ``judged_where`` holds ``(where, {column: (P(sds > it),
@@ -401,13 +406,11 @@ def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
             above = [c for c in present if better[c][1][0] > 0.5]
             below = [c for c in present if better[c][1][1] < 0.5]
             tied = [c for c in present if c not in above and c not in below]
-            parts = []
-            if above:
-                parts.append("supported against " + "; ".join(f"{c} ({probability(c)})" for c in above))
-            if tied:
-                parts.append("undecided against " + "; ".join(f"{c} ({probability(c)})" for c in tied))
-            if below:
-                parts.append("contradicted by " + "; ".join(f"{c} ({probability(c)})" for c in below))
+            parts = [
+                f"{verdict} {listed([f'{c} ({probability(c)})' for c in group])}"
+                for verdict, group in [("supported against", above), ("undecided against", tied), ("contradicted by", below)]
+                if group
+            ]
             lines.append(f"- **SDS above each baseline**, {where}: " + "; ".join(parts) + ".")
         if "oracle" in judged:
             low, high = better["oracle"][1]

@@ -305,6 +305,16 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
             [0.1, 0.2, 0.15, 0.1, 0.2],
             ["supported against pds", "contradicted by rp", "above"],
         ),
+        # one verdict for several baselines: one sentence that lists them
+        (
+            [0.1, 0.2, 0.15, 0.1, 0.2],
+            [0.3, 0.2, 0.25, 0.3, 0.2],
+            [0.85, 0.8, 0.9, 0.95, 0.88],
+            [
+                "supported against rp (P(sds > rp) = 1.00 [1.00, 1.00], 5 and 5 seeds) "
+                "and pds (P(sds > pds) = 1.00 [1.00, 1.00], 5 and 5 seeds).",
+            ],
+        ),
         # too few seeds of a baseline to judge it: said so, and the others still judged
         (
             [0.1, 0.2],
