@@ -406,10 +406,9 @@ def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
             above = [c for c in present if better[c][1][0] > 0.5]
             below = [c for c in present if better[c][1][1] < 0.5]
             tied = [c for c in present if c not in above and c not in below]
+            groups = [("supported against", above), ("undecided against", tied), ("contradicted by", below)]
             parts = [
-                f"{verdict} {listed([f'{c} ({probability(c)})' for c in group])}"
-                for verdict, group in [("supported against", above), ("undecided against", tied), ("contradicted by", below)]
-                if group
+                f"{verdict} " + listed([f"{c} ({probability(c)})" for c in group]) for verdict, group in groups if group
             ]
             lines.append(f"- **SDS above each baseline**, {where}: " + "; ".join(parts) + ".")
         if "oracle" in judged:
