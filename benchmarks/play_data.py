@@ -1,9 +1,14 @@
-"""What the recorded play data hold: coverage of the routes to the rooms, and how bang-bang the actions are.
+"""What the recorded play data hold: coverage of the routes to the rooms, how bang-bang the actions
+are, and how often the oracle labels reward a sampled row.
 
 Prints, for the ``four_rooms`` task's maze, the dataset's transitions, the share of action
 components at the box's bounds (the waypoint controller saturates), and per test room the
 transitions whose state lies in each cell of the shortest route from the start cell to the
-room's nearest cell. It reads the dataset the example trains on (recorded first if missing).
+room's nearest cell. Then, per task, the share of sampled rows that the oracle labels reward:
+a play transition paired with a training context drawn as the labellings draw it (uniform over
+the goal examples' contexts), rewarded where its next position lies in that context's goal set.
+SDS's batches instead hold ``fictitious_ratio`` (0.5) of rewarded goal examples, whatever the
+task. It reads the dataset the example trains on (recorded first if missing).
 
     python benchmarks/play_data.py [--maze Medium] [--size quick]
 """
@@ -15,7 +20,11 @@ import argparse
 import torch
 
 from torchrl_sds.data.maze_data import SIZES, load_or_record
+from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.registry import make_task
+
+#: The tasks of the quick sweep, whose oracle labels' reward share is printed.
+TASKS = ("original", "four_rooms", "random_cells")
 
 
 def route_to_room(task, room: int) -> list[tuple[int, int]]:
@@ -33,11 +42,20 @@ def route_to_room(task, room: int) -> list[tuple[int, int]]:
     return [tuple(maze.free_cells[i].tolist()) for i in cells]
 
 
+def oracle_reward_share(task, next_xy: torch.Tensor, contexts: torch.Tensor, pairs: int, generator) -> float:
+    """The share of ``pairs`` random (transition, training context) pairs whose next position the oracle
+    puts in the context's goal set: the expected share of rewarded rows in an oracle-labelled batch."""
+    rows = torch.randint(len(next_xy), (pairs,), generator=generator)
+    drawn = torch.randint(len(contexts), (pairs,), generator=generator)
+    return task.success(next_xy[rows], contexts[drawn]).float().mean().item()
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--maze", default="Medium")
     parser.add_argument("--size", default="quick", choices=list(SIZES))
     parser.add_argument("--root", default="data/minari")
+    parser.add_argument("--pairs", type=int, default=1_000_000, help="pairs drawn per task for the oracle's share")
     args = parser.parse_args(argv)
 
     data = load_or_record(args.maze, size=args.size, root=args.root)
@@ -54,6 +72,12 @@ def main(argv=None) -> None:
         path = route_to_room(task, room)
         per_cell = ", ".join(f"{cell}: {int(counts[cell])}" for cell in path)
         print(f"room {room}, {len(path) - 1} cells from the start: transitions per route cell {per_cell}")
+    generator = torch.Generator().manual_seed(0)
+    for name in TASKS:
+        loaded = load_task(name, args.maze, data_size=args.size, data_root=args.root, progress=False)
+        next_xy = loaded.play["next", "observation"][:, :2]
+        share = oracle_reward_share(loaded.task, next_xy, loaded.goal_data.contexts, args.pairs, generator)
+        print(f"{name}: the oracle labels reward {share:.3%} of sampled rows ({share * 256:.2f} per batch of 256)")
 
 
 if __name__ == "__main__":

@@ -558,6 +558,23 @@ def test_the_late_average_is_each_runs_mean_over_its_last_third_then_over_seeds(
     assert saved["per_seed"] == {"0": pytest.approx(0.6), "1": pytest.approx(0.4)}
 
 
+@pytest.mark.parametrize("positive_share", [0.0, 0.25, 1.0])
+@pytest.mark.parametrize("contexts", [[0, 0, 0, 0], [1, 1, 1, 0], [1, 1, 1, 1]])
+def test_the_oracle_reward_share_is_the_share_of_rows_in_the_drawn_contexts_goal_set(positive_share, contexts):
+    class RightHalf:  # context 1: the goal set is x > 0; context 0: x <= 0
+        def success(self, xy, contexts):
+            return (xy[:, 0] > 0) == contexts.bool()
+
+    positives = int(positive_share * 1000)
+    next_xy = torch.cat([torch.ones(positives, 2), -torch.ones(1000 - positives, 2)])
+    share = load_script("benchmarks/play_data.py").oracle_reward_share(
+        RightHalf(), next_xy, torch.tensor(contexts), 100_000, torch.Generator().manual_seed(0)
+    )
+    right = sum(contexts) / len(contexts)  # the contexts are drawn uniformly, so each half as often as it is listed
+    expected = right * positive_share + (1 - right) * (1 - positive_share)
+    assert share == pytest.approx(expected, abs=0.01)
+
+
 @pytest.mark.parametrize("room", [1, 2, 3])
 def test_the_play_data_route_is_a_shortest_path_from_the_start_into_the_room(room):
     from torchrl_sds.tasks.registry import make_task
