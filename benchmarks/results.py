@@ -389,6 +389,57 @@ def listed(items: list[str]) -> str:
     return " and ".join(filter(None, [", ".join(items[:-1]), items[-1]]))
 
 
+def side(interval: tuple[float, float]) -> str:
+    """Where SDS stands by an interval of P(sds > it): ``"above"`` where it lies above 0.5, ``"below"``
+    where it lies below, ``"tied"`` where it holds 0.5."""
+    low, high = interval
+    return "above" if low > 0.5 else "below" if high < 0.5 else "tied"
+
+
+def judged_places(cells: dict, better: dict, stats: dict, columns: list[str]) -> list[tuple[str, dict, dict]]:
+    """``[(where, {column: (P(sds > it), [low, high])}, {column: seeds})]`` from the per-cell ``better`` of
+    :func:`pairwise` and ``stats`` of :func:`statistics`: the aggregate over the cells every method has
+    (where there are two or more), then each cell."""
+    places = [
+        (f"on {' / '.join(key)}", by_column, {c: len(cells[key][c]) for c in ["sds", *by_column]})
+        for key, by_column in better.items()
+    ]
+    if len(stats["overall_cells"]) > 1 and columns[0] == "sds":
+        overall = stats["overall_better"]
+        seeds = {c: len(stats["overall_scores"][c]) for c in ["sds", *overall]}
+        places.insert(0, (f"over the {len(stats['overall_cells'])} cells every method has", overall, seeds))
+    return places
+
+
+#: How a comparison's side of 0.5 (:func:`side`) reads in a sentence about the method.
+WORDS = {"above": "above it", "tied": "tied with it", "below": "below it"}
+
+
+def late_check(final: list[tuple[str, dict, dict]], late: list[tuple[str, dict, dict]]) -> str:
+    """Whether judging the claims on the last-third averages instead of the final evaluation moves any of
+    them: each place and method judged both ways (5 seeds a side) whose side of 0.5 differs."""
+    late_by_place = {where: (better, seeds) for where, better, seeds in late}
+    judged, moved = 0, []
+    for where, better, seeds in final:
+        late_better, late_seeds = late_by_place.get(where, ({}, {}))
+        for c in better:
+            if c not in late_better or min(seeds["sds"], seeds[c], late_seeds["sds"], late_seeds[c]) < MIN_SEEDS:
+                continue
+            judged += 1
+            before, after = side(better[c][1]), side(late_better[c][1])
+            if before != after:
+                moved.append(
+                    f"{where}, against {c}: SDS {WORDS[before]} at the final evaluation, {WORDS[after]} on the "
+                    f"late averages ({improvement_text(c, late_better, late_seeds)})"
+                )
+    if not judged:
+        return ""
+    head = "\n\nThe same comparisons (SDS above, tied with or below each method) judged on these late averages: "
+    if not moved:
+        return head + f"all {judged} stand as judged on the final evaluation."
+    return head + f"{len(moved)} of {judged} move:\n\n" + "\n".join(f"- {line}." for line in moved)
+
+
 def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
     """One sentence per claim of the paper and place (a cell, or the aggregate over cells): whether the
     intervals support it, and which decides it. ``judged_where`` holds ``(where, {column: (P(sds > it),
@@ -403,20 +454,18 @@ def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
             unjudged.append(f"{where}, " + ", ".join(too_few))
         present = [c for c in BASELINES if c in judged]
         if present:
-            above = [c for c in present if better[c][1][0] > 0.5]
-            below = [c for c in present if better[c][1][1] < 0.5]
-            tied = [c for c in present if c not in above and c not in below]
+            above, tied, below = ([c for c in present if side(better[c][1]) == s] for s in ("above", "tied", "below"))
             groups = [("supported against", above), ("undecided against", tied), ("contradicted by", below)]
             parts = [
                 f"{verdict} " + listed([f"{c} ({probability(c)})" for c in group]) for verdict, group in groups if group
             ]
             lines.append(f"- **SDS above each baseline**, {where}: " + "; ".join(parts) + ".")
         if "oracle" in judged:
-            low, high = better["oracle"][1]
+            found = side(better["oracle"][1])
             verdict = (
                 "consistent with it: the interval holds 0.5 (a tie), which does not show them equal"
-                if low <= 0.5 <= high
-                else "contradicted: SDS is " + ("above" if low > 0.5 else "below") + " the oracle labels"
+                if found == "tied"
+                else f"contradicted: SDS is {found} the oracle labels"
             )
             lines.append(f"- **SDS level with the oracle labels**, {where}: {verdict} ({probability('oracle')}).")
     if unjudged:
@@ -565,7 +614,15 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         columns.sort(key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
     seeds = len({job["seed"] for job in jobs})
     cells, late = table_rows(records, column), table_rows(records, column, late_success)
-    stats, late_stats = statistics(cells, columns, reps), {"cells": cell_statistics(late, columns, reps)}
+    stats = statistics(cells, columns, reps)
+    judging = column == "labels" and "sds" in columns
+    if judging:  # the claims, judged on the final evaluation and, as a check, on the late averages
+        late_stats = statistics(late, columns, reps)
+        better = pairwise(cells, columns, reps)
+        places = judged_places(cells, better, stats, columns)
+        late_places = judged_places(late, pairwise(late, columns, reps), late_stats, columns)
+    else:
+        late_stats = {"cells": cell_statistics(late, columns, reps)}
     name, command = page["page"], f"python examples/sds_maze.py -m sweep={sweep}"
     bars, curves = docs / f"{name}.png", docs / f"{name}_curves.png"
     blind = context_blind(records, column)
@@ -622,7 +679,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
             if column == "labels" and len(stats["overall_cells"]) > 1
             else ""
         )
-        + (claims_section(cells, stats, columns, reps) if column == "labels" and "sds" in columns else "")
+        + (claims_section(cells, better, places, columns) if judging else "")
         + (ratio_claim(cells, columns, reps) if column == "ablation" else "")
         + "\n\nThe context-blind play behaviour (each context's policy ignoring it): "
         + ", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items())
@@ -633,6 +690,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         "above: a check on the final evaluation, which on a curve that still swings is one draw of it (the claims "
         "are judged on the final evaluation).\n\n"
         + table_of(late, late_stats)
+        + (late_check(places, late_places) if judging else "")
         + f"\n\n![success per method]({bars.name})\n\nLearning curves: the mean over seeds, a band from the lowest "
         "to the highest seed, and in grey the last third of training, over which the plateau is measured."
         f"\n\n![learning curves]({curves.name})\n" + value_maps(records, docs, name)
@@ -702,18 +760,9 @@ def ratio_claim(cells: dict, columns: list[str], reps: int) -> str:
     )
 
 
-def claims_section(cells: dict, stats: dict, columns: list[str], reps: int) -> str:
-    """The probability that SDS beats each method per cell, the paper's claims judged by it over the
-    cells every method has and per cell, the paper's numbers."""
-    better = pairwise(cells, columns, reps)
-    judged_where = [
-        (f"on {' / '.join(key)}", by_column, {c: len(cells[key][c]) for c in ["sds", *by_column]})
-        for key, by_column in better.items()
-    ]
-    if len(stats["overall_cells"]) > 1 and columns[0] == "sds":
-        overall = stats["overall_better"]
-        seeds = {c: len(stats["overall_scores"][c]) for c in ["sds", *overall]}
-        judged_where.insert(0, (f"over the {len(stats['overall_cells'])} cells every method has", overall, seeds))
+def claims_section(cells: dict, better: dict, judged_where: list[tuple[str, dict, dict]], columns: list[str]) -> str:
+    """The probability that SDS beats each method per cell (``better``, of :func:`pairwise`), the paper's
+    claims judged by it at each of :func:`judged_places`, the paper's numbers."""
     text = ""
     if better:
         text += (

@@ -558,6 +558,34 @@ def test_the_late_average_is_each_runs_mean_over_its_last_third_then_over_seeds(
     assert saved["per_seed"] == {"0": pytest.approx(0.6), "1": pytest.approx(0.4)}
 
 
+@pytest.mark.parametrize(
+    "sds_late_dip, check",
+    [
+        (False, "judged on these late averages: all 1 stand as judged on the final evaluation."),
+        (
+            True,
+            "judged on these late averages: 1 of 1 move:\n\n- on four_rooms / other_rooms, against rp: SDS above it "
+            "at the final evaluation, below it on the late averages (P(sds > rp) = 0.00 [0.00, 0.00], 5 and 5 seeds).",
+        ),
+    ],
+)
+def test_the_claims_are_checked_on_the_late_averages_naming_each_comparison_that_moves(
+    results, tmp_path, sds_late_dip, check
+):
+    quick = tmp_path / "records" / "quick"
+    for seed, (sds, rp) in enumerate(zip([0.9, 0.8, 0.85, 0.95, 0.88], [0.5, 0.6, 0.55, 0.5, 0.6])):
+        record(quick, seed=seed, success=sds)
+        record(quick, labels="rp", seed=seed, success=rp)
+        if sds_late_dip:  # SDS at 0 one evaluation before its last: its late average falls below rp's
+            path = quick / f"labels=sds,seed={seed},task=four_rooms.json"
+            data = json.loads(path.read_text())
+            data["history"].insert(1, [8, {"other_rooms": 0.0}])
+            write_record(path, data)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=200)
+    assert "- **SDS above each baseline**, on four_rooms / other_rooms: supported against rp" in text
+    assert check in text
+
+
 @pytest.mark.parametrize("positive_share", [0.0, 0.25, 1.0])
 @pytest.mark.parametrize("contexts", [[0, 0, 0, 0], [1, 1, 1, 0], [1, 1, 1, 1]])
 def test_the_oracle_reward_share_is_the_share_of_rows_in_the_drawn_contexts_goal_set(positive_share, contexts):
