@@ -58,12 +58,18 @@ def lane_jobs(sweeps: list[str], lane: int, lanes: int, records: Path = RECORDS)
     return [(s, job) for s, job in jobs[lane::lanes] if not recorded(record_path(s, job, records))]
 
 
-def commit(path: Path, message: str) -> None:
-    """Commits the record at ``path`` alone (whatever else is staged stays staged), one lane at a time."""
+def commit(path: Path, message: str, root: Path = ROOT) -> None:
+    """Commits the record at ``path`` alone (whatever else is staged stays staged), one lane at a time;
+    a record already committed as it is (by another lane) is left alone."""
     with open(LANES / "git.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        subprocess.run(["git", "add", str(path)], cwd=ROOT, check=True)
-        subprocess.run(["git", "commit", "-q", "-m", message, "--", str(path)], cwd=ROOT, check=True)
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--", str(path)], cwd=root, check=True, capture_output=True, text=True
+        )
+        if not changed.stdout.strip():
+            return
+        subprocess.run(["git", "add", str(path)], cwd=root, check=True)
+        subprocess.run(["git", "commit", "-q", "-m", message, "--", str(path)], cwd=root, check=True)
 
 
 def run_job(command: list[str], log: Path, grace_seconds: float = 30.0) -> int:
@@ -111,15 +117,19 @@ def main(argv=None) -> None:
             print(f"{LANES / 'stop'} exists: stopping", flush=True)
             return
         overrides = [f"{k}={v}" for k, v in job.items()]
-        print(f"{time.strftime('%F %T')} start sweep={sweep} {' '.join(overrides)}", flush=True)
-        log = LANES / f"job-{args.lane}.log"
-        status = run_job([sys.executable, str(SCRIPT), "-m", f"sweep={sweep}", *overrides], log)
+        message = f"Record: {sweep} sweep, {', '.join(overrides)}"
         path = record_path(sweep, job)
-        print(f"{time.strftime('%F %T')} exit {status}: {path.relative_to(ROOT)}", flush=True)
-        if status != 0:  # the next job overwrites the log: keep why this one failed
-            print("".join(log.read_text().splitlines(keepends=True)[-20:]), flush=True)
-        if args.commit and status == 0 and recorded(path):
-            commit(path, f"Record: {sweep} sweep, {', '.join(overrides)}")
+        if recorded(path):  # made since the lane started, by hand or by another lane
+            print(f"{time.strftime('%F %T')} already recorded: {path.relative_to(ROOT)}", flush=True)
+        else:
+            print(f"{time.strftime('%F %T')} start sweep={sweep} {' '.join(overrides)}", flush=True)
+            log = LANES / f"job-{args.lane}.log"
+            status = run_job([sys.executable, str(SCRIPT), "-m", f"sweep={sweep}", *overrides], log)
+            print(f"{time.strftime('%F %T')} exit {status}: {path.relative_to(ROOT)}", flush=True)
+            if status != 0:  # the next job overwrites the log: keep why this one failed
+                print("".join(log.read_text().splitlines(keepends=True)[-20:]), flush=True)
+        if args.commit and recorded(path):
+            commit(path, message)
 
 
 if __name__ == "__main__":

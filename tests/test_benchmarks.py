@@ -177,6 +177,36 @@ def test_lanes_share_the_grids_once_each_leaving_out_what_the_current_code_made(
     assert shares[-1][-1][0] == "ablations"
 
 
+def test_a_lane_skips_a_job_recorded_since_it_started_and_commits_that_record(lanes, tmp_path, monkeypatch, capsys):
+    job = dict(seed="4", task="original", labels="pds")
+    monkeypatch.setattr(lanes, "LANES", tmp_path)
+    monkeypatch.setattr(lanes, "lane_jobs", lambda sweeps, lane, count: [("quick", job)])
+    monkeypatch.setattr(lanes, "recorded", lambda path: True)  # recorded by another process meanwhile
+    monkeypatch.setattr(lanes, "run_job", lambda command, log: pytest.fail(f"ran {command}"))
+    committed = []
+    monkeypatch.setattr(lanes, "commit", lambda path, message: committed.append((path, message)))
+    lanes.main(["quick", "--lane", "0", "--commit"])
+    assert committed == [(lanes.record_path("quick", job), "Record: quick sweep, seed=4, task=original, labels=pds")]
+    assert "already recorded: docs/records/quick/labels=pds,seed=4,task=original.json" in capsys.readouterr().out
+
+
+def test_a_lane_commits_a_record_once_and_leaves_it_when_already_committed(lanes, tmp_path, monkeypatch):
+    monkeypatch.setattr(lanes, "LANES", tmp_path)
+    for who in ("AUTHOR", "COMMITTER"):
+        monkeypatch.setenv(f"GIT_{who}_NAME", "lane")
+        monkeypatch.setenv(f"GIT_{who}_EMAIL", "lane@example.org")
+    repo = tmp_path / "repo"
+    git = ["git", "-C", str(repo)]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    subprocess.run([*git, "commit", "-q", "--allow-empty", "-m", "start"], check=True)
+    path = repo / "record.json"
+    path.write_text("{}")
+    for _ in range(2):  # the second call finds nothing to commit
+        lanes.commit(path, "Record: one", root=repo)
+    log = subprocess.run([*git, "log", "--format=%s"], check=True, capture_output=True, text=True).stdout.split("\n")
+    assert log[:2] == ["Record: one", "start"]
+
+
 def alive(pid: int) -> bool:
     """Whether process ``pid`` runs (a zombie, dead but not yet reaped, does not)."""
     status = Path(f"/proc/{pid}/status")
