@@ -417,12 +417,13 @@ WORDS = {"above": "above it", "tied": "tied with it", "below": "below it"}
 
 def late_check(final: list[tuple[str, dict, dict]], late: list[tuple[str, dict, dict]]) -> str:
     """Whether judging the claims on the last-third averages instead of the final evaluation moves any of
-    them: each place and method judged both ways (5 seeds a side) whose side of 0.5 differs."""
+    them: each place and baseline (or the oracle labels) judged both ways (5 seeds a side) whose side of 0.5
+    differs."""
     late_by_place = {where: (better, seeds) for where, better, seeds in late}
     judged, moved = 0, []
     for where, better, seeds in final:
         late_better, late_seeds = late_by_place.get(where, ({}, {}))
-        for c in better:
+        for c in (c for c in better if c in (*BASELINES, "oracle")):
             if c not in late_better or min(seeds["sds"], seeds[c], late_seeds["sds"], late_seeds[c]) < MIN_SEEDS:
                 continue
             judged += 1
@@ -434,7 +435,10 @@ def late_check(final: list[tuple[str, dict, dict]], late: list[tuple[str, dict, 
                 )
     if not judged:
         return ""
-    head = "\n\nThe same comparisons (SDS above, tied with or below each method) judged on these late averages: "
+    head = (
+        "\n\nThe claims' comparisons (SDS above, tied with or below each baseline and the oracle labels) judged "
+        "on these late averages instead: "
+    )
     if not moved:
         return head + f"all {judged} stand as judged on the final evaluation."
     return head + f"{len(moved)} of {judged} move:\n\n" + "\n".join(f"- {line}." for line in moved)

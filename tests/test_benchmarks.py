@@ -591,11 +591,12 @@ def test_the_late_average_is_each_runs_mean_over_its_last_third_then_over_seeds(
 @pytest.mark.parametrize(
     "sds_late_dip, check",
     [
-        (False, "judged on these late averages: all 1 stand as judged on the final evaluation."),
+        (False, "judged on these late averages instead: all 1 stand as judged on the final evaluation."),
         (
             True,
-            "judged on these late averages: 1 of 1 move:\n\n- on four_rooms / other_rooms, against rp: SDS above it "
-            "at the final evaluation, below it on the late averages (P(sds > rp) = 0.00 [0.00, 0.00], 5 and 5 seeds).",
+            "judged on these late averages instead: 1 of 1 move:\n\n- on four_rooms / other_rooms, against rp: SDS "
+            "above it at the final evaluation, below it on the late averages (P(sds > rp) = 0.00 [0.00, 0.00], 5 and 5 "
+            "seeds).",
         ),
     ],
 )
@@ -606,6 +607,7 @@ def test_the_claims_are_checked_on_the_late_averages_naming_each_comparison_that
     for seed, (sds, rp) in enumerate(zip([0.9, 0.8, 0.85, 0.95, 0.88], [0.5, 0.6, 0.55, 0.5, 0.6])):
         record(quick, seed=seed, success=sds)
         record(quick, labels="rp", seed=seed, success=rp)
+        record(quick, labels="sds_blind", seed=seed, success=rp)  # a variant of SDS, not a claim's baseline
         if sds_late_dip:  # SDS at 0 one evaluation before its last: its late average falls below rp's
             path = quick / f"labels=sds,seed={seed},task=four_rooms.json"
             data = json.loads(path.read_text())
