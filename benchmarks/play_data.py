@@ -22,6 +22,7 @@ import torch
 from torchrl_sds.data.maze_data import SIZES, load_or_record
 from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.registry import make_task
+from torchrl_sds.validation import positive_int
 
 #: The tasks of the quick sweep, whose oracle labels' reward share is printed.
 TASKS = ("original", "four_rooms", "random_cells")
@@ -55,7 +56,9 @@ def main(argv=None) -> None:
     parser.add_argument("--maze", default="Medium")
     parser.add_argument("--size", default="quick", choices=list(SIZES))
     parser.add_argument("--root", default="data/minari")
-    parser.add_argument("--pairs", type=int, default=1_000_000, help="pairs drawn per task for the oracle's share")
+    parser.add_argument(
+        "--pairs", type=positive_int, default=1_000_000, help="pairs drawn per task for the oracle's share"
+    )
     args = parser.parse_args(argv)
 
     data = load_or_record(args.maze, size=args.size, root=args.root)

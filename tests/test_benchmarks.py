@@ -525,6 +525,7 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
         ("results", ["--reps", "0"]),
         ("evaluation_speed", ["--episodes", "0"]),
         ("lanes", ["quick", "--lane", "0", "--lanes", "0"]),
+        ("play_data", ["--pairs", "0"]),
     ],
 )
 def test_benchmark_scripts_refuse_counts_below_one(script, argv):
