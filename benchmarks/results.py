@@ -740,12 +740,12 @@ def ratio_claim(cells: dict, columns: list[str], reps: int) -> str:
             p, (low, high) = by_column[c]
             lower = float(c.rsplit("_", 1)[1]) > 0.5  # the paper's shape: lower above 0.5, level below
             expected = "below 0.5's" if lower else "level with 0.5's"
-            if low > 0.5:
-                found, fits = "below", lower
-            elif high < 0.5:
-                found, fits = "above", False
-            else:
-                found, fits = "not separated from", not lower
+            # side() is where the default stands against this ratio; the ratio stands on the other side
+            found, fits = {
+                "above": ("below", lower),
+                "below": ("above", False),
+                "tied": ("not separated from", not lower),
+            }[side((low, high))]
             judged.append(
                 f"{c.rsplit('_', 1)[1]} is {found} 0.5 (P(0.5 > it) = {p:.2f} [{low:.2f}, {high:.2f}]; "
                 f"the paper: {expected}, {'as here' if fits else 'not as here'})"
