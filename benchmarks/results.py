@@ -389,11 +389,11 @@ def listed(items: list[str]) -> str:
     return " and ".join(filter(None, [", ".join(items[:-1]), items[-1]]))
 
 
-def side(interval: tuple[float, float]) -> str:
-    """Where SDS stands by an interval of P(sds > it): ``"above"`` where it lies above 0.5, ``"below"``
-    where it lies below, ``"tied"`` where it holds 0.5."""
+def side(interval: tuple[float, float], level: float = 0.5) -> str:
+    """Where an interval lies from ``level``: ``"above"``, ``"below"``, or ``"tied"`` where it holds it.
+    By an interval of P(sds > it), where SDS stands against it."""
     low, high = interval
-    return "above" if low > 0.5 else "below" if high < 0.5 else "tied"
+    return "above" if low > level else "below" if high < level else "tied"
 
 
 def judged_places(cells: dict, better: dict, stats: dict, columns: list[str]) -> list[tuple[str, dict, dict]]:
@@ -529,29 +529,67 @@ def histories_of(records: dict, column: str, value: str, row: str) -> list:
     return [r["history"] for job, r in records.items() if dict(job)[column] == value and row_of(job, r, column) == row]
 
 
-def plateau_note(records: dict, cells: dict, column: str, columns: list[str]) -> str:
-    """A table of how far each mean curve moves (max - min) over the evaluations of the last third of its steps."""
-    moves = {}
+def drifts(steps: list, values: np.ndarray) -> np.ndarray:
+    """Per seed (a row of ``values``), the change over the last third of training of the least-squares
+    line through its evaluations there: where a curve is still heading, which its swing hides."""
+    steps = np.asarray(steps)
+    late = steps >= steps[-1] * 2 / 3
+    slopes = np.polyfit(steps[late], values[:, late].T, 1)[0]
+    return slopes * (steps[late][-1] - steps[late][0])
+
+
+def plateau_note(records: dict, cells: dict, column: str, columns: list[str], reps: int) -> str:
+    """Two tables over the evaluations of the last third of training: how far each mean curve moves
+    (max - min), and how far it drifts (:func:`drifts`, mean over seeds with its interval)."""
+    moves, drift = {}, {}
     for row, test_set in cells:
         for c in columns:
             histories = histories_of(records, column, c, row)
             if histories:
-                steps, means = mean_curve(histories, test_set)
-                last = [m for step, m in zip(steps, means) if step >= steps[-1] * 2 / 3]
+                steps, values = seed_curves(histories, test_set)
+                last = [m for step, m in zip(steps, values.mean(0)) if step >= steps[-1] * 2 / 3]
                 moves[(row, test_set, c)] = (max(last) - min(last), len(steps))
+                if len(last) > 1:  # a line needs two evaluations
+                    drift[(row, test_set, c)] = mean_and_iqm({c: drifts(steps, values)[:, None]}, reps=reps)[c]
     if not moves:
         return ""
     flat = [key for key, (move, _) in moves.items() if move < PLATEAU]
+
+    def heading(d: dict) -> str:
+        """``"above"`` (rising) or ``"below"`` (falling) where the interval, as printed, lies off 0 and the drift
+        is at least the plateau's size; ``"tied"`` (level) otherwise."""
+        if d["mean_ci"] is None or abs(d["mean"]) < PLATEAU:
+            return "tied"
+        return side([round(bound, 2) for bound in d["mean_ci"]], level=0.0)
+
+    drifting = {way: [key for key, d in drift.items() if heading(d) == way] for way in ("above", "below")}
     points = min(n for _, n in moves.values())
-    lines = table_header(columns)
-    for key in cells:
-        row = [f"{moves[(*key, c)][0]:.2f}" if (*key, c) in moves else "-" for c in columns]
-        lines.append(markdown_row(key, row))
+
+    def drift_of(key: tuple) -> str:
+        return interval(drift[key]["mean"], drift[key]["mean_ci"]) if key in drift else "-"
+
+    def table(value_of) -> str:
+        lines = table_header(columns)
+        for key in cells:
+            lines.append(markdown_row(key, [value_of((*key, c)) if (*key, c) in moves else "-" for c in columns]))
+        return "\n".join(lines)
+
+    def named(keys: list) -> str:
+        drifting = [f"{c} on {row} / {test_set} ({drift_of((row, test_set, c))})" for row, test_set, c in keys]
+        return listed(drifting) if drifting else "none"
+
     return (
         "\n\nThe plateau: how far each mean curve (over seeds) moves over the last third of training (max - min "
         f"of its evaluations there; at least {points} evaluations per curve; every evaluation of a run meets the "
         "same episodes, so what moves is the policy, not the draw of episodes). "
-        f"{len(flat)} of {len(moves)} curves move by less than {PLATEAU}.\n\n" + "\n".join(lines)
+        f"{len(flat)} of {len(moves)} curves move by less than {PLATEAU}.\n\n"
+        + table(lambda key: f"{moves[key][0]:.2f}")
+        + "\n\nA curve can swing from one evaluation to the next around a level, or climb or fall steadily; "
+        "max - min does not tell them apart. The drift does: per seed, the change over the last third of training "
+        "of the least-squares line through that seed's evaluations there, then the mean over seeds [95% "
+        f"stratified-bootstrap interval]. A curve drifts where its interval lies off 0 and its drift is at least "
+        f"{PLATEAU} in size: {sum(map(len, drifting.values()))} of {len(drift)} do. Still rising: "
+        f"{named(drifting['above'])}; still falling: {named(drifting['below'])}.\n\n" + table(drift_of)
     )
 
 
@@ -689,7 +727,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         + ", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items())
         + "."
         + speed_note(records)
-        + plateau_note(records, cells, column, columns)
+        + plateau_note(records, cells, column, columns, reps)
         + "\n\nEach run's success averaged over its evaluations in the last third of training, then over seeds as "
         "above: a check on the final evaluation, which on a curve that still swings is one draw of it (the claims "
         "are judged on the final evaluation).\n\n"

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from conftest import load_script
@@ -571,6 +572,39 @@ def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
     assert f"| four_rooms / other_rooms | {moved} | - |" in text and "at least 4 evaluations" in text
     assert f"{flat} of 1 curves move by less than 0.05" in text
+
+
+@pytest.mark.parametrize(
+    ("late", "drift"),
+    [((0.5, 0.6, 0.7), 0.2), ((0.7, 0.6, 0.5), -0.2), ((0.9, 1.0, 0.9), 0.0), ((0.2, 0.9, 0.4), 0.2)],
+)
+def test_the_drift_is_the_change_of_each_seeds_least_squares_line_over_the_last_third(results, late, drift):
+    steps = [0, 10, 20, 30, 40, 50, 60]  # the last third: steps 40, 50 and 60
+    values = np.array([[0.0, 0.1, 0.2, 0.3, *late], [0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 0.5]])
+    assert results.drifts(steps, values) == pytest.approx([drift, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("sds_late", "moved", "check"),
+    [
+        ((0.5, 0.6, 0.7), "0.20", "1 of 2 do. Still rising: sds on four_rooms / other_rooms (0.20 [0.20, 0.20]); "
+         "still falling: none."),
+        ((0.7, 0.6, 0.5), "0.20", "1 of 2 do. Still rising: none; still falling: sds on four_rooms / other_rooms "
+         "(-0.20 [-0.20, -0.20])."),
+        ((0.58, 0.6, 0.62), "0.04", "0 of 2 do. Still rising: none; still falling: none."),  # steady, by under 0.05
+    ],
+)  # fmt: skip
+def test_the_page_names_each_curve_that_drifts_and_not_one_that_only_swings(results, tmp_path, sds_late, moved, check):
+    quick = tmp_path / "records" / "quick"
+    for seed in range(5):
+        for labels, late in [("sds", sds_late), ("oracle", (0.8, 1.0, 0.8))]:  # the oracle swings by 0.2, level
+            record(quick, labels=labels, seed=seed, success=late[-1])
+            path = quick / f"labels={labels},seed={seed},task=four_rooms.json"
+            data = json.loads(path.read_text())
+            data["history"] = [[s, {"other_rooms": v}] for s, v in zip(range(10, 80, 10), (0, 0, 0, 0, *late))]
+            write_record(path, data)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    assert check in text and f"| four_rooms / other_rooms | {moved} | 0.20 |" in text
 
 
 def test_the_late_average_is_each_runs_mean_over_its_last_third_then_over_seeds(results, tmp_path):
