@@ -10,8 +10,8 @@ job finishes, under a lock that the lanes share.
 
 Two lanes on two cores, one thread each, the main table first:
 
-    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations language held_out --lane 0 --commit &
-    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations language held_out --lane 1 --commit &
+    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations held_out quick_ten_seeds language --lane 0 --commit &
+    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations held_out quick_ten_seeds language --lane 1 --commit &
 
 ``touch outputs/lanes/stop`` ends each lane when its current job is done; a SIGTERM (``kill``) or
 Ctrl-C ends a lane at once, with its job's whole process group.

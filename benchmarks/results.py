@@ -64,8 +64,15 @@ PAGES = {
         intro="Every task gets the 60k steps at which the pilots' curves on `four_rooms` flattened "
         "(results_pilot.md, results_pilot_long.md). On `original` neither 60k nor 120k flattens SDS's or the "
         "oracle labels' curves (results_pilot_original.md), so it keeps the same budget and its cells are "
-        "read with the plateau table below.\n\n",
+        "read with the plateau table below. SDS, the oracle labels and goal_prediction_state (the strongest "
+        "baseline) have seeds 5-9 planned as well (`sweep=quick_ten_seeds`); a cell that has them says so.\n\n",
         readme=True,
+        with_runs=("quick_ten_seeds", {}, {}),
+    ),
+    "quick_ten_seeds": dict(
+        page="results_quick_ten_seeds",
+        title="Seeds 5-9 of the quick sweep for SDS, the oracle labels and goal_prediction_state",
+        records="quick",
     ),
     "full": dict(page="results_full", title="SDS against the paper's baselines (full sweep)"),
     "language": dict(
@@ -303,7 +310,7 @@ def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
 
 
 def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> str:
-    """Mean [95% CI] per column; a cell with fewer than ``seeds`` seeds says how many; the best in bold."""
+    """Mean [95% CI] per column; a cell with other than ``seeds`` seeds says how many; the best in bold."""
     lines = table_header(columns)
     for key, by_column in cells.items():
         estimates = stats["cells"][key]
@@ -314,7 +321,7 @@ def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> 
                 row.append("-")
                 continue
             e, n = estimates[c], len(by_column[c])
-            text = interval(e["mean"], e["mean_ci"]) + ("" if n >= seeds else f" ({counted(n, 'seed')})")
+            text = interval(e["mean"], e["mean_ci"]) + ("" if n == seeds else f" ({counted(n, 'seed')})")
             row.append(f"**{text}**" if e["mean"] == best > 0 else text)  # a row of zeros has no best
         lines.append(markdown_row(key, row))
     return "\n".join(lines)
@@ -710,7 +717,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         f"{cfg['loss'].upper()} ({cfg.get('depth', 2)}x{cfg['hidden']} networks, batch {cfg['batch_size']}, "
         f"{cfg['steps']:,} steps), {counted(seeds, 'seed')}, {cfg['eval_episodes']} evaluation episodes per seed "
         "and test set. Seeds are the unit: each cell is the mean success over seeds [95% stratified-bootstrap "
-        "interval, rliable], the best mean in bold; a cell with fewer seeds than planned says how many.\n\n"
+        "interval, rliable], the best mean in bold; a cell with another number of seeds says how many.\n\n"
         + table
         + (
             "\n\nOver the task / test-set cells that every method has ("

@@ -82,7 +82,7 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
 
     results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "200"])
     text = (tmp_path / "results.md").read_text()
-    assert "4 runs of 135 planned" in text and "All made by the current code" in text
+    assert "4 runs of 180 planned" in text and "All made by the current code" in text  # quick's 135, with 45 seeds more
     row = results_row(text, "four_rooms / other_rooms")
     cells = [cell.strip() for cell in row.split("|")[2:-1]]
     assert cells[0].strip("*").endswith("(2 seeds)") and cells[0].count("[") == 1  # sds: interval over 2 seeds
@@ -139,6 +139,7 @@ def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, 
         ("language", 6),
         ("ablations", 27),
         ("held_out", 12),
+        ("quick_ten_seeds", 45),
     ],
 )
 def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
@@ -247,15 +248,31 @@ def test_a_stopped_lane_ends_its_jobs_workers_too(tmp_path):  # SIGINT goes to t
     assert not alive(worker_pid)
 
 
+def test_the_quick_page_reads_the_ten_seed_runs_and_says_which_cells_have_them(results, lanes, tmp_path):
+    quick = tmp_path / "records" / "quick"
+    for seed in range(10):
+        record(quick, seed=seed, success=0.5 + seed / 100)
+        if seed < 5:
+            record(quick, labels="rp", seed=seed, success=0.2)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    assert "15 runs of 180 planned" in text
+    sds, rp = (cell.strip() for cell in results_row(text, "four_rooms / other_rooms").split("|")[2:7:4])
+    assert sds.startswith("**0.55 [") and sds.endswith(" (10 seeds)**") and rp.startswith("0.20 [") and "seed" not in rp
+    # the lanes run them as jobs of their own sweep, recorded beside the quick sweep's
+    job = {"seed": "7", "task": "four_rooms", "labels": "sds"}
+    assert job in results.grid("quick_ten_seeds") and job not in results.grid("quick")
+    assert lanes.record_path("quick_ten_seeds", job) == lanes.record_path("quick", job)
+
+
 def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results, tmp_path):
     quick = tmp_path / "records" / "quick"
     record(quick, seed=0, success=0.6, code=code_version(ROOT / "examples" / "sds_maze.py", labelling="sds"))
     record(quick, seed=1, success=0.4, code="older")
     record(quick, seed=2, success=0.5, code=None)
-    record(quick, seed=7, success=1.0)  # not a seed of the grid
+    record(quick, seed=12, success=1.0)  # not a seed of the grid
     record(quick, labels="oracle", seed=0, success=0.2)
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
-    assert "4 runs of 135 planned" in text
+    assert "4 runs of 180 planned" in text
     assert "3 of 4 made by older code (`abc`, `older` and code from before records carried a version" in text
     row = results_row(text, "four_rooms / other_rooms")
     sds, oracle = (cell.strip() for cell in row.split("|")[2:4])
