@@ -65,15 +65,12 @@ PAGES = {
         "(results_pilot.md, results_pilot_long.md). On `original` neither 60k nor 120k flattens SDS's or the "
         "oracle labels' curves (results_pilot_original.md), so it keeps the same budget and its cells are "
         "read with the plateau table below. SDS, the oracle labels and goal_prediction_state (the strongest "
-        "baseline) have seeds 5-9 planned as well (`sweep=quick_ten_seeds`); a cell that has them says so.\n\n",
+        "baseline) have seeds 5-9 planned as well (`sweep=quick_ten_seeds`); a cell with other than 5 seeds "
+        "says how many.\n\n",
         readme=True,
         with_runs=("quick_ten_seeds", {}, {}),
     ),
-    "quick_ten_seeds": dict(
-        page="results_quick_ten_seeds",
-        title="Seeds 5-9 of the quick sweep for SDS, the oracle labels and goal_prediction_state",
-        records="quick",
-    ),
+    "quick_ten_seeds": dict(records="quick"),  # no page of its own: its runs are the quick page's
     "full": dict(page="results_full", title="SDS against the paper's baselines (full sweep)"),
     "language": dict(
         page="results_language",
@@ -541,8 +538,7 @@ def drifts(steps: list, values: np.ndarray) -> np.ndarray:
     line through its evaluations there: where a curve is still heading, which its swing hides."""
     steps = np.asarray(steps)
     late = steps >= steps[-1] * 2 / 3
-    slopes = np.polyfit(steps[late], values[:, late].T, 1)[0]
-    return slopes * (steps[late][-1] - steps[late][0])
+    return np.polyfit(steps[late], values[:, late].T, 1)[0] * steps[-1] / 3
 
 
 def plateau_note(records: dict, cells: dict, column: str, columns: list[str], reps: int) -> str:
@@ -562,18 +558,24 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str], re
         return ""
     flat = [key for key, (move, _) in moves.items() if move < PLATEAU]
 
+    def printed(value: float) -> float:
+        return round(value, 2) + 0.0  # + 0.0 turns -0.0 into 0.0: no "-0.00"
+
     def heading(d: dict) -> str:
         """``"above"`` (rising) or ``"below"`` (falling) where the interval, as printed, lies off 0 and the drift
         is at least the plateau's size; ``"tied"`` (level) otherwise."""
-        if d["mean_ci"] is None or abs(d["mean"]) < PLATEAU:
+        if d["mean_ci"] is None or abs(printed(d["mean"])) < PLATEAU:
             return "tied"
-        return side([round(bound, 2) for bound in d["mean_ci"]], level=0.0)
+        return side([printed(bound) for bound in d["mean_ci"]], level=0.0)
 
     drifting = {way: [key for key, d in drift.items() if heading(d) == way] for way in ("above", "below")}
     points = min(n for _, n in moves.values())
 
     def drift_of(key: tuple) -> str:
-        return interval(drift[key]["mean"], drift[key]["mean_ci"]) if key in drift else "-"
+        if key not in drift:
+            return "-"
+        mean, ci = drift[key]["mean"], drift[key]["mean_ci"]
+        return interval(printed(mean), ci and [printed(bound) for bound in ci])
 
     def table(value_of) -> str:
         lines = table_header(columns)
@@ -582,8 +584,8 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str], re
         return "\n".join(lines)
 
     def named(keys: list) -> str:
-        drifting = [f"{c} on {row} / {test_set} ({drift_of((row, test_set, c))})" for row, test_set, c in keys]
-        return listed(drifting) if drifting else "none"
+        curves = [f"{c} on {row} / {test_set} ({drift_of((row, test_set, c))})" for row, test_set, c in keys]
+        return listed(curves) if curves else "none"
 
     return (
         "\n\nThe plateau: how far each mean curve (over seeds) moves over the last third of training (max - min "
@@ -882,7 +884,7 @@ def append_sections(docs: Path) -> None:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("sweep", nargs="?", default="quick", choices=list(PAGES))
+    parser.add_argument("sweep", nargs="?", default="quick", choices=[name for name in PAGES if "page" in PAGES[name]])
     parser.add_argument("--records", type=Path, default=DOCS / "records", help="where the sweeps' records are")
     parser.add_argument("--docs", type=Path, default=DOCS, help="where the pages are written")
     parser.add_argument(

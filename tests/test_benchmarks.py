@@ -593,11 +593,16 @@ def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results
 
 @pytest.mark.parametrize(
     ("late", "drift"),
-    [((0.5, 0.6, 0.7), 0.2), ((0.7, 0.6, 0.5), -0.2), ((0.9, 1.0, 0.9), 0.0), ((0.2, 0.9, 0.4), 0.2)],
+    [
+        ((0.5, 0.6, 0.7, 0.8), 0.3),
+        ((0.8, 0.7, 0.6, 0.5), -0.3),
+        ((0.9, 1.0, 1.0, 0.9), 0.0),  # a swing of 0.1 around a level
+        ((0.5, 0.9, 0.1, 0.5), -0.24),  # level from first to last, the line falls
+    ],
 )
 def test_the_drift_is_the_change_of_each_seeds_least_squares_line_over_the_last_third(results, late, drift):
-    steps = [0, 10, 20, 30, 40, 50, 60]  # the last third: steps 40, 50 and 60
-    values = np.array([[0.0, 0.1, 0.2, 0.3, *late], [0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 0.5]])
+    steps = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]  # the last third: steps 60 to 90
+    values = np.array([[0.0, 0.1, 0.2, 0.3, 0.3, 0.3, *late], [0.0] * 6 + [0.5] * 4])
     assert results.drifts(steps, values) == pytest.approx([drift, 0.0])
 
 
@@ -609,16 +614,20 @@ def test_the_drift_is_the_change_of_each_seeds_least_squares_line_over_the_last_
         ((0.7, 0.6, 0.5), "0.20", "1 of 2 do. Still rising: none; still falling: sds on four_rooms / other_rooms "
          "(-0.20 [-0.20, -0.20])."),
         ((0.58, 0.6, 0.62), "0.04", "0 of 2 do. Still rising: none; still falling: none."),  # steady, by under 0.05
+        # seeds that disagree: a mean drift of 0.08 whose interval holds 0
+        ([(0.5, 0.6, 0.7)] * 3 + [(0.7, 0.6, 0.5), (0.6, 0.6, 0.6)], "0.08", "0 of 2 do. Still rising: none;"),
     ],
 )  # fmt: skip
 def test_the_page_names_each_curve_that_drifts_and_not_one_that_only_swings(results, tmp_path, sds_late, moved, check):
     quick = tmp_path / "records" / "quick"
     for seed in range(5):
-        for labels, late in [("sds", sds_late), ("oracle", (0.8, 1.0, 0.8))]:  # the oracle swings by 0.2, level
+        sds_seed = sds_late[seed] if isinstance(sds_late, list) else sds_late
+        for labels, late in [("sds", sds_seed), ("oracle", (0.8, 1.0, 0.8))]:  # the oracle swings by 0.2, level
             record(quick, labels=labels, seed=seed, success=late[-1])
             path = quick / f"labels={labels},seed={seed},task=four_rooms.json"
             data = json.loads(path.read_text())
-            data["history"] = [[s, {"other_rooms": v}] for s, v in zip(range(10, 80, 10), (0, 0, 0, 0, *late))]
+            # steps 0-60: the last third is steps 40-60
+            data["history"] = [[s, {"other_rooms": v}] for s, v in zip(range(0, 70, 10), (0, 0, 0, 0, *late))]
             write_record(path, data)
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
     assert check in text and f"| four_rooms / other_rooms | {moved} | 0.20 |" in text

@@ -326,7 +326,8 @@ def test_every_sweep_sweeps_settings_and_records_each_job_by_its_overrides(examp
     params = config.hydra.sweeper.params
     assert params and set(params) <= {f.name for f in dataclasses.fields(example.Config)} | {"ablation"}
     assert config.hydra.launcher._target_.endswith("JoblibLauncher")
-    assert OmegaConf.to_container(config)["record"] == f"docs/records/{sweep}/${{hydra:job.override_dirname}}.json"
+    folder = load_script("benchmarks/results.py").PAGES[sweep].get("records", sweep)  # where the pages look
+    assert OmegaConf.to_container(config)["record"] == f"docs/records/{folder}/${{hydra:job.override_dirname}}.json"
     assert config.output_dir == f"outputs/sweeps/{sweep}"
 
 
