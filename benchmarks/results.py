@@ -519,12 +519,6 @@ def seed_curves(histories: list, test_set: str) -> tuple[list, np.ndarray]:
     return steps, np.array([[h[step][test_set] for step in steps] for h in by_step])
 
 
-def mean_curve(histories: list, test_set: str) -> tuple[list, list]:
-    """The evaluation steps every seed's history has, and the mean success over seeds at each."""
-    steps, values = seed_curves(histories, test_set)
-    return steps, values.mean(0).tolist()
-
-
 #: A mean curve has reached its plateau where it moves by less than this over the last third of training.
 PLATEAU = 0.05
 
@@ -533,12 +527,17 @@ def histories_of(records: dict, column: str, value: str, row: str) -> list:
     return [r["history"] for job, r in records.items() if dict(job)[column] == value and row_of(job, r, column) == row]
 
 
+def last_third(steps: list) -> np.ndarray:
+    """Which of the evaluation ``steps`` lie in the last third of training."""
+    steps = np.asarray(steps)
+    return steps >= steps[-1] * 2 / 3
+
+
 def drifts(steps: list, values: np.ndarray) -> np.ndarray:
     """Per seed (a row of ``values``), the change over the last third of training of the least-squares
     line through its evaluations there: where a curve is still heading, which its swing hides."""
-    steps = np.asarray(steps)
-    late = steps >= steps[-1] * 2 / 3
-    return np.polyfit(steps[late], values[:, late].T, 1)[0] * steps[-1] / 3
+    late = last_third(steps)
+    return np.polyfit(np.asarray(steps)[late], values[:, late].T, 1)[0] * steps[-1] / 3
 
 
 def plateau_note(records: dict, cells: dict, column: str, columns: list[str], reps: int) -> str:
@@ -550,7 +549,7 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str], re
             histories = histories_of(records, column, c, row)
             if histories:
                 steps, values = seed_curves(histories, test_set)
-                last = [m for step, m in zip(steps, values.mean(0)) if step >= steps[-1] * 2 / 3]
+                last = values.mean(0)[last_third(steps)]
                 moves[(row, test_set, c)] = (max(last) - min(last), len(steps))
                 if len(last) > 1:  # a line needs two evaluations
                     drift[(row, test_set, c)] = mean_and_iqm({c: drifts(steps, values)[:, None]}, reps=reps)[c]

@@ -504,13 +504,14 @@ def test_the_aggregate_compares_columns_a_seed_apart(results):
     assert p == pytest.approx((1 + 2 / 6) / 2) and low <= p <= high
 
 
-def test_mean_curve_averages_the_steps_every_seed_evaluated(results):
+def test_seed_curves_keep_the_steps_every_seed_evaluated(results):
     histories = [
         [(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
         [(10, {"a": 0.4}), (20, {"a": 0.8})],
     ]
-    steps, mean = results.mean_curve(histories, "a")
-    assert steps == [10, 20] and mean == pytest.approx([0.3, 0.6])
+    steps, values = results.seed_curves(histories, "a")
+    assert steps == [10, 20] and values.tolist() == [[0.2, 0.4], [0.4, 0.8]]
+    assert values.mean(0) == pytest.approx([0.3, 0.6])
 
 
 @pytest.mark.parametrize("pages", [["language"], ["antmaze"], ["language", "antmaze"]])
