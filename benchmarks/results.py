@@ -240,7 +240,7 @@ def table_rows(records: dict, column: str, score=lambda record: record["success"
 def late_success(record: dict) -> dict:
     """``{test_set: success}`` averaged over the run's evaluations in the last third of its steps."""
     history = record["history"]
-    late = [by_test_set for step, by_test_set in history if step >= history[-1][0] * 2 / 3]
+    late = [by_test_set for (_, by_test_set), kept in zip(history, last_third([step for step, _ in history])) if kept]
     return {test_set: float(np.mean([e[test_set] for e in late])) for test_set in late[-1]}
 
 
