@@ -1,12 +1,13 @@
 """Runs sweeps' grids in lanes, one process per job, for a machine without a scheduler.
 
-The jobs of the named sweeps, in their grids' order (``results.grid``: seed-major), are dealt
-to ``--lanes`` lanes in turn; this process runs lane ``--lane``'s jobs one after another, each as
-a one-job multirun of ``examples/sds_maze.py`` (docs/sweeps.md), so that a job's memory goes
-with its process. A job whose record the current code made is skipped without starting its
-process; any other resumes from its checkpoint if it has one, so a killed lane loses at most a
-checkpoint's steps when it is started again. With ``--commit`` each record is committed as its
-job finishes, under a lock that the lanes share.
+The lanes share one queue: the named sweeps' jobs in their grids' order (``results.grid``:
+seed-major), those whose record the current code made left out. Each lane claims the first job
+that no running lane holds, runs it as a one-job multirun of ``examples/sds_maze.py``
+(docs/sweeps.md), so that a job's memory goes with its process, and claims the next when it is
+done; a lane that finishes early so takes over the work of the others, however long their jobs
+are. A claim is a file naming its lane's process, and a claim whose process is gone is free again.
+A job resumes from its checkpoint if it has one, so a killed lane loses at most a checkpoint's steps
+when a lane is started again. With ``--commit`` each record is committed as its job finishes.
 
 Two lanes on two cores, one thread each, the main table first:
 
@@ -20,6 +21,7 @@ Ctrl-C ends a lane at once, with its job's whole process group.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import fcntl
 import os
 import signal
@@ -31,7 +33,6 @@ from pathlib import Path
 from results import PAGES, SCRIPT, current_code, grid
 
 from torchrl_sds.records import read_record
-from torchrl_sds.validation import positive_int
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDS = ROOT / "docs" / "records"
@@ -52,17 +53,54 @@ def recorded(path: Path) -> bool:
     return record.get("code") == current_code(record["config"].get("labels"))
 
 
-def lane_jobs(sweeps: list[str], lane: int, lanes: int, records: Path = RECORDS) -> list[tuple[str, dict]]:
-    """The lane's share of the sweeps' jobs, ``(sweep, job)``: every ``lanes``-th, the recorded ones left out."""
+def pending_jobs(sweeps: list[str], records: Path = RECORDS) -> list[tuple[str, dict]]:
+    """The sweeps' jobs, ``(sweep, job)``, in their grids' order, the ones the current code recorded left out."""
     jobs = [(sweep, job) for sweep in sweeps for job in grid(sweep)]
-    return [(s, job) for s, job in jobs[lane::lanes] if not recorded(record_path(s, job, records))]
+    return [(sweep, job) for sweep, job in jobs if not recorded(record_path(sweep, job, records))]
+
+
+@contextlib.contextmanager
+def locked(path: Path):
+    """Holds the lock file at ``path``, one process at a time."""
+    with open(path, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+
+
+def running(pid: int) -> bool:
+    """Whether a process ``pid`` exists."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's
+        return True
+    return True
+
+
+def claim_path(sweep: str, job: dict, lanes: Path) -> Path:
+    """The file by which a lane holds the job: its sweep's folder, named as the job's record."""
+    return lanes / "claims" / sweep / f"{record_path(sweep, job).stem}.pid"
+
+
+def claim(sweeps: list[str], lanes: Path, skip: set = frozenset(), records: Path = RECORDS) -> tuple[str, dict] | None:
+    """Claims for this process, in the lanes' folder ``lanes``, the first pending job of the sweeps that no
+    running process holds and that is not in ``skip`` (keys ``(sweep, record name)``); None where there is none."""
+    with locked(lanes / "claims.lock"):
+        for sweep, job in pending_jobs(sweeps, records):
+            path = claim_path(sweep, job, lanes)
+            if (sweep, path.stem) in skip or (path.exists() and running(int(path.read_text()))):
+                continue
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(str(os.getpid()))
+            return sweep, job
+    return None
 
 
 def commit(path: Path, message: str, root: Path = ROOT) -> None:
     """Commits the record at ``path`` alone (whatever else is staged stays staged), one lane at a time;
     a record already committed as it is (by another lane) is left alone."""
-    with open(LANES / "git.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with locked(LANES / "git.lock"):
         changed = subprocess.run(
             ["git", "status", "--porcelain", "--", str(path)], cwd=root, check=True, capture_output=True, text=True
         )
@@ -103,33 +141,33 @@ def run_job(command: list[str], log: Path, grace_seconds: float = 30.0) -> int:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("sweeps", nargs="+", choices=sorted(PAGES), help="sweeps whose jobs to run, in this order")
-    parser.add_argument("--lane", type=int, required=True, help="this lane, from 0")
-    parser.add_argument("--lanes", type=positive_int, default=2, help="lanes sharing the jobs (one per core)")
+    parser.add_argument("--lane", type=int, required=True, help="this lane's number, which names its job's log")
     parser.add_argument("--commit", action="store_true", help="commit each record as its job finishes")
     args = parser.parse_args(argv)
-    if not 0 <= args.lane < args.lanes:
-        parser.error(f"--lane must be in [0, {args.lanes}), got {args.lane}")
     LANES.mkdir(parents=True, exist_ok=True)
-    jobs = lane_jobs(args.sweeps, args.lane, args.lanes)
-    print(f"lane {args.lane} of {args.lanes}: {len(jobs)} jobs to run", flush=True)
-    for sweep, job in jobs:
-        if (LANES / "stop").exists():
-            print(f"{LANES / 'stop'} exists: stopping", flush=True)
+    print(f"lane {args.lane}: {len(pending_jobs(args.sweeps))} jobs not yet recorded", flush=True)
+    failed = set()  # tried by this lane and left unrecorded: not claimed again, so a broken job cannot loop
+    while not (LANES / "stop").exists():
+        claimed = claim(args.sweeps, LANES, skip=failed)
+        if claimed is None:
+            print(f"{time.strftime('%F %T')} no job left to claim", flush=True)
             return
+        sweep, job = claimed
         overrides = [f"{k}={v}" for k, v in job.items()]
-        message = f"Record: {sweep} sweep, {', '.join(overrides)}"
         path = record_path(sweep, job)
-        if recorded(path):  # made since the lane started, by hand or by another lane
-            print(f"{time.strftime('%F %T')} already recorded: {path.relative_to(ROOT)}", flush=True)
-        else:
-            print(f"{time.strftime('%F %T')} start sweep={sweep} {' '.join(overrides)}", flush=True)
-            log = LANES / f"job-{args.lane}.log"
+        print(f"{time.strftime('%F %T')} start sweep={sweep} {' '.join(overrides)}", flush=True)
+        log = LANES / f"job-{args.lane}.log"
+        try:
             status = run_job([sys.executable, str(SCRIPT), "-m", f"sweep={sweep}", *overrides], log)
-            print(f"{time.strftime('%F %T')} exit {status}: {path.relative_to(ROOT)}", flush=True)
-            if status != 0:  # the next job overwrites the log: keep why this one failed
-                print("".join(log.read_text().splitlines(keepends=True)[-20:]), flush=True)
-        if args.commit and recorded(path):
-            commit(path, message)
+        finally:
+            claim_path(sweep, job, LANES).unlink(missing_ok=True)
+        print(f"{time.strftime('%F %T')} exit {status}: {path.relative_to(ROOT)}", flush=True)
+        if not recorded(path):  # the next job overwrites the log: keep why this one failed
+            failed.add((sweep, path.stem))
+            print("".join(log.read_text().splitlines(keepends=True)[-20:]), flush=True)
+        elif args.commit:
+            commit(path, f"Record: {sweep} sweep, {', '.join(overrides)}")
+    print(f"{LANES / 'stop'} exists: stopping", flush=True)
 
 
 if __name__ == "__main__":

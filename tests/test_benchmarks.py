@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -163,33 +164,90 @@ def test_a_grid_is_every_combination_of_its_swept_values(results, sweep, axes):
     assert {frozenset(job.items()) for job in grid} == {frozenset(job.items()) for job in expected}
 
 
-@pytest.mark.parametrize("lane_count", [1, 3])
-def test_lanes_share_the_grids_once_each_leaving_out_what_the_current_code_made(results, lanes, tmp_path, lane_count):
+def test_the_lanes_queue_is_the_grids_in_order_leaving_out_what_the_current_code_made(results, lanes, tmp_path):
     script = ROOT / "examples" / "sds_maze.py"
     record(tmp_path / "quick", labels="sds", code=code_version(script, labelling="sds"))
     record(tmp_path / "quick", labels="oracle", code="older")  # stale: to be trained again
-    shares = [lanes.lane_jobs(["quick", "ablations"], lane, lane_count, tmp_path) for lane in range(lane_count)]
-    dealt = [(sweep, frozenset(job.items())) for share in shares for sweep, job in share]
-    planned = [(sweep, frozenset(job.items())) for sweep in ("quick", "ablations") for job in results.grid(sweep)]
-    planned.remove(("quick", frozenset(dict(seed="0", task="four_rooms", labels="sds").items())))
-    assert sorted(dealt, key=str) == sorted(planned, key=str) and len(set(dealt)) == len(dealt)
-    # dealt in the grid's order: the recorded first job left out of lane 0, the stale second first in the next lane
-    second = ("quick", dict(seed="0", task="four_rooms", labels="oracle"))
-    assert shares[min(1, lane_count - 1)][0] == second
-    assert shares[-1][-1][0] == "ablations"
+    planned = [(sweep, job) for sweep in ("quick", "ablations") for job in results.grid(sweep)]
+    planned.remove(("quick", dict(seed="0", task="four_rooms", labels="sds")))
+    pending = lanes.pending_jobs(["quick", "ablations"], tmp_path)
+    assert pending == planned and pending[0] == ("quick", dict(seed="0", task="four_rooms", labels="oracle"))
 
 
-def test_a_lane_skips_a_job_recorded_since_it_started_and_commits_that_record(lanes, tmp_path, monkeypatch, capsys):
-    job = dict(seed="4", task="original", labels="pds")
+def test_a_claim_takes_the_first_job_no_running_process_holds(results, lanes, tmp_path):
+    queue = tmp_path / "lanes"
+    first, second, third, fourth = (("quick", job) for job in results.grid("quick")[:4])
+    finished = subprocess.Popen([sys.executable, "-c", "pass"])
+    finished.wait()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        for (sweep, job), pid in ((first, finished.pid), (second, holder.pid)):
+            lanes.claim_path(sweep, job, queue).parent.mkdir(parents=True, exist_ok=True)
+            lanes.claim_path(sweep, job, queue).write_text(str(pid))
+        skip = {("quick", lanes.claim_path(*third, queue).stem)}  # failed in this lane before
+        records = tmp_path / "records"
+        # the dead process's claim is free again; this process's own claim, the other's and the skipped are not
+        assert lanes.claim(["quick"], queue, skip, records) == first
+        assert lanes.claim_path(*first, queue).read_text() == str(os.getpid())
+        assert lanes.claim(["quick"], queue, skip, records) == fourth
+        everything = {("quick", lanes.claim_path("quick", job, queue).stem) for job in results.grid("quick")}
+        assert lanes.claim(["quick"], queue, everything, records) is None
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_two_lanes_claiming_at_once_never_take_the_same_job(results, lanes, tmp_path):
+    # each claims five jobs, then holds them (stays running) until the test has read both
+    claimer = (
+        f"import sys; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); from pathlib import Path; import json, lanes; "
+        f"queue, records = Path({str(tmp_path)!r}), Path({str(tmp_path / 'records')!r}); "
+        "print(json.dumps([lanes.claim(['quick'], queue, records=records)[1] for _ in range(5)]), flush=True); "
+        "sys.stdin.read()"
+    )
+    claimers = [
+        subprocess.Popen([sys.executable, "-c", claimer], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    claimed = [json.loads(claimer.stdout.readline()) for claimer in claimers]
+    for claimer in claimers:
+        claimer.communicate("", timeout=60)
+    taken = [frozenset(job.items()) for jobs in claimed for job in jobs]
+    assert sorted(taken, key=str) == sorted((frozenset(job.items()) for job in results.grid("quick")[:10]), key=str)
+
+
+def test_a_lane_runs_and_commits_claimed_jobs_until_none_is_left_and_tries_a_failed_one_once(
+    lanes, tmp_path, monkeypatch, capsys
+):
+    good, broken = dict(seed="4", task="original", labels="pds"), dict(seed="4", task="original", labels="rp")
+    done, ran, committed = [], [], []
     monkeypatch.setattr(lanes, "LANES", tmp_path)
-    monkeypatch.setattr(lanes, "lane_jobs", lambda sweeps, lane, count: [("quick", job)])
-    monkeypatch.setattr(lanes, "recorded", lambda path: True)  # recorded by another process meanwhile
-    monkeypatch.setattr(lanes, "run_job", lambda command, log: pytest.fail(f"ran {command}"))
-    committed = []
+    monkeypatch.setattr(
+        lanes, "pending_jobs", lambda sweeps, records=None: [("quick", j) for j in (good, broken) if j not in done]
+    )
+    monkeypatch.setattr(lanes, "recorded", lambda path: any(path == lanes.record_path("quick", j) for j in done))
+
+    def run_job(command, log):
+        job = good if "labels=pds" in command else broken
+        ran.append(job)  # held by this lane while it runs
+        assert lanes.claim_path("quick", job, tmp_path).read_text() == str(os.getpid())
+        if job is good:
+            done.append(job)
+            return 0
+        log.write_text("Traceback: the broken job\n")
+        return 1
+
+    monkeypatch.setattr(lanes, "run_job", run_job)
     monkeypatch.setattr(lanes, "commit", lambda path, message: committed.append((path, message)))
     lanes.main(["quick", "--lane", "0", "--commit"])
-    assert committed == [(lanes.record_path("quick", job), "Record: quick sweep, seed=4, task=original, labels=pds")]
-    assert "already recorded: docs/records/quick/labels=pds,seed=4,task=original.json" in capsys.readouterr().out
+    assert ran == [good, broken]
+    assert committed == [(lanes.record_path("quick", good), "Record: quick sweep, seed=4, task=original, labels=pds")]
+    assert not list((tmp_path / "claims").rglob("*.pid"))  # every claim released
+    out = capsys.readouterr().out
+    assert "Traceback: the broken job" in out and out.rstrip().endswith("no job left to claim")
+    (tmp_path / "stop").touch()
+    lanes.main(["quick", "--lane", "0"])
+    assert ran == [good, broken] and capsys.readouterr().out.rstrip().endswith("stopping")
 
 
 def test_a_lane_commits_a_record_once_and_leaves_it_when_already_committed(lanes, tmp_path, monkeypatch):
@@ -543,7 +601,6 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
         ("kill_resume", ["--trials", "0"]),
         ("results", ["--reps", "0"]),
         ("evaluation_speed", ["--episodes", "0"]),
-        ("lanes", ["quick", "--lane", "0", "--lanes", "0"]),
         ("play_data", ["--pairs", "0"]),
     ],
 )
