@@ -9,10 +9,11 @@ are. A claim is a file naming its lane's process, and a claim whose process is g
 A job resumes from its checkpoint if it has one, so a killed lane loses at most a checkpoint's steps
 when a lane is started again. With ``--commit`` each record is committed as its job finishes.
 
-Two lanes on two cores, one thread each, the main table first:
+Two lanes on two cores, one thread each, the sweeps in the order the issue would cut them last
+(the main table first, the optional ten seeds last):
 
-    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations held_out quick_ten_seeds language --lane 0 --commit &
-    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations held_out quick_ten_seeds language --lane 1 --commit &
+    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations held_out language quick_ten_seeds --lane 0 --commit &
+    OMP_NUM_THREADS=1 python benchmarks/lanes.py quick ablations held_out language quick_ten_seeds --lane 1 --commit &
 
 ``touch outputs/lanes/stop`` ends each lane when its current job is done; a SIGTERM (``kill``) or
 Ctrl-C ends a lane at once, with its job's whole process group.
