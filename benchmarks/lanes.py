@@ -111,6 +111,15 @@ def commit(path: Path, message: str, root: Path = ROOT) -> None:
         subprocess.run(["git", "commit", "-q", "-m", message, "--", str(path)], cwd=root, check=True)
 
 
+def exited(pid: int) -> bool:
+    """Whether child ``pid`` has ended, found without reaping it: ``Popen.wait``, interrupted by the
+    signal whose handler asks, holds the lock that ``Popen.wait(timeout)`` and ``Popen.poll`` need."""
+    try:
+        return os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+    except ChildProcessError:  # already reaped
+        return True
+
+
 def run_job(command: list[str], log: Path, grace_seconds: float = 30.0) -> int:
     """Runs a job's ``command`` in a process group of its own, its output into ``log``, and returns its
     exit status. A SIGTERM or SIGINT to the lane ends the job's whole group (SIGKILL after
@@ -120,11 +129,13 @@ def run_job(command: list[str], log: Path, grace_seconds: float = 30.0) -> int:
         job = subprocess.Popen(command, cwd=ROOT, stdout=output, stderr=output, start_new_session=True)
 
         def end_job(signum, frame):
-            os.killpg(job.pid, signal.SIGTERM)
             try:
-                job.wait(timeout=grace_seconds)
-            except subprocess.TimeoutExpired:
-                pass
+                os.killpg(job.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                raise SystemExit(128 + signum) from None
+            deadline = time.monotonic() + grace_seconds
+            while not exited(job.pid) and time.monotonic() < deadline:
+                time.sleep(0.1)
             try:  # the leader gone, its workers may linger
                 os.killpg(job.pid, signal.SIGKILL)
             except ProcessLookupError:

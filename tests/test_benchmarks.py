@@ -277,6 +277,7 @@ def alive(pid: int) -> bool:
 
 
 def test_a_stopped_lane_ends_its_jobs_workers_too(tmp_path):  # SIGINT goes to the same handler
+    # the grace is far longer than the lane is given to end: it ends as soon as its job has
     # the job starts a worker of its own and waits on it, as a hydra job does its joblib worker
     worker = tmp_path / "worker.pid"
     job = (
@@ -288,7 +289,7 @@ def test_a_stopped_lane_ends_its_jobs_workers_too(tmp_path):  # SIGINT goes to t
             sys.executable,
             "-c",
             f"import sys; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); from pathlib import Path; import lanes; "
-            f"lanes.run_job([sys.executable, '-c', {job!r}], Path({str(tmp_path / 'job.log')!r}))",
+            f"lanes.run_job([sys.executable, '-c', {job!r}], Path({str(tmp_path / 'job.log')!r}), grace_seconds=600)",
         ]
     )
     for _ in range(600):  # the lane imports the benchmark's modules first
