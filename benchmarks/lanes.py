@@ -122,9 +122,10 @@ def exited(pid: int) -> bool:
 
 def run_job(command: list[str], log: Path, grace_seconds: float = 30.0) -> int:
     """Runs a job's ``command`` in a process group of its own, its output into ``log``, and returns its
-    exit status. A SIGTERM or SIGINT to the lane ends the job's whole group (SIGKILL after
-    ``grace_seconds``), then the lane: hydra's joblib workers outlive a killed parent, and one left
-    training would write the job's checkpoint beside the job's next start."""
+    exit status. A SIGTERM or SIGINT to the lane ends the job's whole group (SIGTERM, then SIGKILL
+    once the job has ended or ``grace_seconds`` have passed), then the lane: hydra's joblib workers
+    outlive a killed parent, and one left training would write the job's checkpoint beside the
+    job's next start."""
     with open(log, "w") as output:
         job = subprocess.Popen(command, cwd=ROOT, stdout=output, stderr=output, start_new_session=True)
 
