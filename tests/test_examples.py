@@ -307,10 +307,11 @@ def composed(overrides, with_hydra=False):
             ["preset=paper", "steps=10", "actor_rows=relabelled"],
             {"steps": 10, "batch_size": 1024, "actor_rows": "relabelled"},
         ),
-        (["ablation=loss_cql"], {"loss": "cql", "fictitious_ratio": 0.5}),
+        (["ablation=loss_cql"], {"loss": "cql", "actor": "gaussian", "fictitious_ratio": 0.5}),
+        (["ablation=loss_cql_tanh_normal"], {"loss": "cql", "actor": "tanh_normal"}),
         (["compile=true"], {"compile": True}),
     ],
-    ids=["quick", "paper", "paper+override", "ablation", "bool"],
+    ids=["quick", "paper", "paper+override", "ablation", "two-setting ablation", "bool"],
 )
 def test_presets_and_overrides(example, overrides, expected):
     config = composed(overrides)
