@@ -491,6 +491,12 @@ def panels(count: int, height: float):
     return fig, axes.flat
 
 
+def column_style(k: int) -> dict:
+    """The k-th column's colour and line style in every plot: tab10's ten colours, then the same
+    ten dashed (and hatched on bars), since a colormap indexed past its end repeats its last colour."""
+    return {"color": plt.cm.tab10(k % 10), "ls": "-" if k < 10 else "--", "hatch": None if k < 10 else "//"}
+
+
 def plot_bars(cells: dict, stats: dict, columns: list[str], blind: dict, path: Path) -> None:
     fig, axes = panels(len(cells), 3.8)
     for ax, key in zip(axes, cells):
@@ -498,7 +504,10 @@ def plot_bars(cells: dict, stats: dict, columns: list[str], blind: dict, path: P
         names = [c for c in columns if c in estimates]
         means = np.array([estimates[c]["mean"] for c in names])
         cis = np.array([estimates[c]["mean_ci"] or [estimates[c]["mean"]] * 2 for c in names]).T
-        ax.bar(range(len(names)), means, yerr=np.abs(cis - means), capsize=3, color=plt.cm.tab10(range(len(names))))
+        bars = ax.bar(range(len(names)), means, yerr=np.abs(cis - means), capsize=3)
+        for bar, name in zip(bars, names):
+            style = column_style(columns.index(name))
+            bar.set(facecolor=style["color"], edgecolor="white", hatch=style["hatch"])
         ax.axhline(blind[key], color="grey", ls="--", lw=1, label="context-blind play behaviour")
         ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
         ax.set(ylim=(0, 1.02), ylabel="success rate")
@@ -623,11 +632,10 @@ def plot_curves(records: dict, cells: dict, column: str, columns: list[str], pat
             histories = histories_of(records, column, c, row)
             if histories:
                 steps, values = seed_curves(histories, test_set)
-                color, last = plt.cm.tab10(k), max(last, steps[-1])
-                ax.plot(
-                    steps, values.mean(0), marker="o", ms=3, color=color, label=f"{c} ({counted(len(values), 'seed')})"
-                )
-                ax.fill_between(steps, values.min(0), values.max(0), color=color, alpha=0.12, lw=0)
+                style, last = column_style(k), max(last, steps[-1])
+                label = f"{c} ({counted(len(values), 'seed')})"
+                ax.plot(steps, values.mean(0), marker="o", ms=3, color=style["color"], ls=style["ls"], label=label)
+                ax.fill_between(steps, values.min(0), values.max(0), color=style["color"], alpha=0.12, lw=0)
         ax.axvspan(last * 2 / 3, last, color="grey", alpha=0.1, lw=0)
         ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success")
         ax.set_title(f"{row} / {test_set}", fontsize=9)

@@ -148,6 +148,13 @@ def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
     assert len(grid) == jobs and len({tuple(job.items()) for job in grid}) == jobs
 
 
+@pytest.mark.parametrize("columns", [9, 11, 20])  # the quick page's labellings, the ablations' rows, a bound
+def test_every_column_of_a_plot_looks_different(results, columns):
+    looks = [results.column_style(k) for k in range(columns)]
+    assert len({(tuple(look["color"]), look["ls"]) for look in looks}) == columns
+    assert len({(tuple(look["color"]), look["hatch"]) for look in looks}) == columns
+
+
 QUICK_LABELS = "sds,oracle,context_agnostic,sds_blind,rp,uds_rp,pds,goal_prediction,goal_prediction_state"
 
 
