@@ -497,22 +497,29 @@ def column_style(k: int) -> dict:
     return {"color": plt.cm.tab10(k % 10), "ls": "-" if k < 10 else "--", "hatch": None if k < 10 else "//"}
 
 
+def bar_panel(ax, estimates: dict, columns: list[str], blind: float) -> None:
+    """One cell's bars: each column's mean over seeds with its interval, and the context-blind line.
+
+    The y axis runs past 1.0 so that the legend sits above bars and intervals that reach it.
+    """
+    names = [c for c in columns if c in estimates]
+    means = np.array([estimates[c]["mean"] for c in names])
+    cis = np.array([estimates[c]["mean_ci"] or [estimates[c]["mean"]] * 2 for c in names]).T
+    bars = ax.bar(range(len(names)), means, yerr=np.abs(cis - means), capsize=3)
+    for bar, name in zip(bars, names):
+        style = column_style(columns.index(name))
+        bar.set(facecolor=style["color"], edgecolor="white", hatch=style["hatch"])
+    ax.axhline(blind, color="grey", ls="--", lw=1, label="context-blind play behaviour")
+    ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
+    ax.set(ylim=(0, 1.2), yticks=np.linspace(0, 1, 6), ylabel="success rate")
+    ax.legend(fontsize=7, loc="upper right", borderaxespad=0.3)
+
+
 def plot_bars(cells: dict, stats: dict, columns: list[str], blind: dict, path: Path) -> None:
     fig, axes = panels(len(cells), 3.8)
     for ax, key in zip(axes, cells):
-        estimates = stats["cells"][key]
-        names = [c for c in columns if c in estimates]
-        means = np.array([estimates[c]["mean"] for c in names])
-        cis = np.array([estimates[c]["mean_ci"] or [estimates[c]["mean"]] * 2 for c in names]).T
-        bars = ax.bar(range(len(names)), means, yerr=np.abs(cis - means), capsize=3)
-        for bar, name in zip(bars, names):
-            style = column_style(columns.index(name))
-            bar.set(facecolor=style["color"], edgecolor="white", hatch=style["hatch"])
-        ax.axhline(blind[key], color="grey", ls="--", lw=1, label="context-blind play behaviour")
-        ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
-        ax.set(ylim=(0, 1.02), ylabel="success rate")
+        bar_panel(ax, stats["cells"][key], columns, blind[key])
         ax.set_title(" / ".join(key), fontsize=9)
-        ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -155,6 +155,20 @@ def test_every_column_of_a_plot_looks_different(results, columns):
     assert len({(tuple(look["color"]), look["hatch"]) for look in looks}) == columns
 
 
+@pytest.mark.parametrize("columns", [4, 9, 11])  # the held_out page's labellings, the quick page's, the ablations'
+def test_the_bar_legend_sits_above_bars_and_intervals_that_reach_one(results, columns):
+    names = [f"column_{k}" for k in range(columns)]
+    estimates = {name: {"mean": 0.95, "mean_ci": [0.9, 1.0]} for name in names}
+    fig, axes = results.panels(4, 3.8)  # a page's row of four cells
+    results.bar_panel(axes[0], estimates, names, blind=0.5)
+    fig.tight_layout()
+    fig.canvas.draw()
+    legend = axes[0].get_legend().get_window_extent()
+    legend_bottom = axes[0].transData.inverted().transform((legend.x0, legend.y0))[1]
+    results.plt.close(fig)
+    assert legend_bottom > 1.0
+
+
 QUICK_LABELS = "sds,oracle,context_agnostic,sds_blind,rp,uds_rp,pds,goal_prediction,goal_prediction_state"
 
 
