@@ -168,7 +168,10 @@ def load(records: Path, jobs: list[dict]) -> dict[tuple, dict]:
 
 
 def collect(sweep: str, records_dir: Path) -> tuple[dict, int]:
-    """The page's records, ``{job: record}``, and how many jobs its grid (and the runs it adds) plan."""
+    """The page's records, ``{job: record}``, and how many jobs its grid (and the runs it adds) plan.
+
+    None when the sweep itself has no record: the runs a page adds only stand beside the sweep's own.
+    """
     jobs, standing = {sweep: grid(sweep)}, {}
     extra = PAGES[sweep].get("with_runs")
     if extra is not None:
@@ -178,6 +181,8 @@ def collect(sweep: str, records_dir: Path) -> tuple[dict, int]:
     records = {}
     for name, planned in jobs.items():
         found = load(records_dir / PAGES[name].get("records", name), planned)
+        if name == sweep and not found:
+            return {}, sum(map(len, jobs.values()))
         if name != sweep:  # named as this page's jobs: its swept settings, with the values the runs stand for
             found = {
                 tuple((k, v) for k, v in {**dict(job), **standing}.items() if k in keys): r for job, r in found.items()

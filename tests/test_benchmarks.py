@@ -511,9 +511,12 @@ def test_ablations_are_one_row_each_with_every_seed(results, tmp_path):
     assert "| loss_cql | four_rooms / other_rooms | 1 | 0.10 | 0.10 | 0.10 |" in text
 
 
-def test_no_record_is_refused_naming_the_sweep(results, tmp_path):
-    with pytest.raises(SystemExit, match="no record of the antmaze sweep"):
-        results.build("antmaze", tmp_path, tmp_path)
+@pytest.mark.parametrize("sweep", ["antmaze", "language"])
+def test_no_record_is_refused_naming_the_sweep(results, tmp_path, sweep):
+    record(tmp_path / "quick", task="four_rooms", success=0.6)  # the language page adds these, never alone
+    with pytest.raises(SystemExit, match=f"no record of the {sweep} sweep"):
+        results.build(sweep, tmp_path, tmp_path)
+    assert not list(tmp_path.glob("*.md"))  # a page kept from earlier runs is not overwritten
 
 
 @pytest.mark.parametrize(
