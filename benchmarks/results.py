@@ -170,7 +170,7 @@ def load(records: Path, jobs: list[dict]) -> dict[tuple, dict]:
 def collect(sweep: str, records_dir: Path) -> tuple[dict, int]:
     """The page's records, ``{job: record}``, and how many jobs its grid (and the runs it adds) plan.
 
-    None when the sweep itself has no record: the runs a page adds only stand beside the sweep's own.
+    No records when the sweep itself has none: the runs a page adds only stand beside the sweep's own.
     """
     jobs, standing = {sweep: grid(sweep)}, {}
     extra = PAGES[sweep].get("with_runs")
@@ -178,17 +178,18 @@ def collect(sweep: str, records_dir: Path) -> tuple[dict, int]:
         other, values, standing = extra
         jobs[other] = [job for job in grid(other) if all(job.get(k) in v for k, v in values.items())]
     keys = list(jobs[sweep][0])
+    planned_count = sum(map(len, jobs.values()))
     records = {}
     for name, planned in jobs.items():
         found = load(records_dir / PAGES[name].get("records", name), planned)
         if name == sweep and not found:
-            return {}, sum(map(len, jobs.values()))
+            return {}, planned_count
         if name != sweep:  # named as this page's jobs: its swept settings, with the values the runs stand for
             found = {
                 tuple((k, v) for k, v in {**dict(job), **standing}.items() if k in keys): r for job, r in found.items()
             }
         records.update(found)
-    return records, sum(map(len, jobs.values()))
+    return records, planned_count
 
 
 @functools.cache
