@@ -325,24 +325,24 @@ def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> 
                 continue
             e, n = estimates[c], len(by_column[c])
             text = interval(e["mean"], e["mean_ci"]) + ("" if n == seeds else f" ({counted(n, 'seed')})")
-            row.append(f"**{text}**" if e["mean"] == best > 0 else text)  # a row of zeros has no best
+            # a row of zeros, or of one method, has no best
+            row.append(f"**{text}**" if e["mean"] == best > 0 and len(estimates) > 1 else text)
         lines.append(markdown_row(key, row))
     return "\n".join(lines)
 
 
 def overall_table(stats: dict, columns: list[str]) -> str:
     """Per column over all task / test-set cells: its seeds there, IQM and mean [95% CI], and P(first
-    column > it); one seed has no interval."""
+    column > it) where there is another column; one seed has no interval."""
     overall, better = stats["overall"], stats["overall_better"]
     shown = [c for c in columns if c in overall]
-    first = shown[0]
-    lines = [f"| | seeds | IQM [95% CI] | mean [95% CI] | P({first} > it) [95% CI] |", "|---|---|---|---|---|"]
+    compared = len(shown) > 1
+    lines = ["| | seeds | IQM [95% CI] | mean [95% CI] |" + (f" P({shown[0]} > it) [95% CI] |" if compared else "")]
+    lines.append("|---" * (4 + compared) + "|")
     for c in shown:
         e, seeds = overall[c], len(stats["overall_scores"][c])
-        p = interval(*better[c]) if c in better else ""
-        lines.append(
-            f"| {c} | {seeds} | {interval(e['iqm'], e['iqm_ci'])} | {interval(e['mean'], e['mean_ci'])} | {p} |"
-        )
+        p = f" {interval(*better[c]) if c in better else ''} |" if compared else ""
+        lines.append(f"| {c} | {seeds} | {interval(e['iqm'], e['iqm_ci'])} | {interval(e['mean'], e['mean_ci'])} |{p}")
     return "\n".join(lines)
 
 
@@ -686,7 +686,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
     seeds = len({job["seed"] for job in jobs})
     cells, late = table_rows(records, column), table_rows(records, column, late_success)
     stats = statistics(cells, columns, reps)
-    judging = column == "labels" and "sds" in columns
+    judging = column == "labels" and "sds" in columns and len(columns) > 1  # a page of SDS alone ranks nothing
     if judging:  # the claims, judged on the final evaluation and, as a check, on the late averages
         late_stats = statistics(late, columns, reps)
         better = pairwise(cells, columns, reps)
@@ -739,13 +739,16 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         f"{cfg['loss'].upper()} ({cfg.get('depth', 2)}x{cfg['hidden']} networks, batch {cfg['batch_size']}, "
         f"{cfg['steps']:,} steps), {counted(seeds, 'seed')}, {cfg['eval_episodes']} evaluation episodes per seed "
         "and test set. Seeds are the unit: each cell is the mean success over seeds [95% stratified-bootstrap "
-        "interval, rliable], the best mean in bold; a cell with another number of seeds says how many.\n\n"
+        "interval, rliable]" + (", the best mean in bold" if len(columns) > 1 else "")
+        + "; a cell with another number of seeds says how many.\n\n"
         + table
         + (
             "\n\nOver the task / test-set cells that every method has ("
             + ", ".join(" / ".join(key) for key in stats["overall_cells"])
             + "; per method, the seeds that all of them have), the interquartile mean and the mean "
-            f"[95% stratified-bootstrap intervals], and the probability that {columns[0]} beats each:\n\n"
+            "[95% stratified-bootstrap intervals]"
+            + (f", and the probability that {columns[0]} beats each" if len(stats["overall"]) > 1 else "")
+            + ":\n\n"
             + overall_table(stats, columns)
             if column == "labels" and len(stats["overall_cells"]) > 1
             else ""

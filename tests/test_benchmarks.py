@@ -415,6 +415,32 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
     assert rows == ["four_rooms_language / other_rooms", "four_rooms / other_rooms"] and "pds" not in text
 
 
+def tables(text: str) -> list[list[str]]:
+    """Each table of a page, as its lines."""
+    return [block.splitlines() for block in text.split("\n\n") if block.startswith("|")]
+
+
+@pytest.mark.parametrize(
+    ("sweep", "task", "methods"),
+    [("language", "four_rooms_language", ("sds",)), ("held_out", "random_cells_held_out", ("sds", "oracle"))],
+)
+def test_a_page_compares_methods_only_where_it_has_two_and_each_table_is_whole(
+    results, tmp_path, sweep, task, methods
+):
+    for labels, seed in itertools.product(methods, range(2)):
+        record(tmp_path / "records" / sweep, labels=labels, seed=seed, task=task, success=0.5 + 0.1 * seed)
+    record(tmp_path / "records" / "quick", task="four_rooms", success=0.6)  # the language page adds it
+    text = results.build(sweep, tmp_path / "records", tmp_path, reps=100)
+    compared = len(methods) > 1
+    for sentence in ("Per cell, the probability", "The paper's claims"):
+        assert (sentence in text) == compared, sentence
+    if not compared:  # nothing in bold, and its aggregate over cells has no P(sds > it) either
+        assert "**" not in first_table(text) and "in bold" not in text
+        assert "Over the task / test-set cells" in text and "beats each" not in text and "> it)" not in text
+    for table in tables(text):
+        assert len({line.count("|") for line in table}) == 1, table
+
+
 @pytest.mark.parametrize(
     ("rp", "pds", "oracle", "claims"),
     [
@@ -725,9 +751,10 @@ def test_the_late_average_is_each_runs_mean_over_its_last_third_then_over_seeds(
         data["history"] = [[step, {"other_rooms": value}] for step, value in zip((20, 30, 40, 50, 60), (0, 0, *late))]
         write_record(path, data)
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
-    final, late = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms | **")][:2]
-    assert final.startswith("| four_rooms / other_rooms | **0.70 [")  # the final evaluations, 1.0 and 0.4
-    assert late.startswith("| four_rooms / other_rooms | **0.50 [")
+    final = results_row(text, "four_rooms / other_rooms")
+    late = results_row(text.split("averaged over its evaluations in the last third")[1], "four_rooms / other_rooms")
+    assert final.startswith("| four_rooms / other_rooms | 0.70 [")  # the final evaluations, 1.0 and 0.4
+    assert late.startswith("| four_rooms / other_rooms | 0.50 [")
     saved = json.loads((tmp_path / "results.json").read_text())["late_average"]["four_rooms / other_rooms"]["sds"]
     assert saved["per_seed"] == {"0": pytest.approx(0.6), "1": pytest.approx(0.4)}
 
