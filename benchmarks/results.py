@@ -739,7 +739,8 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         f"{cfg['loss'].upper()} ({cfg.get('depth', 2)}x{cfg['hidden']} networks, batch {cfg['batch_size']}, "
         f"{cfg['steps']:,} steps), {counted(seeds, 'seed')}, {cfg['eval_episodes']} evaluation episodes per seed "
         "and test set. Seeds are the unit: each cell is the mean success over seeds [95% stratified-bootstrap "
-        "interval, rliable]" + (", the best mean in bold" if len(columns) > 1 else "")
+        "interval, rliable]"
+        + (", the best mean in bold" if len(columns) > 1 else "")
         + "; a cell with another number of seeds says how many.\n\n"
         + table
         + (

@@ -424,9 +424,7 @@ def tables(text: str) -> list[list[str]]:
     ("sweep", "task", "methods"),
     [("language", "four_rooms_language", ("sds",)), ("held_out", "random_cells_held_out", ("sds", "oracle"))],
 )
-def test_a_page_compares_methods_only_where_it_has_two_and_each_table_is_whole(
-    results, tmp_path, sweep, task, methods
-):
+def test_a_page_compares_methods_only_where_it_has_two_and_each_table_is_whole(results, tmp_path, sweep, task, methods):
     for labels, seed in itertools.product(methods, range(2)):
         record(tmp_path / "records" / sweep, labels=labels, seed=seed, task=task, success=0.5 + 0.1 * seed)
     record(tmp_path / "records" / "quick", task="four_rooms", success=0.6)  # the language page adds it
