@@ -263,12 +263,17 @@ def cell_statistics(cells: dict, columns: list[str], reps: int) -> dict:
     }
 
 
-def statistics(cells: dict, columns: list[str], reps: int) -> dict:
+def statistics(cells: dict, columns: list[str], reps: int, rows: set | None = None) -> dict:
     """Mean and IQM with intervals per cell, and over the cells that every column has (per column, the
     seeds that all those cells have): while a grid fills, each aggregate covers the same cells. Over
-    two cells or more, also the probability that the first column beats each (``overall_better``)."""
+    two cells or more, also the probability that the first column beats each (``overall_better``).
+    ``rows``, if given, are the only rows the aggregate covers (a page's own tasks, not those it adds)."""
     present = [c for c in columns if any(c in by_column for by_column in cells.values())]
-    shared = [key for key, by_column in cells.items() if all(c in by_column for c in present)]
+    shared = [
+        key
+        for key, by_column in cells.items()
+        if all(c in by_column for c in present) and (rows is None or key[0] in rows)
+    ]
     overall = {}
     for c in present:
         per_cell = [cells[key][c] for key in shared]
@@ -685,10 +690,13 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         columns.sort(key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
     seeds = len({job["seed"] for job in jobs})
     cells, late = table_rows(records, column), table_rows(records, column, late_success)
-    stats = statistics(cells, columns, reps)
+    # the aggregate covers the sweep's own rows: rows added from another sweep stand beside them
+    own_rows = {row_of(job, r, column) for job, r in records.items() if dict(job) in jobs}
+    added_rows = sorted({key[0] for key in cells} - own_rows)
+    stats = statistics(cells, columns, reps, rows=own_rows)
     judging = column == "labels" and "sds" in columns and len(columns) > 1  # a page of SDS alone ranks nothing
     if judging:  # the claims, judged on the final evaluation and, as a check, on the late averages
-        late_stats = statistics(late, columns, reps)
+        late_stats = statistics(late, columns, reps, rows=own_rows)
         better = pairwise(cells, columns, reps)
         places = judged_places(cells, better, stats, columns)
         late_places = judged_places(late, pairwise(late, columns, reps), late_stats, columns)
@@ -746,7 +754,13 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         + (
             "\n\nOver the task / test-set cells that every method has ("
             + ", ".join(" / ".join(key) for key in stats["overall_cells"])
-            + "; per method, the seeds that all of them have), the interquartile mean and the mean "
+            + "; per method, the seeds that all of them have"
+            + (
+                f"; not the rows added from the {page['with_runs'][0]} sweep, {listed(added_rows)}"
+                if added_rows
+                else ""
+            )
+            + "), the interquartile mean and the mean "
             "[95% stratified-bootstrap intervals]"
             + (f", and the probability that {columns[0]} beats each" if len(stats["overall"]) > 1 else "")
             + ":\n\n"

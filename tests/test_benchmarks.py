@@ -421,11 +421,16 @@ def tables(text: str) -> list[list[str]]:
 
 
 @pytest.mark.parametrize(
-    ("sweep", "task", "methods"),
-    [("language", "four_rooms_language", ("sds",)), ("held_out", "random_cells_held_out", ("sds", "oracle"))],
+    ("sweep", "tasks", "methods"),
+    [
+        ("language", ("four_rooms_language", "random_cells_language"), ("sds",)),
+        ("held_out", ("random_cells_held_out",), ("sds", "oracle")),
+    ],
 )
-def test_a_page_compares_methods_only_where_it_has_two_and_each_table_is_whole(results, tmp_path, sweep, task, methods):
-    for labels, seed in itertools.product(methods, range(2)):
+def test_a_page_compares_methods_only_where_it_has_two_and_each_table_is_whole(
+    results, tmp_path, sweep, tasks, methods
+):
+    for labels, seed, task in itertools.product(methods, range(2), tasks):
         record(tmp_path / "records" / sweep, labels=labels, seed=seed, task=task, success=0.5 + 0.1 * seed)
     record(tmp_path / "records" / "quick", task="four_rooms", success=0.6)  # the language page adds it
     text = results.build(sweep, tmp_path / "records", tmp_path, reps=100)
@@ -437,6 +442,19 @@ def test_a_page_compares_methods_only_where_it_has_two_and_each_table_is_whole(r
         assert "Over the task / test-set cells" in text and "beats each" not in text and "> it)" not in text
     for table in tables(text):
         assert len({line.count("|") for line in table}) == 1, table
+
+
+def test_a_pages_aggregate_covers_its_own_tasks_not_the_rows_it_adds(results, tmp_path):
+    for seed, task in itertools.product(range(2), ("four_rooms_language", "random_cells_language")):
+        record(tmp_path / "records" / "language", seed=seed, task=task, success=0.8)
+    for seed in range(2):  # the quick sweep's SDS runs, shown on the language page
+        record(tmp_path / "records" / "quick", seed=seed, task="four_rooms", success=0.2)
+    text = results.build("language", tmp_path / "records", tmp_path, reps=100)
+    aggregate = json.loads((tmp_path / "results_language.json").read_text())
+    assert aggregate["overall_cells"] == ["four_rooms_language / other_rooms", "random_cells_language / other_rooms"]
+    assert aggregate["overall"]["sds"]["mean"] == pytest.approx(0.8)
+    assert "| four_rooms / other_rooms | 0.20" in first_table(text)  # still in the table
+    assert "not the rows added from the quick sweep, four_rooms)" in text
 
 
 @pytest.mark.parametrize(
