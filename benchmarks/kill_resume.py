@@ -63,7 +63,7 @@ def run(output_dir: Path, data_root: Path, steps: int, kill_after: float | None 
 
 
 def weights(output_dir: Path) -> dict:
-    return torch.load(output_dir / "loss_module.pt")
+    return torch.load(output_dir / "loss_module.pt", weights_only=True)
 
 
 def identical(a: dict, b: dict) -> bool:

@@ -54,7 +54,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from torchrl_sds.checkpoint import TrainingCheckpoint, write_text_atomically
+from torchrl_sds.checkpoint import TrainingCheckpoint, save_atomically, write_text_atomically
 from torchrl_sds.cli import register, settings
 from torchrl_sds.tasks.ant import AntWaypointController, GoalReaching, make_ant_actor
 from torchrl_sds.tasks.evaluation import OraclePolicy, evaluate, on_cpu
@@ -312,7 +312,7 @@ def main(cfg: Config) -> dict:
         progress.close()
 
     actor = on_cpu(actor)
-    torch.save(actor.state_dict(), out / "ant_controller.pt")
+    save_atomically(out / "ant_controller.pt", actor.state_dict())
     final = evaluate_open_space(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     traversal = evaluate_traversal(cfg, actor, cfg.final_trials, seed=10**6 + cfg.seed)
     summary = {

@@ -45,12 +45,18 @@ from tqdm import tqdm
 from torchrl_sds import SDSLoss
 from torchrl_sds.backbones import LOSS_TERMS, make_loss
 from torchrl_sds.baselines import LABELLINGS, make_labelling
-from torchrl_sds.checkpoint import TrainingCheckpoint, write_text_atomically
+from torchrl_sds.checkpoint import (
+    TrainingCheckpoint,
+    manifest_digest,
+    save_atomically,
+    sole_writer,
+    write_text_atomically,
+)
 from torchrl_sds.cli import register, settings
-from torchrl_sds.data.maze_data import SIZES, dataset_id
+from torchrl_sds.data.maze_data import SIZES, dataset_id, load_or_record
 from torchrl_sds.data.play import KINDS
 from torchrl_sds.networks import ACTORS, make_networks
-from torchrl_sds.records import code_version, find_record, write_record
+from torchrl_sds.records import code_version, find_record, library_versions, write_record
 from torchrl_sds.suite import load_task
 from torchrl_sds.tasks.evaluation import Evaluator, WanderingPolicy, on_cpu
 from torchrl_sds.tasks.maze import MAZE_LAYOUTS
@@ -165,21 +171,37 @@ def check_config(cfg: Config) -> None:
     )
 
 
-def main(cfg: Config) -> dict:
+def play_data_sha256(cfg: Config) -> str:
+    """The digest of the run's play data (their manifest's), recording them first if they are not on disk:
+    a dataset id names how data were made, the digest what they hold."""
+    load_or_record(cfg.maze, robot=cfg.robot, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root, seed=cfg.seed)
+    return manifest_digest(Path(cfg.data_root) / dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size))
+
+
+def main(cfg: Config, dataset_sha256: str | None = None) -> dict:
+    """Trains and evaluates the run of ``cfg``, resuming its checkpoint, the only process writing into its folder."""
+    dataset_sha256 = dataset_sha256 or play_data_sha256(cfg)
+    with sole_writer(cfg.output_dir):  # a worker a killed multirun left running cannot write beside it
+        return train(cfg, dataset_sha256)
+
+
+def train(cfg: Config, dataset_sha256: str) -> dict:
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     dataset = dataset_id(
         cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size
     )  # AntMaze dataset ids carry the controller's hash
     # a checkpoint to resume from is read and checked before any work: a damaged or foreign one stops
-    # here, one of older code is stale and the run starts over (as a rerun of a sweep retrains its records)
+    # here, one of older code or libraries is stale and the run starts over (as a rerun of a sweep
+    # retrains its records), one past this run's steps is refused
     run = TrainingCheckpoint(
         out / "checkpoint.pt",
         dataclasses.asdict(cfg),
         may_change=_FREE_ON_RESUME,
         defaults=dataclasses.asdict(Config()),
-        identity={"dataset": dataset},
-        version={"code": code_version(__file__, labelling=cfg.labels)},
+        identity={"dataset": dataset, "dataset_sha256": dataset_sha256},
+        version={"code": code_version(__file__, labelling=cfg.labels), "libraries": library_versions()},
+        limit="steps",
         map_location=cfg.device,
     )
     state = run.load()
@@ -313,11 +335,13 @@ def main(cfg: Config) -> dict:
         "history": history,
         "train_seconds": round(train_seconds, 1),
         "dataset": dataset,
+        "dataset_sha256": dataset_sha256,
+        "libraries": library_versions(),
         "dataset_transitions": play.numel(),
         "goal_examples": len(loaded.goal_data),
         "config": dataclasses.asdict(cfg),
     }
-    torch.save(loss_module.state_dict(), out / "loss_module.pt")  # actor, Q and V weights
+    save_atomically(out / "loss_module.pt", loss_module.state_dict())  # actor, Q and V weights
     plots = [out / "sds_maze.png"]
     if hasattr(loss_module, "value_network"):  # CQL has no state-value network
         plots.append(out / "value_maps.png")
@@ -358,11 +382,20 @@ def run(config: DictConfig) -> dict:
     record = Path(cfg.record or Path(cfg.output_dir) / "record.json")
     code = code_version(__file__, labelling=cfg.labels)
     dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)
-    done = find_record(record, dataclasses.asdict(cfg), ignore=NOT_LEARNED, code=code, dataset=dataset)
+    dataset_sha256 = play_data_sha256(cfg)
+    done = find_record(
+        record,
+        dataclasses.asdict(cfg),
+        ignore=NOT_LEARNED,
+        code=code,
+        dataset=dataset,
+        dataset_sha256=dataset_sha256,
+        libraries=library_versions(),
+    )
     if done is not None:
         print(f"finished: {record} (success {done['success']}); delete it to train again")
         return done
-    summary = main(cfg)
+    summary = main(cfg, dataset_sha256)
     # a one-job multirun repeats a sweep's job: its folder and record
     overrides = list(HydraConfig.get().overrides.task)
     multirun = ["-m"] if HydraConfig.get().mode == RunMode.MULTIRUN else []

@@ -43,11 +43,11 @@ def cli(*overrides, cwd=None):
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
     settings = dict(TINY, output_dir=str(tmp_path))
     ant.main(ant.Config(frames=300, **settings))
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert state["frames"] == 300
     summary = ant.main(ant.Config(frames=500, **settings))
     assert summary["frames"] == 500
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["frames"] == 500
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["frames"] == 500
     assert (tmp_path / "ant_controller.pt").exists() and summary["final"]["trials"] == 2
     weights = (tmp_path / "ant_controller.pt").read_bytes()
     evaluated = ant.main(ant.Config(frames=0, **settings))  # only the evaluations, of the same weights

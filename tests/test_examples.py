@@ -49,7 +49,7 @@ def tiny_config(example, data_root, output_dir, **overrides):
 
 
 def final_weights(output_dir):
-    return torch.load(Path(output_dir) / "loss_module.pt")
+    return torch.load(Path(output_dir) / "loss_module.pt", weights_only=True)
 
 
 def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
@@ -74,7 +74,7 @@ def test_resume_reproduces_the_uninterrupted_run(example, data_root, tmp_path):
 def test_the_actors_learning_rate_follows_its_schedule_and_the_critics_stays(example, data_root, tmp_path, schedule):
     cfg = tiny_config(example, data_root, tmp_path, steps=20, lr=1e-3, actor_lr_schedule=schedule)
     example.main(cfg)
-    actor, critics = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["optimizer"]["param_groups"]
+    actor, critics = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["optimizer"]["param_groups"]
     last = 0.5 * (1 + math.cos(math.pi * 19 / 20)) if schedule == "cosine" else 1.0  # the rate of step 20
     assert actor["lr"] == pytest.approx(1e-3 * last) and critics["lr"] == 1e-3
     weights = final_weights(tmp_path)
@@ -126,17 +126,17 @@ def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(tmp_path):
     save_atomically(checkpoint, good)
     writer = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(checkpoint)], capture_output=True, text=True)
     assert writer.returncode == -signal.SIGKILL, writer.stderr
-    partial = checkpoint.with_name(checkpoint.name + ".partial")
+    (partial,) = tmp_path.glob(".checkpoint.pt.*.partial")  # the killed writer's own side file
     assert 0 < partial.stat().st_size  # the killed write did start
     with pytest.raises(
         (RuntimeError, OSError, EOFError, pickle.UnpicklingError)
     ):  # and what it left is not a checkpoint
-        torch.load(partial)
-    kept = torch.load(checkpoint)
+        torch.load(partial, weights_only=True)
+    kept = torch.load(checkpoint, weights_only=True)
     assert kept["step"] == 1 and torch.equal(kept["weights"], good["weights"])
     # the next save replaces both the good checkpoint and the leftover
     save_atomically(checkpoint, {"step": 3, "weights": torch.ones(3)})
-    assert torch.load(checkpoint)["step"] == 3 and not partial.exists()
+    assert torch.load(checkpoint, weights_only=True)["step"] == 3 and not partial.exists()
 
 
 def test_summary_and_plots(example, data_root, tmp_path):
@@ -174,12 +174,12 @@ def test_a_run_whose_losses_diverge_stops_unfinished(example, data_root, tmp_pat
 def test_a_checkpoint_of_older_code_is_trained_again_from_the_start(example, data_root, tmp_path, capsys):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
     checkpoint = tmp_path / "checkpoint.pt"
-    torch.save({**torch.load(checkpoint, weights_only=False), "code": "older"}, checkpoint)
+    torch.save({**torch.load(checkpoint, weights_only=True), "code": "older"}, checkpoint)
     capsys.readouterr()
     with pytest.warns(UserWarning, match="saved by code 'older'.*the run starts over"):
         example.main(tiny_config(example, data_root, tmp_path, steps=20))
     assert "resumed from" not in capsys.readouterr().out
-    assert torch.load(checkpoint, weights_only=False)["code"] == example.code_version(example.__file__, labelling="sds")
+    assert torch.load(checkpoint, weights_only=True)["code"] == example.code_version(example.__file__, labelling="sds")
 
 
 def test_resume_refuses_another_configuration(example, data_root, tmp_path):
@@ -190,7 +190,7 @@ def test_resume_refuses_another_configuration(example, data_root, tmp_path):
 
 def test_resume_refuses_a_checkpoint_trained_on_other_data(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     state["dataset"] = state["dataset"].replace("-v0", "-old-v0")  # as recorded by an older controller
     torch.save(state, tmp_path / "checkpoint.pt")
     with pytest.raises(RuntimeError, match="was trained on .*-old-v0"):
@@ -199,22 +199,22 @@ def test_resume_refuses_a_checkpoint_trained_on_other_data(example, data_root, t
 
 def test_a_resumed_run_counts_the_training_time_before_its_interruption(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     state["train_seconds"] = 1000.0  # as if the first 10 steps had taken that long
     torch.save(state, tmp_path / "checkpoint.pt")
     example.main(tiny_config(example, data_root, tmp_path, steps=20))
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert 1000.0 < summary["train_seconds"] < 1000.0 + 600.0
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["train_seconds"] > 1000.0
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["train_seconds"] > 1000.0
 
 
 def test_a_checkpoint_written_before_a_setting_existed_resumes_at_its_default(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=10))
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     del state["config"]["robot"]  # as written before the setting existed
     torch.save(state, tmp_path / "checkpoint.pt")
     assert example.main(tiny_config(example, data_root, tmp_path, steps=20))["history"][-1][0] == 20
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     del state["config"]["depth"]
     torch.save(state, tmp_path / "checkpoint.pt")
     with pytest.raises(RuntimeError, match="another configuration"):  # a non-default value is another run

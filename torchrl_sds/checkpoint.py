@@ -2,15 +2,24 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import glob
 import hashlib
+import io
 import json
 import os
+import pickle
+import re
+import stat
+import tempfile
 import warnings
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
 import torch
+from tensordict import TensorDict
 
 __all__ = [
     "MANIFEST",
@@ -18,9 +27,15 @@ __all__ = [
     "cuda_rng_state",
     "drop_logged_after",
     "load_checkpoint",
+    "load_memmap_safely",
+    "manifest_digest",
+    "refuse_unless_plain_file",
     "save_atomically",
+    "save_figure_atomically",
     "set_cuda_rng_state",
+    "sole_writer",
     "verify_manifest",
+    "write_bytes_atomically",
     "write_manifest",
     "write_text_atomically",
 ]
@@ -30,15 +45,62 @@ MANIFEST = "manifest.json"
 _MISSING = object()
 
 
-def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
-    """``write`` into a side file, made durable (fsync), then renamed over ``path`` (atomic)."""
+# The mode a new file gets from open(): mkstemp's side files are private (0600) until renamed.
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+def refuse_unless_plain_file(path: str | Path) -> Path:
+    """``path`` if nothing is there or a plain file is; else ``FileExistsError`` naming it.
+
+    A symbolic link, a folder, a FIFO or a device where a run writes its files is refused: a
+    write would follow it out of the run folder, or block, or replace it unseen.
+    """
     path = Path(path)
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "wb") as file:
-        write(file)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(partial, path)
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return path
+    if not stat.S_ISREG(mode):
+        kind = "a symbolic link" if stat.S_ISLNK(mode) else "a folder" if stat.S_ISDIR(mode) else "not a plain file"
+        raise FileExistsError(f"{str(path)!r} is {kind}; refusing to write through it (remove it to write there).")
+    return path
+
+
+def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
+    """``write`` into a side file of this writer alone, made durable (fsync), then renamed over
+    ``path`` (atomic): a reader sees the old file or the new one, and two writers never share a
+    side file. The side files that killed writers left beside ``path`` go with the next write."""
+    path = refuse_unless_plain_file(path)
+    prefix = f".{path.name}."
+    descriptor, partial = tempfile.mkstemp(dir=path.parent, prefix=f"{prefix}{os.getpid()}.", suffix=".partial")
+    try:
+        with os.fdopen(descriptor, "wb") as file:
+            write(file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.chmod(partial, 0o666 & ~_UMASK)
+        os.replace(partial, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(partial)
+        raise
+    for leftover in path.parent.glob(f"{glob.escape(prefix)}*.partial"):
+        writer = leftover.name[len(prefix) :].split(".", 1)[0]
+        if writer.isdigit() and not _running(int(writer)):
+            with contextlib.suppress(FileNotFoundError):
+                leftover.unlink()
+
+
+def _running(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one of another user's counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def save_atomically(path: str | Path, state) -> None:
@@ -57,6 +119,19 @@ def save_atomically(path: str | Path, state) -> None:
     _replace_atomically(path, lambda file: torch.save(state, file))
 
 
+def write_bytes_atomically(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` as :func:`save_atomically` saves: whole or not at all.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "plot.png"
+        >>> write_bytes_atomically(path, b"PNG")
+        >>> path.read_bytes()
+        b'PNG'
+    """
+    _replace_atomically(path, lambda file: file.write(data))
+
+
 def write_text_atomically(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` as :func:`save_atomically` saves: whole or not at all.
 
@@ -67,7 +142,54 @@ def write_text_atomically(path: str | Path, text: str) -> None:
         >>> path.read_text()
         '{"success": 0.5}'
     """
-    _replace_atomically(path, lambda file: file.write(text.encode()))
+    write_bytes_atomically(path, text.encode())
+
+
+def save_figure_atomically(figure, path: str | Path, **savefig_kwargs) -> None:
+    """``figure.savefig(path)`` (a matplotlib figure) written as :func:`save_atomically` saves."""
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format=Path(path).suffix.lstrip(".") or None, **savefig_kwargs)
+    write_bytes_atomically(path, buffer.getvalue())
+
+
+@contextlib.contextmanager
+def sole_writer(folder: str | Path) -> Iterator[None]:
+    """Makes this process the only one writing into ``folder`` for the ``with`` block.
+
+    A second process asking for the same folder (a worker left running by a killed multirun,
+    the same command started twice) gets a ``RuntimeError`` naming the folder and the process
+    that holds it, before it writes anything. The lock is the kernel's (``flock`` on
+    ``folder/.writer.lock``): it goes with its process, however that ends.
+
+    Examples:
+        >>> import tempfile
+        >>> folder = tempfile.mkdtemp()
+        >>> with sole_writer(folder):
+        ...     pass
+        >>> with sole_writer(folder):  # free again once the block is left
+        ...     pass
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    lock_path = refuse_unless_plain_file(folder / ".writer.lock")
+    with open(lock_path, "a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.seek(0)
+            holder = lock.read().strip() or "unknown"
+            raise RuntimeError(
+                f"another process (pid {holder}) is writing into {str(folder)!r}; wait for it to end or stop it, "
+                "then run again (a run folder has one writer at a time)."
+            ) from None
+        lock.seek(0)
+        lock.truncate()
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def cuda_rng_state() -> list[torch.Tensor] | None:
@@ -90,7 +212,8 @@ def drop_logged_after(scalars_dir: str | Path, step: int) -> int:
     ``scalars/``) the rows of steps after ``step``; returns how many went.
 
     A run killed after its last checkpoint had logged steps that its resumed run, starting
-    from that checkpoint, logs again: without this the logs hold those rows twice.
+    from that checkpoint, logs again: without this the logs hold those rows twice. Blank rows
+    and a last row torn by the kill (no newline, or not ``step,value``) go too.
 
     Examples:
         >>> import tempfile
@@ -101,12 +224,26 @@ def drop_logged_after(scalars_dir: str | Path, step: int) -> int:
     """
     dropped = 0
     for path in sorted(Path(scalars_dir).rglob("*.csv")):
-        rows = path.read_text().splitlines()
-        kept = [row for row in rows if float(row.split(",", 1)[0]) <= step]
+        text = path.read_text()
+        rows = text.splitlines(keepends=True)
+        kept = [row for row in rows if _logged_step(row) is not None and _logged_step(row) <= step]
         if len(kept) < len(rows):
-            write_text_atomically(path, "".join(row + "\n" for row in kept))
+            write_text_atomically(path, "".join(kept))
             dropped += len(rows) - len(kept)
     return dropped
+
+
+def _logged_step(row: str) -> float | None:
+    """The step of a whole ``step,value`` row; ``None`` for a blank row or one torn by a kill
+    (no newline yet, or not two numbers)."""
+    step, _, value = row.partition(",")
+    if not row.endswith("\n"):
+        return None
+    try:
+        float(value)
+        return float(step)
+    except ValueError:
+        return None
 
 
 def _digest(path: Path) -> str:
@@ -127,32 +264,63 @@ def write_manifest(folder: str | Path) -> None:
 
 def verify_manifest(folder: str | Path, remedy: str) -> bool:
     """Raises ``ValueError``, naming the file and ``remedy``, if a file of ``folder`` is missing,
-    truncated or changed since :func:`write_manifest`. Returns False if there is no manifest."""
+    truncated or changed since :func:`write_manifest`, or if the manifest is not one (it names a
+    file outside ``folder``, or is not a table of sizes and digests). Returns False if there is
+    no manifest."""
     folder = Path(folder)
-    if not (folder / MANIFEST).exists():
+    manifest_path = folder / MANIFEST
+    if not manifest_path.exists():
         return False
-    for name, expected in json.loads((folder / MANIFEST).read_text()).items():
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        entries = [(name, int(entry["bytes"]), str(entry["sha256"])) for name, entry in manifest.items()]
+    except (UnicodeDecodeError, json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"{str(manifest_path)!r} is not a manifest ({error!r}); {remedy}") from error
+    for name, size, sha256 in entries:
         path = folder / name
-        if not path.exists():
+        if not _inside(folder, path):
+            raise ValueError(f"{str(manifest_path)!r} names {name!r}, a file outside the folder; {remedy}")
+        if not path.is_file():
             raise ValueError(f"{str(path)!r} is missing from the saved folder {str(folder)!r}; {remedy}")
-        size = path.stat().st_size
-        if size != expected["bytes"] or _digest(path) != expected["sha256"]:
+        if path.stat().st_size != size or _digest(path) != sha256:
             change = (
-                f"{size} bytes where {expected['bytes']} were saved"
-                if size != expected["bytes"]
+                f"{path.stat().st_size} bytes where {size} were saved"
+                if path.stat().st_size != size
                 else "its bytes changed since it was saved"
             )
             raise ValueError(f"{str(path)!r} is truncated or corrupt ({change}); {remedy}")
     return True
 
 
+def manifest_digest(folder: str | Path) -> str:
+    """The SHA-256 of ``folder``'s manifest: one digest of every file's contents, which names
+    the data a run learned from (its id only names how it was made)."""
+    return hashlib.sha256((Path(folder) / MANIFEST).read_bytes()).hexdigest()
+
+
+def _inside(folder: Path, path: Path) -> bool:
+    """Whether ``path`` lies in ``folder`` once ``..`` and symbolic links are resolved."""
+    return path.resolve().is_relative_to(folder.resolve())
+
+
 def load_checkpoint(path: str | Path, *, required: tuple[str, ...] = (), map_location=None) -> dict:
     """A checkpoint written by :func:`save_atomically`, or a ``RuntimeError`` that names the file
-    and the remedy when it is empty, truncated, corrupt or lacks one of the ``required`` entries."""
+    and the remedy when it is empty, truncated, corrupt, lacks one of the ``required`` entries, or
+    holds anything but tensors and plain containers (such a file needs pickle, which can run code:
+    it is refused unread, see docs/reliability.md)."""
     path = Path(path)
     remedy = f"delete {str(path)!r} to start over (or restore it from a copy)"
     try:
-        state = torch.load(path, weights_only=False, map_location=map_location)
+        state = torch.load(path, weights_only=True, map_location=map_location)
+    except pickle.UnpicklingError as error:
+        # weights_only's unpickler names the global it refused to import; garbage has none
+        needed = re.search(r"GLOBAL (\S+)", str(error))
+        if needed is None:
+            raise RuntimeError(f"{str(path)!r} is not a readable checkpoint (UnpicklingError); {remedy}.") from error
+        raise RuntimeError(
+            f"{str(path)!r} holds an object only pickle can rebuild ({needed.group(1)}): pickle can run code, "
+            f"so the file is refused unread; {remedy}."
+        ) from error
     except Exception as error:  # torch.load raises several kinds on damaged files
         raise RuntimeError(
             f"{str(path)!r} is not a readable checkpoint ({type(error).__name__}: {str(error)[:200]}); {remedy}."
@@ -161,6 +329,99 @@ def load_checkpoint(path: str | Path, *, required: tuple[str, ...] = (), map_loc
     if missing:
         raise RuntimeError(f"{str(path)!r} is not a checkpoint of this script (it lacks {missing}); {remedy}.")
     return state
+
+
+#: The dtypes a tensor of a saved folder may have, by the name tensordict's ``meta.json`` gives.
+_DTYPES = {
+    str(dtype): dtype
+    for dtype in (
+        *(torch.float16, torch.bfloat16, torch.float32, torch.float64, torch.complex64, torch.complex128),
+        *(torch.bool, torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64),
+    )
+}
+_TENSORDICT_TYPE = "<class 'tensordict._td.TensorDict'>"
+_FOLDER_ENTRIES = {"shape", "device", "_type"}
+
+
+def load_memmap_safely(path: str | Path) -> TensorDict:
+    """A folder written by ``TensorDict.memmap``, read into memory without unpickling anything.
+
+    ``TensorDict.load_memmap`` rebuilds non-tensor entries with pickle, which runs whatever code
+    the file names. This reader accepts nested TensorDicts of plain tensors only: every
+    ``meta.json`` is parsed as JSON, every tensor is read as raw bytes of the dtype and shape it
+    declares, and anything else (a non-tensor entry, its ``.pickle`` file, a file no entry
+    names, a link out of the folder, a size that does not match) is refused with a
+    ``ValueError`` naming the file.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> from tensordict import TensorDict
+        >>> folder = Path(tempfile.mkdtemp()) / "data"
+        >>> data = TensorDict(a=torch.arange(3), b=TensorDict(c=torch.ones(3, 2), batch_size=[3]), batch_size=[3])
+        >>> _ = data.memmap(folder)
+        >>> load_memmap_safely(folder)["b", "c"].shape
+        torch.Size([3, 2])
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise FileNotFoundError(f"No saved TensorDict folder at {str(root)!r}.")
+    return _read_folder(root, root, allowed_extra={MANIFEST})
+
+
+def _read_folder(root: Path, folder: Path, allowed_extra=frozenset()) -> TensorDict:
+    def refuse(path: Path, problem: str) -> ValueError:
+        return ValueError(f"{str(path)!r} {problem}; it is refused unread (only folders of plain tensors are loaded).")
+
+    meta_path = folder / "meta.json"
+    if folder.is_symlink() or not _inside(root, folder):
+        raise refuse(folder, "is a link out of the saved folder")
+    try:
+        meta = json.loads(meta_path.read_text())
+        batch_size = [int(n) for n in meta["shape"]]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+        raise refuse(meta_path, f"is not a TensorDict folder's metadata ({error!r})") from error
+    if meta.get("_type") != _TENSORDICT_TYPE:
+        raise refuse(meta_path, f"describes a {meta.get('_type')!r}, not a plain TensorDict")
+    entries, expected = {}, {"meta.json", *allowed_extra}
+    for key, entry in meta.items():
+        if key in _FOLDER_ENTRIES:
+            continue
+        if not isinstance(entry, dict) or key in (".", "..") or "/" in key or os.sep in key:
+            raise refuse(meta_path, f"has an entry {key!r} that is not a tensor or a TensorDict")
+        if entry.get("type") == "TensorDict":
+            entries[key] = _read_folder(root, folder / key)
+            expected.add(key)
+        elif set(entry) == {"device", "shape", "dtype", "is_nested"} and entry["is_nested"] is False:
+            entries[key] = _read_tensor(root, folder / f"{key}.memmap", entry, refuse)
+            expected.add(f"{key}.memmap")
+        else:
+            raise refuse(meta_path, f"has an entry {key!r} of kind {entry.get('type', entry)!r}, not a plain tensor")
+    strays = sorted(p.name for p in folder.iterdir() if p.name not in expected)
+    if strays:
+        raise refuse(folder / strays[0], f"is not one of the folder's entries (strays: {strays})")
+    try:
+        device = None if meta.get("device") is None else torch.device(str(meta["device"]))
+        return TensorDict(entries, batch_size=batch_size, device=device)
+    except (RuntimeError, ValueError) as error:  # a batch size or device the entries do not fit
+        raise refuse(meta_path, f"does not fit its entries ({error})") from error
+
+
+def _read_tensor(root: Path, path: Path, entry: dict, refuse) -> torch.Tensor:
+    dtype = _DTYPES.get(entry["dtype"])
+    try:
+        shape = torch.Size(int(n) for n in entry["shape"])
+    except (TypeError, ValueError):
+        shape = None
+    if dtype is None or shape is None or any(n < 0 for n in shape):
+        raise refuse(path, f"is declared as dtype {entry['dtype']!r}, shape {entry['shape']!r}, not a tensor's")
+    if path.is_symlink() or not path.is_file() or not _inside(root, path):
+        raise refuse(path, "is missing, or not a plain file of the folder")
+    size, expected = path.stat().st_size, shape.numel() * dtype.itemsize
+    if size != expected:
+        raise refuse(path, f"holds {size} bytes where dtype {dtype} and shape {list(shape)} take {expected}")
+    if shape.numel() == 0:
+        return torch.empty(shape, dtype=dtype)
+    return torch.from_file(str(path), shared=False, size=shape.numel(), dtype=dtype).reshape(shape)
 
 
 class TrainingCheckpoint:
@@ -190,6 +451,9 @@ class TrainingCheckpoint:
             ``{"code": ...}``, the version of the learning code): where one differs, :meth:`load`
             warns and returns ``None``, and the run starts over. Defaults to none.
         counter (str, optional): the entry counting the run's progress. Defaults to ``"step"``.
+        limit (str, optional): the setting the counter runs up to (e.g. ``"steps"``): a
+            checkpoint past it is refused, since the run it would resume cannot end there (its
+            weights and history are of a longer run). Defaults to none.
         map_location (optional): as in :func:`torch.load`.
 
     Examples:
@@ -228,6 +492,7 @@ class TrainingCheckpoint:
         identity: dict | None = None,
         version: dict | None = None,
         counter: str = "step",
+        limit: str | None = None,
         map_location=None,
     ):
         self.path = Path(path)
@@ -237,6 +502,7 @@ class TrainingCheckpoint:
         self.identity = dict(identity or {})
         self.version = dict(version or {})
         self.counter = counter
+        self.limit = limit
         self.map_location = map_location
 
     def load(self) -> dict | None:
@@ -270,6 +536,11 @@ class TrainingCheckpoint:
                     f"{self.path} was saved by {key} {saved!r}, not {value!r}: the run starts over.", stacklevel=2
                 )
                 return None
+        if self.limit is not None and state[self.counter] > self.config[self.limit]:
+            raise RuntimeError(
+                f"{self.path} is at {self.counter} {state[self.counter]}, past {self.limit}={self.config[self.limit]}: "
+                f"a run cannot resume back to fewer; {start_over}"
+            )
         return state
 
     def restore(

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 
-from torchrl_sds.checkpoint import verify_manifest, write_manifest
+from torchrl_sds.checkpoint import load_memmap_safely, verify_manifest, write_manifest
 from torchrl_sds.validation import check_rows, non_finite_rows
 
 __all__ = ["ContextGoalDataset"]
@@ -135,31 +137,54 @@ class ContextGoalDataset:
         return ContextGoalDataset(moved["context"], moved["goal"])
 
     def save(self, path: str | Path, *, overwrite: bool = False) -> None:
-        """Writes the examples to the folder ``path`` (a TensorDict memory map).
+        """Writes the examples to the folder ``path`` (a TensorDict memory map), whole or not at all.
 
         A folder that exists and is not empty is refused unless ``overwrite=True``, so no
-        earlier data is lost by accident.
+        earlier data is lost by accident. The folder is written beside ``path`` under a name of
+        this writer alone and renamed into place: a reader sees the old folder or the new one,
+        and a killed save leaves the old one as it was. A symbolic link at ``path`` is refused.
         """
         path = Path(path)
-        if path.exists() and (not path.is_dir() or any(path.iterdir())):
-            if not overwrite:
-                raise FileExistsError(f"{str(path)!r} exists and is not empty; pass overwrite=True to replace it.")
-            if path.is_dir():
-                shutil.rmtree(path)
-            else:
-                path.unlink()
-        self._data.memmap(path, copy_existing=True)
-        write_manifest(path)  # so that load detects a truncated or altered copy
+        if path.is_symlink():
+            raise FileExistsError(f"{str(path)!r} is a symbolic link; refusing to write through it.")
+        if path.exists() and (not path.is_dir() or any(path.iterdir())) and not overwrite:
+            raise FileExistsError(f"{str(path)!r} exists and is not empty; pass overwrite=True to replace it.")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial"))
+        replaced = staging.with_name(staging.name + "-replaced")
+        try:
+            self._data.memmap(staging, copy_existing=True)
+            write_manifest(staging)  # so that load detects a truncated or altered copy
+            if path.exists():
+                os.replace(path, replaced)
+            try:
+                os.replace(staging, path)
+            except BaseException:
+                if replaced.exists():  # the old folder back where it was
+                    os.replace(replaced, path)
+                raise
+        finally:
+            for leftover in (staging, replaced):
+                if leftover.is_dir():
+                    shutil.rmtree(leftover)
+                elif leftover.exists():
+                    leftover.unlink()
 
     @classmethod
     def load(cls, path: str | Path) -> ContextGoalDataset:
         """Reads examples written by :meth:`save`, into memory, after checking that no file of
-        the folder was truncated or changed since (its ``manifest.json``)."""
+        the folder was truncated or changed since (its ``manifest.json``).
+
+        Goal data are what users download and share, so nothing in the folder can run code: it
+        is read as plain tensors only (:func:`~torchrl_sds.checkpoint.load_memmap_safely`), and a
+        folder holding anything else (a pickled entry, a stray file) raises a ``ValueError``
+        naming the file.
+        """
         path = Path(path)
         if not path.is_dir():
             raise FileNotFoundError(f"No saved ContextGoalDataset at {str(path)!r}.")
         verify_manifest(path, remedy="save the goal examples again (ContextGoalDataset.save)")
-        data = TensorDict.load_memmap(path).to_tensordict()
+        data = load_memmap_safely(path)
         if "context" not in data.keys() or "goal" not in data.keys():
             raise ValueError(
                 f"{str(path)!r} does not hold a ContextGoalDataset (expected 'context' and "

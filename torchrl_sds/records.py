@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import functools
 import hashlib
+import importlib.metadata
 import json
 import sys
 from pathlib import Path
@@ -19,10 +20,13 @@ import torchrl
 
 from torchrl_sds.checkpoint import write_text_atomically
 
-__all__ = ["code_version", "find_record", "read_record", "write_record"]
+__all__ = ["LIBRARIES", "code_version", "find_record", "library_versions", "read_record", "write_record"]
 
 PACKAGE = Path(__file__).resolve().parent
 BASELINES = PACKAGE / "baselines"
+#: The libraries whose versions shape what a run learns (its numerics, simulators and data
+#: readers); a record carries theirs (:func:`library_versions`).
+LIBRARIES = ("torch", "torchrl", "tensordict", "numpy", "gymnasium", "gymnasium-robotics", "mujoco", "minari", "h5py")
 #: Modules that only draw: what a run learns does not depend on them.
 DRAWING = ("tasks/pictures.py", "tasks/training_plots.py")
 
@@ -137,8 +141,57 @@ def _registry_code(labelling: str) -> str:
     return f"labelling {labelling}: {function.__module__}.{function.__qualname__}\n{_without_docstrings(tree)}"
 
 
+def library_versions() -> dict[str, str | None]:
+    """The installed version of each of :data:`LIBRARIES` (``None`` where one is not installed).
+
+    Examples:
+        >>> library_versions()["torch"] == torch.__version__
+        True
+    """
+    versions = {}
+    for name in LIBRARIES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def _probability(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 <= value <= 1.0
+
+
+def _check_record(record) -> str | None:
+    """What makes ``record`` not a finished run's record, or ``None`` if nothing does."""
+    if not isinstance(record, dict) or not isinstance(record.get("config"), dict):
+        return "it has no config"
+    for name in ("success", "context_blind_success"):
+        rates = record.get(name)
+        if name == "success" and rates is None:
+            return "it has no success"
+        per_test_set = isinstance(rates, dict) and rates and all(map(_probability, rates.values()))
+        if rates is not None and not per_test_set:
+            return f"its {name} is not a probability per test set ({str(rates)[:80]})"
+    history = record.get("history")
+    if not isinstance(history, list) or not history:
+        return "its history holds no evaluation"
+    for entry in history:
+        evaluation = isinstance(entry, list) and len(entry) == 2 and isinstance(entry[1], dict)
+        if not evaluation or not isinstance(entry[0], int) or not all(map(_probability, entry[1].values())):
+            return f"its history holds {str(entry)[:80]}, not [step, {{test set: success}}]"
+    for name in ("code", "dataset", "dataset_sha256"):
+        if name in record and not isinstance(record[name], str):
+            return f"its {name} is {record[name]!r}, not a string"
+    seconds = record.get("train_seconds", 0.0)
+    if not isinstance(seconds, (int, float)) or isinstance(seconds, bool) or not seconds >= 0:
+        return f"its train_seconds is {seconds!r}"
+    return None
+
+
 def read_record(path: str | Path) -> dict:
-    """The record at ``path``; a ``ValueError`` naming the file if it is truncated or holds no settings.
+    """The record at ``path``; a ``ValueError`` naming the file if it is truncated or is not a
+    finished run's record: no settings, no success, no evaluation in its history, or a success
+    that is not a probability (NaN, 7.5, a string).
 
     Examples:
         >>> import tempfile
@@ -148,14 +201,20 @@ def read_record(path: str | Path) -> dict:
         Traceback (most recent call last):
         ...
         ValueError: ...seed0.json is truncated or corrupt (...); delete it to train the run again.
+        >>> _ = path.write_text('{"config": {"seed": 0}, "success": {"same": 7.5}, "history": [[10, {"same": 7.5}]]}')
+        >>> read_record(path)
+        Traceback (most recent call last):
+        ...
+        ValueError: ...seed0.json is not a run's record (its success is not a probability per test set ...
     """
     path = Path(path)
     try:
-        record = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
+        record = json.loads(path.read_bytes())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ValueError(f"{path} is truncated or corrupt ({error}); delete it to train the run again.") from error
-    if not isinstance(record, dict) or not isinstance(record.get("config"), dict):
-        raise ValueError(f"{path} is not a run's record (it has no config); delete it to train the run again.")
+    problem = _check_record(record)
+    if problem is not None:
+        raise ValueError(f"{path} is not a run's record ({problem}); delete it to train the run again.")
     return record
 
 
@@ -169,9 +228,10 @@ def find_record(path: str | Path, config: dict, *, ignore=(), **entries) -> dict
     Examples:
         >>> import tempfile
         >>> path = Path(tempfile.mkdtemp()) / "run.json"
-        >>> write_record(path, {"config": {"seed": 0, "device": "cpu"}, "code": "abc", "success": 0.5})
+        >>> write_record(path, {"config": {"seed": 0, "device": "cpu"}, "code": "abc", "success": {"test": 0.5},
+        ...                     "history": [[10, {"test": 0.5}]]})
         >>> find_record(path, {"seed": 0, "device": "cuda"}, ignore={"device"}, code="abc")["success"]
-        0.5
+        {'test': 0.5}
         >>> find_record(path, {"seed": 0, "device": "cpu"}, code="def") is None  # made by other code
         True
     """

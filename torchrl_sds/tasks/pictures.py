@@ -6,6 +6,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_sds.checkpoint import save_figure_atomically
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.maze_tasks import MazeTask
 
@@ -152,6 +153,6 @@ def _save(fig, path: str | Path) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    save_figure_atomically(fig, path, dpi=110)
     _pyplot().close(fig)
     return path

@@ -9,6 +9,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import LossModule
 
+from torchrl_sds.checkpoint import save_figure_atomically
 from torchrl_sds.tasks.maze_tasks import MazeTask
 from torchrl_sds.tasks.pictures import _pyplot, draw_maze, draw_value_maps
 
@@ -59,7 +60,7 @@ def plot_training_run(
     ax_curve.set(xlabel="gradient steps", ylabel="success rate", ylim=(0, 1.02), title=setting)
     ax_curve.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure_atomically(fig, path, dpi=120)
     plt.close(fig)
 
 
