@@ -28,6 +28,7 @@ from torchrl.data import SliceSampler, TensorDictReplayBuffer, TensorStorage
 from tqdm import tqdm
 
 from torchrl_sds import SDSReplayBuffer, SDSTransform
+from torchrl_sds.checkpoint import load_memmap_safely, write_text_atomically
 from torchrl_sds.validation import positive_int
 
 BYTES_PER_TRANSITION = 4 * (2 * OBS_DIM + ACTION_DIM + 1)  # the floats and an int32 episode id
@@ -59,10 +60,11 @@ def memory_mapped_transitions(path: Path, size: int, chunk: int, episode_len: in
     """``size`` transitions in memory-mapped files under ``path``, written one chunk at a time
     (memory stays O(chunk)), in episodes of ``episode_len`` rows; a complete earlier write of
     the same size and episode length is reused."""
-    marker = path / "complete"
+    marker = path.with_name(path.name + ".complete")  # beside the folder: a saved folder holds its entries only
     if marker.exists() and marker.read_text() == f"{size} {episode_len}":
-        return TensorDict.load_memmap(path)
+        return load_memmap_safely(path, memory_map=True)
     shutil.rmtree(path, ignore_errors=True)
+    marker.unlink(missing_ok=True)
     # one row expanded: shapes and dtypes for memmap_like, without allocating the data
     data = transitions_with_episodes(1).expand(size).memmap_like(path)
     template = transitions_with_episodes(chunk, torch.Generator().manual_seed(0))
@@ -74,7 +76,7 @@ def memory_mapped_transitions(path: Path, size: int, chunk: int, episode_len: in
         rows["episode"] = (row_id // episode_len).int()
         data[begin : begin + rows.shape[0]] = rows
     print(f"written in {time.perf_counter() - start:.0f} s")
-    marker.write_text(f"{size} {episode_len}")
+    write_text_atomically(marker, f"{size} {episode_len}")
     return data
 
 

@@ -17,7 +17,7 @@ from conftest import compose_config, load_script
 from omegaconf import OmegaConf
 
 from torchrl_sds.backbones import LOSS_TERMS
-from torchrl_sds.checkpoint import save_atomically
+from torchrl_sds.checkpoint import save_atomically, sole_writer
 
 
 @pytest.fixture(scope="module")
@@ -81,11 +81,14 @@ def test_the_actors_learning_rate_follows_its_schedule_and_the_critics_stays(exa
     assert len(actor["params"]) == sum(k.startswith("actor_network_params") for k in weights)
 
 
-def test_logs_after_a_resume_hold_each_step_once(example, data_root, tmp_path):
+# rows a run killed after step 20's checkpoint logged: whole, then one torn by the kill ("3" of
+# "30,..."), or a blank one
+@pytest.mark.parametrize("logged_after", ["25,0.123\n", "25,0.123\n3", "25,0.123\n\n"], ids=["whole", "torn", "blank"])
+def test_logs_after_a_resume_hold_each_step_once(example, data_root, tmp_path, logged_after):
     example.main(tiny_config(example, data_root, tmp_path, steps=20, logger="csv", log_every=5))
     scalars = tmp_path / "logs" / "scalars"
-    with open(scalars / "loss_qvalue.csv", "a") as log:  # logged by a run killed after step 20's checkpoint
-        log.write("25,0.123\n")
+    with open(scalars / "loss_qvalue.csv", "a") as log:
+        log.write(logged_after)
     example.main(tiny_config(example, data_root, tmp_path, steps=30, logger="csv", log_every=5))
     for path in scalars.glob("*.csv"):
         steps = [int(float(row.split(",")[0])) for row in path.read_text().splitlines()]
@@ -98,6 +101,20 @@ def test_logs_after_a_resume_hold_each_step_once(example, data_root, tmp_path):
         "25",
         "30",
     ]
+
+
+def test_a_rerun_with_fewer_steps_than_its_checkpoint_is_refused_not_mislabelled(example, data_root, tmp_path):
+    example.main(tiny_config(example, data_root, tmp_path, steps=20))
+    with pytest.raises(RuntimeError, match=r"checkpoint.pt is at step 20, past steps=10: a run cannot resume back"):
+        example.main(tiny_config(example, data_root, tmp_path, steps=10))
+    assert json.loads((tmp_path / "summary.json").read_text())["config"]["steps"] == 20
+
+
+def test_a_run_folder_another_process_writes_into_is_refused_before_any_work(example, data_root, tmp_path):
+    with sole_writer(tmp_path):  # as a worker a killed multirun left running holds it
+        with pytest.raises(RuntimeError, match=r"another process \(pid \d+\) is writing into"):
+            example.main(tiny_config(example, data_root, tmp_path))
+    assert not (tmp_path / "checkpoint.pt").exists() and not (tmp_path / "logs").exists()
 
 
 # Makes torch.save write half of its bytes and then SIGKILL its own process, and saves a

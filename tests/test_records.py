@@ -36,18 +36,34 @@ def test_only_a_change_of_code_changes_the_version(tmp_path, edit, stale):
     assert (code_version(script) != before) is stale
 
 
-def test_a_record_is_found_only_for_its_settings_code_and_dataset(tmp_path):
+PROVENANCE = {"code": "abc", "dataset": "tiny-v0", "dataset_sha256": "d1", "libraries": {"numpy": "2.4.6"}}
+
+
+@pytest.mark.parametrize(
+    "changed, entries",
+    [
+        ({"steps": 20}, {}),
+        ({}, {"code": "def"}),
+        ({}, {"dataset": "tiny-old-v0"}),
+        ({}, {"dataset_sha256": "d2"}),  # the same id, other data
+        ({}, {"libraries": {"numpy": "2.5.0"}}),
+    ],
+    ids=["steps", "code", "dataset", "data", "libraries"],
+)
+def test_a_record_is_found_only_for_its_settings_code_data_and_libraries(tmp_path, changed, entries):
     path = tmp_path / "run.json"
     config = {"seed": 0, "steps": 10, "device": "cpu"}
-    write_record(path, {"config": config, "code": "abc", "dataset": "tiny-v0"})
-    assert find_record(path, {**config, "device": "cuda"}, ignore={"device"}, code="abc", dataset="tiny-v0")
-    for changed, entries in [
-        ({"steps": 20}, {"code": "abc", "dataset": "tiny-v0"}),
-        ({}, {"code": "def", "dataset": "tiny-v0"}),
-        ({}, {"code": "abc", "dataset": "tiny-old-v0"}),
-    ]:
-        assert find_record(path, {**config, **changed}, ignore={"device"}, **entries) is None
+    write_record(path, {"config": config, "success": {"test": 0.5}, "history": [[10, {"test": 0.5}]], **PROVENANCE})
+    assert find_record(path, {**config, "device": "cuda"}, ignore={"device"}, **PROVENANCE)
+    assert find_record(path, {**config, **changed}, ignore={"device"}, **{**PROVENANCE, **entries}) is None
     assert find_record(tmp_path / "none.json", config) is None
+
+
+def test_a_record_made_before_records_carried_their_provenance_is_not_reused(tmp_path):
+    path = tmp_path / "run.json"
+    finished = {"success": {"test": 0.5}, "history": [[10, {"test": 0.5}]]}
+    write_record(path, {"config": {"seed": 0}, **finished, "code": "abc"})
+    assert find_record(path, {"seed": 0}, **PROVENANCE) is None
 
 
 LABELLINGS = list(baselines.LABELLINGS)

@@ -343,15 +343,18 @@ _TENSORDICT_TYPE = "<class 'tensordict._td.TensorDict'>"
 _FOLDER_ENTRIES = {"shape", "device", "_type"}
 
 
-def load_memmap_safely(path: str | Path) -> TensorDict:
-    """A folder written by ``TensorDict.memmap``, read into memory without unpickling anything.
+def load_memmap_safely(path: str | Path, *, memory_map: bool = False) -> TensorDict:
+    """A folder written by ``TensorDict.memmap``, read without unpickling or importing anything.
 
     ``TensorDict.load_memmap`` rebuilds non-tensor entries with pickle, which runs whatever code
-    the file names. This reader accepts nested TensorDicts of plain tensors only: every
+    the file names, and imports the module that the metadata names for a tensorclass. This
+    reader accepts nested TensorDicts of plain tensors only: every
     ``meta.json`` is parsed as JSON, every tensor is read as raw bytes of the dtype and shape it
     declares, and anything else (a non-tensor entry, its ``.pickle`` file, a file no entry
     names, a link out of the folder, a size that does not match) is refused with a
-    ``ValueError`` naming the file.
+    ``ValueError`` naming the file. With ``memory_map=True`` the tensors are mapped from their
+    files (read as they are used, for data larger than memory; writing to them writes the
+    files), else read into memory.
 
     Examples:
         >>> import tempfile, torch
@@ -365,10 +368,10 @@ def load_memmap_safely(path: str | Path) -> TensorDict:
     root = Path(path)
     if not root.is_dir():
         raise FileNotFoundError(f"No saved TensorDict folder at {str(root)!r}.")
-    return _read_folder(root, root, allowed_extra={MANIFEST})
+    return _read_folder(root, root, memory_map, allowed_extra={MANIFEST})
 
 
-def _read_folder(root: Path, folder: Path, allowed_extra=frozenset()) -> TensorDict:
+def _read_folder(root: Path, folder: Path, memory_map: bool, allowed_extra=frozenset()) -> TensorDict:
     def refuse(path: Path, problem: str) -> ValueError:
         return ValueError(f"{str(path)!r} {problem}; it is refused unread (only folders of plain tensors are loaded).")
 
@@ -389,10 +392,10 @@ def _read_folder(root: Path, folder: Path, allowed_extra=frozenset()) -> TensorD
         if not isinstance(entry, dict) or key in (".", "..") or "/" in key or os.sep in key:
             raise refuse(meta_path, f"has an entry {key!r} that is not a tensor or a TensorDict")
         if entry.get("type") == "TensorDict":
-            entries[key] = _read_folder(root, folder / key)
+            entries[key] = _read_folder(root, folder / key, memory_map)
             expected.add(key)
         elif set(entry) == {"device", "shape", "dtype", "is_nested"} and entry["is_nested"] is False:
-            entries[key] = _read_tensor(root, folder / f"{key}.memmap", entry, refuse)
+            entries[key] = _read_tensor(root, folder / f"{key}.memmap", entry, memory_map, refuse)
             expected.add(f"{key}.memmap")
         else:
             raise refuse(meta_path, f"has an entry {key!r} of kind {entry.get('type', entry)!r}, not a plain tensor")
@@ -406,7 +409,7 @@ def _read_folder(root: Path, folder: Path, allowed_extra=frozenset()) -> TensorD
         raise refuse(meta_path, f"does not fit its entries ({error})") from error
 
 
-def _read_tensor(root: Path, path: Path, entry: dict, refuse) -> torch.Tensor:
+def _read_tensor(root: Path, path: Path, entry: dict, memory_map: bool, refuse) -> torch.Tensor:
     dtype = _DTYPES.get(entry["dtype"])
     try:
         shape = torch.Size(int(n) for n in entry["shape"])
@@ -421,7 +424,7 @@ def _read_tensor(root: Path, path: Path, entry: dict, refuse) -> torch.Tensor:
         raise refuse(path, f"holds {size} bytes where dtype {dtype} and shape {list(shape)} take {expected}")
     if shape.numel() == 0:
         return torch.empty(shape, dtype=dtype)
-    return torch.from_file(str(path), shared=False, size=shape.numel(), dtype=dtype).reshape(shape)
+    return torch.from_file(str(path), shared=memory_map, size=shape.numel(), dtype=dtype).reshape(shape)
 
 
 class TrainingCheckpoint:
