@@ -113,6 +113,24 @@ def test_a_checkpoint_past_the_runs_steps_is_refused(tmp_path, saved, asked):
     assert same.load()["step"] == saved  # the finished run itself resumes (and is evaluated again)
 
 
+def test_an_embedding_cache_that_needs_pickle_is_refused_unread(tmp_path, marker):
+    from torchrl_sds.language import SentenceEncoder
+
+    path = tmp_path / "embeddings.pt"
+    torch.save({"sentences": ["go left"], "embeddings": _RunsACommand(marker)}, path)
+    with pytest.raises(RuntimeError, match="embeddings.pt' holds an object only pickle can rebuild"):
+        SentenceEncoder(model="unused", cache_path=path)
+
+
+def test_an_embedding_cache_round_trips(tmp_path):
+    from torchrl_sds.language import SentenceEncoder
+
+    path = tmp_path / "embeddings.pt"
+    save_atomically(path, {"sentences": ["go left", "go right"], "embeddings": torch.eye(2)})
+    encoder = SentenceEncoder(model="unused", cache_path=path)
+    assert len(encoder) == 2 and torch.equal(encoder(["go right"]), torch.tensor([[0.0, 1.0]]))
+
+
 # --- goal-example folders ----------------------------------------------------------------------
 
 

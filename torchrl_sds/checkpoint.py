@@ -303,11 +303,14 @@ def _inside(folder: Path, path: Path) -> bool:
     return path.resolve().is_relative_to(folder.resolve())
 
 
-def load_checkpoint(path: str | Path, *, required: tuple[str, ...] = (), map_location=None) -> dict:
-    """A checkpoint written by :func:`save_atomically`, or a ``RuntimeError`` that names the file
-    and the remedy when it is empty, truncated, corrupt, lacks one of the ``required`` entries, or
-    holds anything but tensors and plain containers (such a file needs pickle, which can run code:
-    it is refused unread, see docs/reliability.md)."""
+def load_checkpoint(
+    path: str | Path, *, required: tuple[str, ...] = (), map_location=None, kind: str = "checkpoint"
+) -> dict:
+    """A file written by :func:`save_atomically` (a checkpoint, or another ``kind`` of saved
+    state), or a ``RuntimeError`` that names the file and the remedy when it is empty,
+    truncated, corrupt, lacks one of the ``required`` entries, or holds anything but tensors and
+    plain containers (such a file needs pickle, which can run code: it is refused unread, see
+    docs/reliability.md)."""
     path = Path(path)
     remedy = f"delete {str(path)!r} to start over (or restore it from a copy)"
     try:
@@ -316,18 +319,18 @@ def load_checkpoint(path: str | Path, *, required: tuple[str, ...] = (), map_loc
         # weights_only's unpickler names the global it refused to import; garbage has none
         needed = re.search(r"GLOBAL (\S+)", str(error))
         if needed is None:
-            raise RuntimeError(f"{str(path)!r} is not a readable checkpoint (UnpicklingError); {remedy}.") from error
+            raise RuntimeError(f"{str(path)!r} is not a readable {kind} (UnpicklingError); {remedy}.") from error
         raise RuntimeError(
             f"{str(path)!r} holds an object only pickle can rebuild ({needed.group(1)}): pickle can run code, "
             f"so the file is refused unread; {remedy}."
         ) from error
     except Exception as error:  # torch.load raises several kinds on damaged files
         raise RuntimeError(
-            f"{str(path)!r} is not a readable checkpoint ({type(error).__name__}: {str(error)[:200]}); {remedy}."
+            f"{str(path)!r} is not a readable {kind} ({type(error).__name__}: {str(error)[:200]}); {remedy}."
         ) from error
     missing = [key for key in required if not isinstance(state, dict) or key not in state]
     if missing:
-        raise RuntimeError(f"{str(path)!r} is not a checkpoint of this script (it lacks {missing}); {remedy}.")
+        raise RuntimeError(f"{str(path)!r} is not a {kind} of this code (it lacks {missing}); {remedy}.")
     return state
 
 

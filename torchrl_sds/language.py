@@ -14,7 +14,7 @@ import torch
 from tensordict import NestedKey, NonTensorData, NonTensorStack, TensorDictBase, unravel_key
 from torchrl.data import Composite, NonTensor, Unbounded
 
-from torchrl_sds.checkpoint import save_atomically
+from torchrl_sds.checkpoint import load_checkpoint, save_atomically
 from torchrl_sds.env import ContextTransform
 from torchrl_sds.goals import ContextGoalDataset
 
@@ -57,7 +57,7 @@ class SentenceEncoder:
         self._cache: dict[str, torch.Tensor] = {}
         self._mean, self._scale = None, None
         if self.cache_path is not None and self.cache_path.exists():
-            saved = torch.load(self.cache_path, weights_only=True)
+            saved = load_checkpoint(self.cache_path, required=("sentences", "embeddings"), kind="embedding cache")
             self._cache = dict(zip(saved["sentences"], saved["embeddings"]))
 
     @property
