@@ -254,12 +254,15 @@ def _digest(path: Path) -> str:
     return sha.hexdigest()
 
 
-def write_manifest(folder: str | Path) -> None:
-    """Lists every file of ``folder`` with its size and SHA-256 digest in ``folder/manifest.json``."""
-    folder = Path(folder)
+def _manifest_text(folder: Path) -> str:
     files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != MANIFEST)
     manifest = {str(p.relative_to(folder)): {"bytes": p.stat().st_size, "sha256": _digest(p)} for p in files}
-    write_text_atomically(folder / MANIFEST, json.dumps(manifest, indent=1))
+    return json.dumps(manifest, indent=1)
+
+
+def write_manifest(folder: str | Path) -> None:
+    """Lists every file of ``folder`` with its size and SHA-256 digest in ``folder/manifest.json``."""
+    write_text_atomically(Path(folder) / MANIFEST, _manifest_text(Path(folder)))
 
 
 def verify_manifest(folder: str | Path, remedy: str) -> bool:
@@ -294,8 +297,22 @@ def verify_manifest(folder: str | Path, remedy: str) -> bool:
 
 def manifest_digest(folder: str | Path) -> str:
     """The SHA-256 of ``folder``'s manifest: one digest of every file's contents, which names
-    the data a run learned from (its id only names how it was made)."""
-    return hashlib.sha256((Path(folder) / MANIFEST).read_bytes()).hexdigest()
+    the data a run learned from (its id only names how it was made). A folder saved before
+    manifests existed gets the digest its manifest would have.
+
+    Examples:
+        >>> import tempfile
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> _ = (folder / "data.bin").write_bytes(b"play")
+        >>> before = manifest_digest(folder)
+        >>> write_manifest(folder)
+        >>> manifest_digest(folder) == before
+        True
+    """
+    folder = Path(folder)
+    manifest = folder / MANIFEST
+    text = manifest.read_bytes() if manifest.exists() else _manifest_text(folder).encode()
+    return hashlib.sha256(text).hexdigest()
 
 
 def _inside(folder: Path, path: Path) -> bool:
