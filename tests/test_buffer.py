@@ -160,6 +160,59 @@ def test_bad_data_is_refused_when_it_enters_the_buffer(kind, entry):
         buffer.add(corrupt(kind, entry)[3])
 
 
+@pytest.mark.parametrize("path", ["transform", "sds_replay_buffer"])
+def test_empty_play_data_are_refused_when_they_enter(path):
+    storage = LazyTensorStorage(16)
+    transform = make_transform()
+    buffer = (
+        TensorDictReplayBuffer(storage=storage, transform=transform)
+        if path == "transform"
+        else SDSReplayBuffer(transform, storage=storage)
+    )
+    with pytest.raises(ValueError, match=r"The play data hold 0 transitions \(batch size \(0,\)\)"):
+        buffer.extend(make_dynamics(0, "bounded"))
+
+
+# (sample size, ratio, separate actor batch, message): each batch lacks goal or relabelled rows
+TOO_SMALL = {
+    "no_goal_row": (
+        1,
+        0.5,
+        False,
+        r"batch_size=1 at fictitious_ratio=0.5 gives 0 goal rows per batch \(round\(0.5 \* 1\) = 0\)",
+    ),
+    "no_goal_row_separate": (
+        2,
+        0.5,
+        True,
+        r"batch_size=2 with separate_actor_batch \(a critic batch of 1\) at fictitious_ratio=0.5 gives 0 goal rows "
+        r"per batch \(round\(0.5 \* 1\) = 0\)",
+    ),
+    "no_relabelled_row": (
+        2,
+        0.9,
+        False,
+        r"batch_size=2 at fictitious_ratio=0.9 gives 0 relabelled rows per batch \(2 - round\(0.9 \* 2\) = 0\)",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(TOO_SMALL))
+def test_a_batch_size_that_leaves_no_goal_or_relabelled_row(case):
+    """Refused where a buffer's batch size is set; warned when only a sample's size shows it."""
+    batch_size, ratio, separate, match = TOO_SMALL[case]
+    transform = make_transform(fictitious_ratio=ratio, separate_actor_batch=separate)
+    with pytest.raises(ValueError, match=match):
+        SDSReplayBuffer(transform, storage=LazyTensorStorage(16), batch_size=batch_size)
+    for buffer in (
+        TensorDictReplayBuffer(storage=LazyTensorStorage(16), transform=transform, batch_size=batch_size),
+        SDSReplayBuffer(transform, storage=LazyTensorStorage(16)),
+    ):
+        buffer.extend(make_dynamics(16, "bounded"))
+        with pytest.warns(UserWarning, match=match):
+            assert_sds_semantics(buffer.sample(batch_size), transform, "bounded", (batch_size,))
+
+
 def mark_collated(rows: TensorDict) -> TensorDict:
     """A collate function whose work shows in the batch."""
     return rows.set("collated", torch.ones(rows.shape, dtype=torch.bool))

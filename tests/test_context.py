@@ -7,8 +7,8 @@ import torch
 from sds_testing import batched_env, pendulum, transformed
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.data import Bounded, Categorical, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
-from torchrl.envs import Compose, GymEnv, TransformedEnv
+from torchrl.data import Bounded, Categorical, LazyTensorStorage, OneHot, TensorDictReplayBuffer, Unbounded
+from torchrl.envs import Compose, GymEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 from torchrl.modules import MLP
 
@@ -100,12 +100,59 @@ def test_bad_input_is_refused_with_our_errors():
         CatContext(spec)(TensorDict(observation=torch.zeros(2, 3), batch_size=[2]))
 
 
+@pytest.mark.parametrize(
+    "spec, context, error, match",
+    [
+        (
+            Categorical(2),
+            torch.tensor([0.7, 1.2, 0.1]),  # would be truncated to ids 0, 1, 0
+            TypeError,
+            r"'context' has dtype torch.float32.*Categorical spec of 2 ids.*integer ids in \[0, 2\)",
+        ),
+        (Categorical(2), torch.tensor([0, 2, 1, -1]), ValueError, r"'context': 2 of 4 rows hold ids outside \[0, 2\)"),
+        (
+            OneHot(3),
+            torch.tensor([[0, 1, 0], [1, 1, 0], [0, 0, 1], [0, 0, 0]]),
+            ValueError,
+            r"'context': 2 of 4 rows hold no one-hot vector of 3 entries",
+        ),
+    ],
+    ids=["fractional_ids", "ids_out_of_range", "not_one_hot"],
+)
+def test_contexts_that_do_not_fit_the_spec_are_refused(spec, context, error, match):
+    batch = TensorDict(observation=torch.zeros(len(context), 2), context=context, batch_size=[len(context)])
+    with pytest.raises(error, match=match + (r".*the first: \[1, 3\]" if error is ValueError else "")):
+        CatContext(spec)(batch)
+    if error is TypeError:  # the encoder of a network's input refuses them too (a check free under compile)
+        with pytest.raises(TypeError, match="integer ids"):
+            ContextEncoder(spec)(context)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"context_key": "observation"}, r"context_key and in_keys\[0\] are both 'observation'"),
+        ({"out_key": "next"}, r"out_key='next' is or lies under 'next'"),
+        (
+            {"out_key": ("observation", "joined")},
+            r"out_key=\('observation', 'joined'\) lies inside in_keys\[0\]='observation'",
+        ),
+    ],
+    ids=["context_is_the_observation", "out_key_next", "out_key_inside_an_in_key"],
+)
+def test_keys_that_would_overwrite_an_entry_it_reads_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match + ".*must be distinct"):
+        CatContext(Categorical(3), **kwargs)
+
+
 ROOM = Categorical(3, dtype=torch.int64)
 
 
-def context_then_join() -> Compose:
+def context_then_join(**kwargs) -> Compose:
     """CatContext as it runs in an env: after the ContextTransform that sets the context."""
-    return Compose(ContextTransform(sampler=lambda shape: torch.full(shape, 2), context_spec=ROOM), CatContext(ROOM))
+    return Compose(
+        ContextTransform(sampler=lambda shape: torch.full(shape, 2), context_spec=ROOM), CatContext(ROOM, **kwargs)
+    )
 
 
 def joined_batch(n: int = 4) -> TensorDict:
@@ -121,6 +168,12 @@ def joined_batch(n: int = 4) -> TensorDict:
 def assert_joined(td, where=()):
     expected = torch.cat([td[(*where, "observation")], encoded(td[(*where, "context")], ROOM)], -1)
     torch.testing.assert_close(td[(*where, "observation_context")], expected)
+
+
+def test_an_out_key_the_env_has_already_is_refused():
+    env = TransformedEnv(pendulum(), Compose(StepCounter(), context_then_join(out_key="step_count")))
+    with pytest.raises(ValueError, match=r"CatContext: out_key 'step_count' is an entry of the observation spec"):
+        env.reset()  # the env's specs are built here
 
 
 class TestCatContext:

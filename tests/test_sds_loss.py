@@ -6,10 +6,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
-from test_losses import ACTION_SPECS, continuous_nets, make_loss, sds_buffer
+from test_losses import ACTION_SPECS, OBS_DIM, continuous_nets, make_loss, sds_buffer
 from torchrl.data import LazyTensorStorage, OneHot, TensorDictReplayBuffer
 from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor
-from torchrl.objectives import CQLLoss, DiscreteIQLLoss, SoftUpdate
+from torchrl.objectives import BCLoss, CQLLoss, DiscreteIQLLoss, LossModule, SACLoss, SoftUpdate
 
 from torchrl_sds import ContextGoalDataset, SDSLoss, SDSTransform
 from torchrl_sds.loss import ACTOR_TERMS
@@ -142,6 +142,71 @@ def test_bad_input_is_refused_with_our_errors():
     actor, qvalue, _ = continuous_nets(ACTION_SPECS["cql"]())
     with pytest.raises(ValueError, match="with_lagrange=False"):
         SDSLoss(CQLLoss(actor, qvalue, with_lagrange=True))
+
+
+class ClonesTheActions(BCLoss):
+    """A user's loss built on a stock TorchRL loss that SDSLoss does not support."""
+
+
+@pytest.mark.parametrize(
+    "make, name",
+    [
+        (lambda actor, qvalue: BCLoss(actor), "BCLoss"),
+        (lambda actor, qvalue: ClonesTheActions(actor), r"ClonesTheActions \(a BCLoss\)"),
+        (lambda actor, qvalue: SACLoss(actor, qvalue), "SACLoss"),
+    ],
+    ids=["bc", "bc_subclass", "sac"],
+)
+def test_a_torchrl_loss_it_cannot_reduce_per_row_is_refused(make, name):
+    """BCLoss's per-row term is its actor's, but named loss_bc: it would be averaged over a+ too."""
+    actor, qvalue, _ = continuous_nets(ACTION_SPECS["iql"]())
+    with pytest.raises(
+        TypeError,
+        match=rf"loss_module: SDSLoss cannot reduce the terms of {name} over their own rows.*"
+        r"supports IQLLoss, CQLLoss \(with with_lagrange=False\), DiscreteIQLLoss and DiscreteCQLLoss",
+    ):
+        SDSLoss(make(actor, qvalue))
+
+
+class PerRowLoss(LossModule):
+    """A user's loss written on LossModule: a per-row actor term, reduced as ``reduction`` asks."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = torch.nn.Linear(OBS_DIM, 1)
+        self.reduction = "mean"
+
+    def per_row(self, tensordict):
+        return self.net(tensordict["observation"]).squeeze(-1) ** 2
+
+    def forward(self, tensordict):
+        loss = self.per_row(tensordict)
+        return TensorDict(loss_actor=loss if self.reduction == "none" else loss.mean())
+
+
+class AlwaysMeanLoss(PerRowLoss):
+    """The same loss, but one that ignores ``reduction``: its actor term is always the mean."""
+
+    def forward(self, tensordict):
+        return TensorDict(loss_actor=self.per_row(tensordict).mean())
+
+
+def test_a_custom_loss_with_per_row_terms_is_reduced_over_their_rows():
+    batch, _ = batch_and_losses("iql")
+    loss_module = PerRowLoss()
+    expected = loss_module.per_row(batch)[~batch["is_fictitious"]].mean()
+    torch.testing.assert_close(SDSLoss(loss_module)(batch)["loss_actor"], expected)
+
+
+def test_a_custom_loss_that_ignores_reduction_is_refused_at_its_first_call():
+    batch, _ = batch_and_losses("iql")
+    wrapped = SDSLoss(AlwaysMeanLoss())  # a loss written on LossModule is judged by what it returns
+    with pytest.raises(
+        ValueError,
+        match=r"AlwaysMeanLoss ignores `reduction`: with reduction='none' it returned 'loss_actor' of shape \(\), "
+        r"not per-row terms of the batch shape \(64,\)",
+    ):
+        wrapped(batch)
 
 
 @pytest.mark.parametrize("wrap", [False, True], ids=["stock", "sds_loss"])

@@ -377,6 +377,42 @@ class TestBadInput:
         with pytest.raises(ValueError, match="context_sampler\\(4\\) returned shape \\(4, 2\\)"):
             transform(make_dynamics(8, "bounded"))
 
+    @pytest.mark.parametrize(
+        "kwargs, match",
+        [
+            ({"context_key": "observation"}, r"context_key and observation_keys\[0\] are both 'observation'"),
+            ({"context_key": "action"}, r"context_key and action_key are both 'action'"),
+            ({"fictitious_key": "context"}, r"context_key and fictitious_key are both 'context'"),
+            (
+                {"separate_actor_batch": True, "actor_batch_key": "is_fictitious"},
+                r"actor_batch_key and fictitious_key are both 'is_fictitious'",
+            ),
+            ({"done_key": "reward"}, r"done_key and reward_key are both 'reward'"),
+            ({"context_key": ("observation", "room")}, r"context_key=\('observation', 'room'\) lies inside "),
+            ({"fictitious_key": "next"}, r"fictitious_key='next' is or lies under 'next'"),
+        ],
+        ids=["context_observation", "context_action", "mask_context", "two_masks", "done_reward", "nested", "next"],
+    )
+    def test_keys_that_would_overwrite_one_another(self, kwargs, match):
+        with pytest.raises(ValueError, match=rf"SDSTransform: {match}.*must be distinct"):
+            make_transform(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "ratio, separate, match",
+    [
+        (1.0, False, "every row is fictitious: no batch holds a relabelled row.*loss_actor = 0"),
+        (1.0, True, "every row of the critic's batch is fictitious: the critic never sees a dynamics transition"),
+        (0.0, False, "no batch holds a goal row: no transition earns the goal reward"),
+    ],
+    ids=["one", "one_separate", "zero"],
+)
+def test_a_ratio_that_leaves_no_goal_or_relabelled_row_is_warned_when_set(ratio, separate, match):
+    with pytest.warns(UserWarning, match=rf"fictitious_ratio={ratio}: {match}"):
+        transform = make_transform(fictitious_ratio=ratio, separate_actor_batch=separate)
+    with pytest.warns(UserWarning, match=rf"fictitious_ratio={ratio}"):
+        transform.fictitious_ratio = ratio
+
 
 @pytest.mark.parametrize(
     "kind, entry, message",

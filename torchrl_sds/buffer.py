@@ -49,6 +49,16 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         **kwargs: the arguments of :class:`~torchrl.data.TensorDictReplayBuffer` (``storage``,
             ``sampler``, ``batch_size``, ...).
 
+    Raises:
+        TypeError: if ``sds`` is not an :class:`~torchrl_sds.SDSTransform`.
+        ValueError: at construction, with a prioritized sampler, or a ``batch_size`` whose
+            batches would hold no goal row or no relabelled row at the transform's
+            ``fictitious_ratio`` (:meth:`SDSTransform.check_batch_size
+            <torchrl_sds.SDSTransform.check_batch_size>`; a sample of such an explicit size is
+            warned); on ``extend`` and ``add``, data the transform refuses
+            (:meth:`SDSTransform.validate <torchrl_sds.SDSTransform.validate>`), data of no
+            transition included.
+
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
@@ -74,6 +84,9 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
                 "SDSReplayBuffer does not support prioritized samplers: the fictitious rows have "
                 "no storage index and would get zero importance weights."
             )
+        batch_size = kwargs.get("batch_size")
+        if batch_size is not None:  # every default sample would lack goal or relabelled rows
+            sds.check_batch_size(batch_size)
         super().__init__(**kwargs)
         self.sds = sds
 

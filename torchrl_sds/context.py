@@ -5,8 +5,10 @@ from __future__ import annotations
 import torch
 from tensordict import NestedKey, TensorDictBase, unravel_key
 from torch import nn
-from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
+from torchrl.data import Categorical, Composite, OneHot, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
+
+from torchrl_sds.validation import check_keys, check_rows
 
 __all__ = ["CatContext", "ContextEncoder"]
 
@@ -26,6 +28,12 @@ class ContextEncoder(nn.Module):
     Keyword Args:
         blind (bool, optional): zero features. Defaults to ``False``.
 
+    Raises:
+        TypeError: at construction, if ``context_spec`` is not the spec of one context; when
+            called, if the contexts of a ``Categorical`` spec are floating point (0.7 would be
+            read as id 0): a check of the dtype, free under ``torch.compile``. :meth:`check`
+            also checks the values.
+
     Examples:
         >>> import torch
         >>> from torchrl.data import Categorical
@@ -42,11 +50,43 @@ class ContextEncoder(nn.Module):
         if not isinstance(context_spec, TensorSpec) or isinstance(context_spec, Composite):
             raise TypeError(f"context_spec must be the TensorSpec of one context, got {type(context_spec).__name__}.")
         self.num_categories = context_spec.space.n if isinstance(context_spec, Categorical) else None
+        self.one_hot = isinstance(context_spec, OneHot)
         self.context_shape = context_spec.shape
         self.out_features = self.num_categories or max(1, self.context_shape.numel())
         self.blind = blind
 
+    def check(self, context: torch.Tensor, key: NestedKey = "context") -> None:
+        """Raises unless ``context`` (at ``key``, for the message) is a batch of contexts of the spec.
+
+        ``TypeError`` if the contexts of a ``Categorical`` spec are floating point;
+        ``ValueError``, naming how many rows fail and the first ones, if a ``Categorical`` id is
+        outside ``[0, n)`` or a ``OneHot`` context is not one-hot. The values are checked on CPU
+        tensors only: on an accelerator reading the result would wait for the device at every
+        batch (out-of-range ids then fail in ``one_hot`` itself, as a device-side assert).
+        """
+        self._check_dtype(context, key)
+        if context.device.type != "cpu" or (self.num_categories is None and not self.one_hot):
+            return
+        batch_dims = context.ndim - len(self.context_shape)
+        if self.num_categories is not None:
+            bad, problem = (context < 0) | (context >= self.num_categories), f"ids outside [0, {self.num_categories})"
+        else:
+            bad = ~(((context == 0) | (context == 1)).all(-1) & (context.sum(-1) == 1))
+            problem = f"no one-hot vector of {self.out_features} entries"
+        if bad.ndim > batch_dims:  # contexts of several ids: a row fails if any does
+            bad = bad.flatten(batch_dims).any(-1)
+        check_rows(bad.reshape(-1), repr(key), f"hold {problem}, unlike the context spec")
+
+    def _check_dtype(self, context: torch.Tensor, key: NestedKey) -> None:
+        if self.num_categories is not None and context.is_floating_point():
+            raise TypeError(
+                f"The context at {key!r} has dtype {context.dtype}, but the context spec is a Categorical spec "
+                f"of {self.num_categories} ids: contexts must be integer ids in [0, {self.num_categories}) "
+                "(0.7 would be read as id 0)."
+            )
+
     def forward(self, context: torch.Tensor) -> torch.Tensor:
+        self._check_dtype(context, "context")
         batch_shape = context.shape[: context.ndim - len(self.context_shape)]
         if self.num_categories is not None:
             features = nn.functional.one_hot(context.long(), self.num_categories).float()
@@ -81,6 +121,22 @@ class CatContext(Transform):
         context_key (NestedKey, optional): defaults to ``"context"``.
         out_key (NestedKey, optional): defaults to ``"observation_context"``.
 
+    Raises:
+        ValueError: at construction, if two of ``in_keys``, ``context_key`` and ``out_key`` name
+            the same entry, one lies inside another, or one is or lies under ``"next"``; when
+            the specs of the env it is appended to are built, if the observation spec has an
+            entry at ``out_key`` already; when called, if contexts do not fit ``context_spec``
+            (:meth:`ContextEncoder.check`).
+        TypeError: if ``context_spec`` is not the spec of one context, or the contexts of a
+            ``Categorical`` spec are floating point.
+        KeyError: when called, if an entry to join is missing.
+
+    .. note:: A batch that has an entry at ``out_key`` already, as rollouts of an env with the
+        same ``CatContext`` stored in a buffer do, has it replaced: in a buffer after
+        :class:`~torchrl_sds.SDSTransform` the context was relabelled, so the joined entry must
+        be rebuilt. The values of the contexts are checked on CPU tensors only; on an
+        accelerator only their dtype is (:meth:`ContextEncoder.check`).
+
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
@@ -107,11 +163,14 @@ class CatContext(Transform):
         observation_keys = [unravel_key(key) for key in (in_keys or ["observation"])]
         self.context_key = unravel_key(context_key)
         self.out_key = unravel_key(out_key)
-        if self.context_key in observation_keys or self.out_key in (*observation_keys, self.context_key):
-            raise ValueError(
-                f"out_key {self.out_key!r}, context_key {self.context_key!r} and in_keys "
-                f"{observation_keys} must be distinct."
-            )
+        check_keys(
+            type(self).__name__,
+            [
+                *((f"in_keys[{i}]", key) for i, key in enumerate(observation_keys)),
+                ("context_key", self.context_key),
+                ("out_key", self.out_key),
+            ],
+        )
         super().__init__(in_keys=[*observation_keys, self.context_key], out_keys=[self.out_key])
         self.observation_keys = observation_keys
         self.encoder = ContextEncoder(context_spec)
@@ -125,7 +184,10 @@ class CatContext(Transform):
                     f"CatContext: no entry {key!r} to join; the tensordict holds "
                     f"{sorted(tensordict.keys(True, True), key=str)}."
                 )
-            parts.append(self.encoder(value) if key == self.context_key else value)
+            if key == self.context_key:
+                self.encoder.check(value, key)
+                value = self.encoder(value)
+            parts.append(value)
         dtype = parts[0].dtype
         return tensordict.set(self.out_key, torch.cat([part.to(dtype) for part in parts], -1))
 
@@ -141,6 +203,12 @@ class CatContext(Transform):
         return self._call(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        # The env's spec, before this transform's entry is added: an entry there is another's.
+        if self.out_key in observation_spec.keys(True):
+            raise ValueError(
+                f"{type(self).__name__}: out_key {self.out_key!r} is an entry of the observation spec already, "
+                "which the joined entry would overwrite; choose another out_key."
+            )
         first = observation_spec[self.observation_keys[0]]
         features = sum(observation_spec[key].shape[-1] for key in self.observation_keys)
         observation_spec[self.out_key] = Unbounded(

@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import torch
 from tensordict import NestedKey, NonTensorData, TensorDict, TensorDictBase, unravel_key
-from torchrl.objectives import LossModule
+from torchrl.objectives import CQLLoss, DiscreteCQLLoss, DiscreteIQLLoss, IQLLoss, LossModule
 
-__all__ = ["ACTOR_TERMS", "SDSLoss"]
+__all__ = ["ACTOR_TERMS", "PER_ROW_LOSSES", "SDSLoss"]
 
 #: Output entries of TorchRL's losses that belong to the actor: they are averaged over the
 #: actor's rows. ``loss_alpha`` tunes the actor's entropy (CQL); ``loss_cql`` is the critic's.
 ACTOR_TERMS = ("loss_actor", "loss_actor_bc", "loss_alpha")
+
+#: TorchRL's losses that SDSLoss wraps: with ``reduction="none"`` each returns per-row terms, and
+#: its actor's terms are those of :data:`ACTOR_TERMS`. Others of TorchRL's (``BCLoss``, whose
+#: actor term is ``loss_bc``; ``SACLoss``, ...) are refused; a loss written on ``LossModule``
+#: itself is checked by what it returns.
+PER_ROW_LOSSES = (IQLLoss, CQLLoss, DiscreteIQLLoss, DiscreteCQLLoss)
 
 
 class SDSLoss(LossModule):
@@ -58,9 +64,12 @@ class SDSLoss(LossModule):
     updaters on the wrapped module: ``SoftUpdate(sds_loss.loss_module, tau=...)``.
 
     Args:
-        loss_module (LossModule): e.g. TorchRL's ``IQLLoss``, ``CQLLoss`` (with
+        loss_module (LossModule): TorchRL's ``IQLLoss``, ``CQLLoss`` (with
             ``with_lagrange=False``), ``DiscreteIQLLoss`` or ``DiscreteCQLLoss`` (which has no
-            actor: nothing of it is masked), built on networks that act in
+            actor: nothing of it is masked) (:data:`PER_ROW_LOSSES`), a subclass of one, or a
+            loss written on ``LossModule`` itself whose ``forward`` returns per-row terms when
+            its ``reduction`` is ``"none"`` and names its actor's terms as :data:`ACTOR_TERMS`
+            does; built on networks that act in
             :attr:`SDSTransform.augmented_action_spec <torchrl_sds.SDSTransform.augmented_action_spec>`.
 
     Keyword Args:
@@ -68,6 +77,16 @@ class SDSLoss(LossModule):
             ``"is_fictitious"``, as :class:`~torchrl_sds.SDSTransform` writes it.
         actor_batch_key (NestedKey, optional): the mask of the actor's separate batch, when
             the batch has one. Defaults to ``"is_actor_batch"``.
+
+    Raises:
+        TypeError: at construction, if ``loss_module`` is not a ``LossModule``, is an
+            ``SDSLoss`` already, or is (or derives from) one of TorchRL's losses other than
+            those of :data:`PER_ROW_LOSSES`, whose terms SDSLoss cannot reduce over their rows.
+        ValueError: at construction, if the wrapped module's ``reduction`` is not ``"mean"``,
+            ``"sum"`` or ``"none"``, or it is a ``CQLLoss`` with ``with_lagrange=True``; when
+            called, if one of its ``loss_*`` terms is not per-row (a loss that ignores
+            ``reduction``: a check of shapes, static under ``torch.compile``).
+        KeyError: when called, if the batch has no mask of fictitious rows.
 
     Examples:
         >>> import torch
@@ -111,6 +130,16 @@ class SDSLoss(LossModule):
             raise TypeError(f"loss_module must be a torchrl LossModule, got {type(loss_module).__name__}.")
         if isinstance(loss_module, SDSLoss):
             raise TypeError("loss_module is an SDSLoss already.")
+        # The nearest of TorchRL's classes it derives from: LossModule itself for a custom loss.
+        stock = next(cls for cls in type(loss_module).__mro__ if cls.__module__.startswith("torchrl."))
+        if stock is not LossModule and stock not in PER_ROW_LOSSES:
+            described = type(loss_module).__name__ + ("" if stock is type(loss_module) else f" (a {stock.__name__})")
+            raise TypeError(
+                f"loss_module: SDSLoss cannot reduce the terms of {described} over their own rows. Of TorchRL's "
+                "losses it supports IQLLoss, CQLLoss (with with_lagrange=False), DiscreteIQLLoss and "
+                f"DiscreteCQLLoss, whose per-row terms (reduction='none') and actor terms {ACTOR_TERMS} it knows; "
+                "a loss written on LossModule itself must return per-row terms when its reduction is 'none'."
+            )
         reduction = getattr(loss_module, "reduction", "mean")
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"The wrapped module's reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
@@ -186,8 +215,7 @@ class SDSLoss(LossModule):
                 out.set_non_tensor(key, value)
         return out
 
-    @staticmethod
-    def _split(output: TensorDictBase, batch_size: torch.Size) -> tuple[dict, dict]:
+    def _split(self, output: TensorDictBase, batch_size: torch.Size) -> tuple[dict, dict]:
         """The wrapped module's output: (per-row entries, other entries as they are)."""
         terms, scalars = {}, {}
         for key, value in output.items():
@@ -195,6 +223,15 @@ class SDSLoss(LossModule):
                 scalars[key] = value.data
             elif value.ndim and value.shape[: len(batch_size)] == batch_size:
                 terms[key] = value
+            elif isinstance(key, str) and key.startswith("loss_"):
+                # A term that is not per-row would reach the update as it is: averaged over a+ too.
+                name = type(self.loss_module).__name__
+                raise ValueError(
+                    f"SDSLoss: {name} ignores `reduction`: with reduction='none' it returned {key!r} of shape "
+                    f"{tuple(value.shape)}, not per-row terms of the batch shape {tuple(batch_size)}, so SDSLoss "
+                    f"cannot reduce it over its own rows. Make {name}.forward return per-row terms when "
+                    "self.reduction is 'none'."
+                )
             else:
                 scalars[key] = value
         return terms, scalars

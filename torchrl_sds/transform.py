@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -14,7 +15,7 @@ from torchrl.envs.transforms import Transform
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import real_action_spec
 from torchrl_sds.goals import ContextGoalDataset
-from torchrl_sds.validation import check_transitions
+from torchrl_sds.validation import check_keys, check_transitions
 
 __all__ = ["SDSTransform", "REWARD_SCHEMES", "RewardScheme", "ReplayBufferTransform"]
 
@@ -80,6 +81,9 @@ class ReplayBufferTransform(Transform):
         in_keys (list of NestedKey): the entries the subclass reads.
         out_keys (list of NestedKey, optional): the entries it writes besides the context,
             reward and flags, which are added.
+        named_keys (list of (str, NestedKey), optional): the subclass's own entries, each with
+            the name of the argument that sets it, checked with the context, reward and flag
+            keys: no two may be the same entry or lie one inside the other.
         reward_scheme (str, optional): a key of :data:`REWARD_SCHEMES`. Defaults to ``"zero_one"``.
         context_key (NestedKey, optional): where the context is written. Defaults to ``"context"``.
         reward_key, done_key, terminated_key, truncated_key (NestedKey, optional): written
@@ -88,6 +92,13 @@ class ReplayBufferTransform(Transform):
         context_sampler (callable, optional): ``context_sampler(n) -> Tensor[n, *context_shape]``
             draws training contexts, e.g. from a continuous distribution, of the dtype of
             ``goal_data.contexts``. Defaults to a uniform draw over the rows of ``goal_data``.
+
+    Raises:
+        ValueError: at construction, if ``reward_scheme`` is unknown, or if two of the keys
+            name the same entry, one lies inside another, or one is or lies under ``"next"``
+            (:func:`~torchrl_sds.validation.check_keys`): writing one would overwrite the other.
+        TypeError: at construction, if ``goal_data`` is not a
+            :class:`~torchrl_sds.ContextGoalDataset`.
 
     Examples:
         >>> import torch
@@ -116,6 +127,7 @@ class ReplayBufferTransform(Transform):
         *,
         in_keys: Sequence[NestedKey],
         out_keys: Sequence[NestedKey] = (),
+        named_keys: Sequence[tuple[str, NestedKey]] = (),
         reward_scheme: str = "zero_one",
         context_key: NestedKey = "context",
         reward_key: NestedKey = "reward",
@@ -134,6 +146,15 @@ class ReplayBufferTransform(Transform):
             name: unravel_key(key)
             for name, key in (("done", done_key), ("terminated", terminated_key), ("truncated", truncated_key))
         }
+        check_keys(
+            type(self).__name__,
+            [
+                *named_keys,
+                ("context_key", self.context_key),
+                ("reward_key", self.reward_key),
+                *((f"{name}_key", key) for name, key in self.end_keys.items()),
+            ],
+        )
         labels = [self.context_key, *map(_under_next, [self.context_key, self.reward_key, *self.end_keys.values()])]
         super().__init__(in_keys=list(in_keys), out_keys=[*out_keys, *labels])
         self.reward_scheme = reward_scheme
@@ -351,6 +372,25 @@ class SDSTransform(ReplayBufferTransform):
         actor_batch_key (NestedKey, optional): where the mask of the actor's batch is written
             when ``separate_actor_batch``. Defaults to ``"is_actor_batch"``.
 
+    Raises:
+        ValueError: at construction, if ``fictitious_ratio`` is outside ``[0, 1]``,
+            ``reward_scheme`` is unknown, or two of the keys it reads and writes (observation,
+            action, context, masks, reward and flags) name the same entry, one lies inside
+            another, or one is or lies under ``"next"``; when data enter a buffer
+            (:meth:`validate`), if they hold no transition or an invalid row; when sampled, if
+            a sample's shapes or dtypes do not match the goal examples or the action spec, or
+            its size is odd with ``separate_actor_batch``.
+        TypeError: at construction, if ``goal_data`` is not a
+            :class:`~torchrl_sds.ContextGoalDataset` or the action spec is unsupported; when
+            sampled, if the actions' dtype does not fit the action spec.
+        KeyError: if the goal examples or a sample lack an entry the transform reads.
+
+    .. warning:: A ``fictitious_ratio`` of 0 (no goal rows) or 1 (no relabelled rows in the
+        critic's batch) is warned when set, and so is a sample too small for a ratio strictly
+        between them to give a batch both kinds of rows (e.g. ``round(0.5 * 1) = 0`` goal
+        rows); :class:`~torchrl_sds.SDSReplayBuffer` refuses such a ``batch_size``
+        (:meth:`check_batch_size`).
+
     .. note:: Random draws use the global RNG of the batch's device, so results are
         reproducible under :func:`torch.manual_seed`. The transform keeps no copy of the
         dynamics data: its extra memory is the goal data (one copy per device it has been
@@ -431,6 +471,12 @@ class SDSTransform(ReplayBufferTransform):
             goal_data,
             in_keys=in_keys,
             out_keys=[*([self.actor_batch_key] if self.separate_actor_batch else []), *in_keys, self.fictitious_key],
+            named_keys=[
+                *((f"observation_keys[{i}]", key) for i, key in enumerate(observation_keys)),
+                ("action_key", self.action_key),
+                ("fictitious_key", self.fictitious_key),
+                *([("actor_batch_key", self.actor_batch_key)] if self.separate_actor_batch else []),
+            ],
             reward_scheme=reward_scheme,
             context_key=context_key,
             reward_key=reward_key,
@@ -464,17 +510,80 @@ class SDSTransform(ReplayBufferTransform):
         if not 0.0 <= value <= 1.0:  # also rejects NaN
             raise ValueError(f"fictitious_ratio must be in [0, 1], got {value}.")
         self._fictitious_ratio = value
+        # Warned, not refused: the end points are legitimate in tests of the split and at the ends
+        # of a sweep, and every batch is still well formed (SDSLoss counts at least one actor row).
+        # stacklevel 3: the line that set it, past nn.Module.__setattr__.
+        if value == 0.0:
+            warnings.warn(
+                "fictitious_ratio=0.0: no batch holds a goal row: no transition earns the goal reward, so "
+                "nothing is learnt about reaching goals.",
+                UserWarning,
+                stacklevel=3,
+            )
+        elif value == 1.0:
+            warnings.warn(
+                "fictitious_ratio=1.0: every row of the critic's batch is fictitious: the critic never sees a "
+                "dynamics transition."
+                if self.separate_actor_batch
+                else "fictitious_ratio=1.0: every row is fictitious: no batch holds a relabelled row, so the "
+                "critic never sees a dynamics transition and an actor trained on the relabelled rows "
+                "(SDSLoss) gets none: loss_actor = 0.",
+                UserWarning,
+                stacklevel=3,
+            )
 
     def num_fictitious(self, batch_numel: int) -> int:
-        """How many of ``batch_numel`` sampled elements become fictitious."""
-        if not self.separate_actor_batch:
-            return round(self._fictitious_ratio * batch_numel)
-        if batch_numel % 2:
-            raise ValueError(
-                f"With separate_actor_batch, a sample holds a critic batch and an actor batch of "
-                f"the same size: its number of elements must be even, got {batch_numel}."
+        """How many of ``batch_numel`` sampled elements become fictitious.
+
+        Warns if that leaves no goal row or no relabelled row in a batch although
+        :attr:`fictitious_ratio` is strictly between 0 and 1 (:meth:`check_batch_size`).
+        """
+        num, problem = self._split(batch_numel)
+        if problem is not None:
+            # Warned, not refused: a sample of any size is legitimate (to inspect a batch, or in
+            # tests of the split, which stays exact); a buffer's batch size is refused where it is set.
+            warnings.warn(problem, UserWarning, stacklevel=2)
+        return num
+
+    def check_batch_size(self, batch_numel: int) -> None:
+        """Raises ``ValueError`` if samples of ``batch_numel`` elements cannot be split as
+        :attr:`fictitious_ratio` asks: an odd size with ``separate_actor_batch``, or no goal row
+        or no relabelled row per batch (``round(fictitious_ratio * B)`` is 0 or ``B``, for the
+        critic's batch of ``B``) at a ratio strictly between 0 and 1.
+        :class:`~torchrl_sds.SDSReplayBuffer` calls it on its ``batch_size``."""
+        _, problem = self._split(batch_numel)
+        if problem is not None:
+            raise ValueError(problem)
+
+    def _split(self, batch_numel: int) -> tuple[int, str | None]:
+        """The number of fictitious elements of a sample of ``batch_numel``, and why its critic
+        batch lacks goal or relabelled rows although the ratio asks for both (``None`` if not)."""
+        ratio, critic_rows = self._fictitious_ratio, batch_numel
+        if self.separate_actor_batch:
+            if batch_numel % 2:
+                raise ValueError(
+                    f"With separate_actor_batch, a sample holds a critic batch and an actor batch of "
+                    f"the same size: its number of elements must be even, got {batch_numel}."
+                )
+            critic_rows = batch_numel // 2
+        num = round(ratio * critic_rows)
+        if not 0.0 < ratio < 1.0 or 0 < num < critic_rows:
+            return num, None
+        size = f"batch_size={batch_numel}" + (
+            f" with separate_actor_batch (a critic batch of {critic_rows})" if self.separate_actor_batch else ""
+        )
+        if num == 0:
+            problem = (
+                f"gives 0 goal rows per batch (round({ratio} * {critic_rows}) = 0): no transition earns the "
+                "goal reward."
             )
-        return round(self._fictitious_ratio * (batch_numel // 2))
+        else:
+            actor = "" if self.separate_actor_batch else ", and an actor trained on them (SDSLoss) gets loss_actor = 0"
+            problem = (
+                f"gives 0 relabelled rows per batch ({critic_rows} - round({ratio} * {critic_rows}) = 0): the "
+                f"critic never sees a dynamics transition{actor}."
+            )
+        return num, f"{size} at fictitious_ratio={ratio} {problem} Sample larger batches."
 
     def validate(self, dynamics: TensorDictBase) -> None:
         """Raises ``ValueError`` unless every entry SDS reads of ``dynamics`` is valid.
@@ -482,9 +591,10 @@ class SDSTransform(ReplayBufferTransform):
         The observation keys (at the root and under ``"next"``) must be finite, and every action
         a real action of the action spec: finite and within its bounds, or an index below its
         ``n`` (index ``n`` would pass for ``a+``), or one-hot. The error names the entry, how
-        many rows fail and the first ones (rows of the flattened batch). A replay buffer calls
-        this on every ``extend`` and ``add`` (through :meth:`inv`), so bad data are refused
-        before anything trains on them; sampling does not repeat the checks.
+        many rows fail and the first ones (rows of the flattened batch); data of no transition
+        are refused too. A replay buffer calls this on every ``extend`` and ``add`` (through
+        :meth:`inv`), so bad data are refused before anything trains on them; sampling does not
+        repeat the checks.
         """
         check_transitions(
             dynamics, self.action_space, observation_keys=self.observation_keys, action_key=self.action_key

@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from collections.abc import Sequence
 
 import torch
+from tensordict import NestedKey, unravel_key
 
 __all__ = [
+    "check_keys",
     "check_rows",
     "check_settings",
     "check_transitions",
@@ -37,6 +40,46 @@ def check_rows(bad: torch.Tensor | None, name: str, problem: str) -> None:
         return
     rows = bad.nonzero().flatten()
     raise ValueError(f"{name}: {len(rows)} of {bad.numel()} rows {problem}; the first: {rows[:SHOWN_ROWS].tolist()}.")
+
+
+def check_keys(owner: str, keys: Sequence[tuple[str, NestedKey]]) -> None:
+    """Raises ``ValueError`` unless the entries ``keys`` (each an argument's name and its key) are
+    distinct, none lies inside another (writing ``"obs"`` would replace ``("obs", "x")``), and none
+    is or lies under ``"next"``, whose entries ``owner`` reads and writes through the same keys.
+
+    Examples:
+        >>> check_keys("Join", [("in_key", "obs"), ("out_key", "joined")])  # valid: returns None
+        >>> check_keys("Join", [("in_key", "obs"), ("out_key", "obs")])
+        Traceback (most recent call last):
+        ...
+        ValueError: Join: out_key and in_key are both 'obs'; the entries it reads and writes must be distinct.
+        >>> check_keys("Join", [("in_key", "obs"), ("out_key", ("obs", "joined"))])
+        Traceback (most recent call last):
+        ...
+        ValueError: Join: out_key=('obs', 'joined') lies inside in_key='obs'; the entries it reads and writes ...
+    """
+    seen = []
+    for name, key in keys:
+        key = unravel_key(key)
+        path = key if isinstance(key, tuple) else (key,)
+        if path[0] == "next":
+            raise ValueError(
+                f"{owner}: {name}={key!r} is or lies under 'next', which holds the next state's entries under "
+                "the same keys as the root's; the entries it reads and writes must be distinct."
+            )
+        for other_name, other_key, other in seen:
+            (inner_name, inner_key, inner), (outer_name, outer_key, outer) = sorted(
+                [(name, key, path), (other_name, other_key, other)], key=lambda entry: -len(entry[2])
+            )
+            if inner[: len(outer)] != outer:
+                continue
+            problem = (
+                f"{name} and {other_name} are both {key!r}"
+                if inner == outer
+                else f"{inner_name}={inner_key!r} lies inside {outer_name}={outer_key!r}"
+            )
+            raise ValueError(f"{owner}: {problem}; the entries it reads and writes must be distinct.")
+        seen.append((name, key, path))
 
 
 def check_settings(cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=()) -> None:
@@ -103,6 +146,7 @@ def check_transitions(dynamics, action_space, *, observation_keys=("observation"
     real action of ``action_space`` (an :class:`~torchrl_sds.AugmentedActionSpace`): finite and
     within its bounds, an index below its ``n`` (index ``n`` would pass for ``a+``), or one-hot.
     The error names the entry, how many rows fail and the first ones (of the flattened batch).
+    Data of no transition are refused too.
 
     Examples:
         >>> import torch
@@ -120,6 +164,11 @@ def check_transitions(dynamics, action_space, *, observation_keys=("observation"
         ...
         ValueError: 'action': 1 of 3 rows hold no real action of the spec (...); the first: [1].
     """
+    if dynamics.batch_size.numel() == 0:  # TensorDict.numel() counts at least 1
+        raise ValueError(
+            f"The play data hold 0 transitions (batch size {tuple(dynamics.batch_size)}): SDS relabels "
+            "dynamics transitions, so it needs at least one."
+        )
 
     def entry(key):
         value = dynamics.get(key, None)
