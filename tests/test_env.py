@@ -10,7 +10,7 @@ import torch
 from sds_testing import batched_env, pendulum, transformed
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, Unbounded
+from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
 from torchrl.envs import Compose, GymEnv, SerialEnv, TransformedEnv
 from torchrl.envs.transforms import Transform
 from torchrl.envs.utils import check_env_specs
@@ -160,6 +160,18 @@ class TestContextTransform:
         assert (reset["context"] == torch.tensor([1.0, 2.0])).all() and calls == []
         env.reset()
         assert calls == [torch.Size([])]
+
+    @pytest.mark.parametrize("ids, fractional", [([0.7, 1.2, 0.1], 3), ([0.0, 1.0, 0.5], 1), ([0.0, 1.0, 1.0], 0)])
+    def test_sampled_ids_that_are_not_whole_numbers_are_refused(self, ids, fractional):
+        env = TransformedEnv(
+            SerialEnv(3, lambda: GymEnv("Pendulum-v1")),
+            ContextTransform(sampler=lambda shape: torch.tensor(ids), context_spec=Categorical(2)),
+        )
+        if not fractional:
+            assert env.reset()["context"].tolist() == [0, 1, 1]
+            return
+        with pytest.raises(ValueError, match=f"The sampled contexts: {fractional} of 3 rows are not whole numbers"):
+            env.reset()
 
     def test_bad_arguments(self):
         with pytest.raises(ValueError, match="not both"):

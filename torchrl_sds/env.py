@@ -11,6 +11,7 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.transforms import Compose, Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
+from torchrl_sds.validation import check_rows
 
 __all__ = ["ContextTransform", "AugmentedActionTransform", "real_action_spec"]
 
@@ -91,6 +92,11 @@ class ContextTransform(Transform):
                 f"The context for a batch of shape {tuple(batch_shape)} has shape "
                 f"{tuple(context.shape)}; expected {tuple(expected)}."
             )
+        if context.is_floating_point() and not self.context_spec.dtype.is_floating_point:
+            # the cast below would truncate 0.7 to id 0 unseen
+            fractional = (context != context.round()).reshape(batch_shape.numel(), -1).any(-1)
+            needs = f"are not whole numbers, as the {self.context_spec.dtype} spec needs"
+            check_rows(fractional, "The sampled contexts", needs)
         return context.to(device=device, dtype=self.context_spec.dtype)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

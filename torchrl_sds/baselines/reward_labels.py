@@ -83,6 +83,7 @@ class RewardLabelTransform(ReplayBufferTransform):
         super().__init__(
             goal_data,
             in_keys=[_under_next(self.observation_key)],
+            named_keys=[("observation_key", self.observation_key)],
             reward_scheme=reward_scheme,
             context_key=context_key,
             reward_key=reward_key,
