@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 from seed_stats import REPS, improvement, interval, mean_and_iqm
 
+from torchrl_sds.checkpoint import write_text_atomically
+
 RECORDS = Path(__file__).resolve().parents[1] / "docs" / "records" / "drop_in"
 # the arms in the order the table shows them; improvements are measured over the first
 ARMS = ["relabelled", "separate", "all", "torchrl_iql_sds_loss", "torchrl_iql_stock", "torchrl_cql_sds_loss"]
@@ -46,7 +48,8 @@ def record(run_dir: Path, arm: str, records: Path = RECORDS) -> Path:
     config = summary["config"]
     out = records / arm / f"seed{config['seed']}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(
+    write_text_atomically(
+        out,
         json.dumps(
             {
                 "success": summary["success"][TEST_SET],
@@ -58,7 +61,7 @@ def record(run_dir: Path, arm: str, records: Path = RECORDS) -> Path:
                 "config": config,
             },
             indent=2,
-        )
+        ),
     )
     return out
 
@@ -71,7 +74,9 @@ def record_log(log: Path, arm: str, seed: int, command: str, records: Path = REC
     success, episodes = found[-1]
     out = records / arm / f"seed{seed}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"success": float(success), "num_episodes": int(episodes), "command": command}, indent=2))
+    write_text_atomically(
+        out, json.dumps({"success": float(success), "num_episodes": int(episodes), "command": command}, indent=2)
+    )
     return out
 
 

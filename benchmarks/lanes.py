@@ -1,13 +1,15 @@
 """Runs sweeps' grids in lanes, one process per job, for a machine without a scheduler.
 
 The lanes share one queue: the named sweeps' jobs in their grids' order (``results.grid``:
-seed-major), those whose record the current code made left out. Each lane claims the first job
-that no running lane holds, runs it as a one-job multirun of ``examples/sds_maze.py``
-(docs/sweeps.md), so that a job's memory goes with its process, and claims the next when it is
-done; a lane that finishes early so takes over the work of the others, however long their jobs
-are. A claim is a file naming its lane's process, and a claim whose process is gone is free again.
-A job resumes from its checkpoint if it has one, so a killed lane loses at most a checkpoint's steps
-when a lane is started again. With ``--commit`` each record is committed as its job finishes.
+seed-major), those whose record the current code made, of the settings the sweep plans, left
+out. Each lane claims the first job that no running lane holds, runs it as a one-job multirun of
+``examples/sds_maze.py`` (docs/sweeps.md), so that a job's memory goes with its process, and
+claims the next when it is done; a lane that finishes early so takes over the work of the others,
+however long their jobs are. A claim is a file naming its lane's process, and a claim whose
+process is gone is free again, as is a broken one that names no process (warned about, naming
+the file). A job resumes from its checkpoint if it has one, so a killed lane loses at most a
+checkpoint's steps when a lane is started again. With ``--commit`` each record is committed as
+its job finishes.
 
 Two lanes on two cores, one thread each, the sweeps in the order the issue would cut them last
 (the main table first, the optional ten seeds last):
@@ -29,35 +31,42 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
-from results import PAGES, SCRIPT, current_code, grid
+from results import PAGES, RECORDS, SCRIPT, current_code, differing, grid, planned_config, record_path
 
+from torchrl_sds.checkpoint import write_text_atomically
 from torchrl_sds.records import read_record
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORDS = ROOT / "docs" / "records"
 LANES = ROOT / "outputs" / "lanes"
 
 
-def record_path(sweep: str, job: dict, records: Path = RECORDS) -> Path:
-    """Where the job's record goes: its sweep's folder, named as hydra names the job (sorted overrides)."""
-    name = ",".join(sorted(f"{k}={v}" for k, v in job.items()))
-    return records / PAGES[sweep].get("records", sweep) / f"{name}.json"
+def recorded(path: Path, sweep: str | None = None, job: dict | None = None) -> bool:
+    """Whether ``path`` holds a record that the current code of its labelling made and, given the ``job``
+    of ``sweep``, of the settings the sweep plans for it (``results.planned_config``), as its page needs.
 
-
-def recorded(path: Path) -> bool:
-    """Whether ``path`` holds a record that the current code of its labelling made."""
+    A file there that is not a record (``read_record`` refuses it) is warned about, naming it, and counts
+    as none: its job is tried once, and its run refuses the file in turn, in the job's log.
+    """
     if not path.exists():
         return False
-    record = read_record(path)
-    return record.get("code") == current_code(record["config"].get("labels"))
+    try:
+        record = read_record(path)
+    except ValueError as error:
+        warnings.warn(f"{error} Its job counts as not recorded.", stacklevel=2)
+        return False
+    if record.get("code") != current_code(record["config"].get("labels")):
+        return False
+    return job is None or not differing(record, planned_config(sweep, job))
 
 
 def pending_jobs(sweeps: list[str], records: Path = RECORDS) -> list[tuple[str, dict]]:
-    """The sweeps' jobs, ``(sweep, job)``, in their grids' order, the ones the current code recorded left out."""
+    """The sweeps' jobs, ``(sweep, job)``, in their grids' order, the ones recorded as planned (:func:`recorded`)
+    left out."""
     jobs = [(sweep, job) for sweep in sweeps for job in grid(sweep)]
-    return [(sweep, job) for sweep, job in jobs if not recorded(record_path(sweep, job, records))]
+    return [(sweep, job) for sweep, job in jobs if not recorded(record_path(sweep, job, records), sweep, job)]
 
 
 @contextlib.contextmanager
@@ -84,16 +93,35 @@ def claim_path(sweep: str, job: dict, lanes: Path) -> Path:
     return lanes / "claims" / sweep / f"{record_path(sweep, job).stem}.pid"
 
 
+def holder(path: Path) -> int | None:
+    """The process that the claim file at ``path`` names; None where there is no claim, or a broken one
+    that names no process (``12ab``, empty, binary: a claim cut short, a stray file), which is warned
+    about, naming the file, and is free: the lanes go on unattended."""
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    pid = text.strip()
+    if pid.isdigit() and 0 < int(pid) < 2**31:  # ASCII digits of a pid_t; 0 and -1 would name process groups
+        return int(pid)
+    warnings.warn(f"{path} holds {text[:40]!r}, not a lane's process id: a broken claim, taken over", stacklevel=2)
+    return None
+
+
 def claim(sweeps: list[str], lanes: Path, skip: set = frozenset(), records: Path = RECORDS) -> tuple[str, dict] | None:
     """Claims for this process, in the lanes' folder ``lanes``, the first pending job of the sweeps that no
-    running process holds and that is not in ``skip`` (keys ``(sweep, record name)``); None where there is none."""
+    running process holds and that is not in ``skip`` (keys ``(sweep, record name)``); None where there is none.
+    A broken claim (:func:`holder`) holds nothing."""
     with locked(lanes / "claims.lock"):
         for sweep, job in pending_jobs(sweeps, records):
             path = claim_path(sweep, job, lanes)
-            if (sweep, path.stem) in skip or (path.exists() and running(int(path.read_text()))):
+            if (sweep, path.stem) in skip:
+                continue
+            pid = holder(path)
+            if pid is not None and running(pid):
                 continue
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(str(os.getpid()))
+            write_text_atomically(path, str(os.getpid()))
             return sweep, job
     return None
 
@@ -175,9 +203,9 @@ def main(argv=None) -> None:
         finally:
             claim_path(sweep, job, LANES).unlink(missing_ok=True)
         print(f"{time.strftime('%F %T')} exit {status}: {path.relative_to(ROOT)}", flush=True)
-        if not recorded(path):  # the next job overwrites the log: keep why this one failed
+        if not recorded(path, sweep, job):  # the next job overwrites the log: keep why this one failed
             failed.add((sweep, path.stem))
-            print("".join(log.read_text().splitlines(keepends=True)[-20:]), flush=True)
+            print("".join(log.read_text(errors="replace").splitlines(keepends=True)[-20:]), flush=True)
         elif args.commit:
             commit(path, f"Record: {sweep} sweep, {', '.join(overrides)}")
     print(f"{LANES / 'stop'} exists: stopping", flush=True)

@@ -4,36 +4,45 @@ their JSON and plots. It trains nothing.
 A benchmark is a sweep of ``examples/sds_maze.py`` (``examples/configs/sds_maze/sweep/``):
 ``python examples/sds_maze.py -m sweep=NAME`` trains its grid, one job per core (or on a
 SLURM cluster, docs/sweeps.md), and each finished job writes its record under
-``docs/records/NAME/``. This script reads those records, keeps the ones of the sweep's grid,
-and reports per method and test set the mean and the IQM over seeds with 95%
-stratified-bootstrap intervals (``seed_stats``, rliable). Each page says how many of the
-grid's runs it holds and which code made them.
+``docs/records/NAME/``. This script reads, for each job of the sweep's grid, the record that job
+writes (``record_path``), and reports per method and test set the mean and the IQM over seeds
+with 95% stratified-bootstrap intervals (``seed_stats``, rliable). Each page says how many of the
+grid's runs it holds and which code made them. A record is what it says or the page is refused,
+naming the file: any other file in the records folder, a record of other settings than the
+sweep plans (all of them, not only the swept ones), of code other than the current one (unless
+``--accept-code`` names its version), or of other library versions or play data than the
+page's other records.
 
     python benchmarks/results.py            # docs/results.md (and the README's table) from docs/records/quick
     python benchmarks/results.py ablations  # docs/ablations.md
     python benchmarks/results.py language   # docs/results_language.md (with the quick sweep's SDS runs)
     python benchmarks/results.py held_out   # docs/results_held_out.md
     python benchmarks/results.py antmaze    # docs/results_antmaze.md; also full, antmaze_full
+    python benchmarks/results.py pilot --accept-code 8533d1b4545d  # from records of that older code
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 import functools
+import importlib.util
 import itertools
 import json
 import math
 import re
-import shutil
+import sys
 from pathlib import Path
 
 import matplotlib
 import numpy as np
+from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from seed_stats import REPS, improvement, interval, mean_and_iqm
 
-from torchrl_sds.checkpoint import write_text_atomically
+from torchrl_sds.checkpoint import save_figure_atomically, write_bytes_atomically, write_text_atomically
 from torchrl_sds.records import code_version, read_record
 from torchrl_sds.validation import positive_int
 
@@ -43,7 +52,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "examples" / "sds_maze.py"
 DOCS = ROOT / "docs"
-SWEEPS = ROOT / "examples" / "configs" / "sds_maze" / "sweep"
+RECORDS = DOCS / "records"
+CONFIGS = ROOT / "examples" / "configs" / "sds_maze"
+SWEEPS = CONFIGS / "sweep"
+#: The version ``--accept-code`` gives the code of records made before records carried one.
+UNVERSIONED = "none"
 METHODS = [
     *("sds", "oracle", "context_agnostic", "sds_blind", "rp", "uds_rp", "pds"),
     *("goal_prediction", "goal_prediction_state"),
@@ -148,47 +161,203 @@ def grid(sweep: str) -> list[dict]:
     return [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
 
 
-def setting(record: dict, key: str) -> str:
-    """A record's value of a swept ``key``, as text: a setting, or a config group's option."""
-    if key in record["config"]:
-        return str(record["config"][key])
-    chosen = dict(line.split("=", 1) for line in record.get("overrides", []))
-    return chosen.get(key, "")
+def record_path(sweep: str, job: dict, records: Path = RECORDS) -> Path:
+    """Where the job's record goes, as its sweep's yaml names it: the sweep's folder under ``records``, the
+    file named by the job's overrides, sorted (hydra's ``job.override_dirname``)."""
+    name = ",".join(sorted(f"{k}={v}" for k, v in job.items()))
+    return records / PAGES[sweep].get("records", sweep) / f"{name}.json"
 
 
-def load(records: Path, jobs: list[dict]) -> dict[tuple, dict]:
-    """``{job: record}`` for the ``jobs`` (``tuple(job.items())``) with a record under ``records``."""
+def check_folder(records: Path, folder: str) -> None:
+    """Refuses (``ValueError``, naming them) the ``.json`` files under ``records / folder`` that no job of the
+    sweeps recording there writes: a stray, a copy in a subfolder, a duplicate under another name. A page
+    reads each job's own record; any other file there would be taken for one, or hide one."""
+    writers = [name for name in PAGES if PAGES[name].get("records", name) == folder]
+    planned = {record_path(name, job, records) for name in writers for job in grid(name)}
+    strays = sorted(path for path in (records / folder).rglob("*.json") if path not in planned)
+    if strays:
+        raise ValueError(
+            f"{records / folder} holds {counted(len(strays), 'file')} that no job of the "
+            f"{listed(writers)} sweep{'s' if len(writers) > 1 else ''} writes: {named_files(strays)}. A page reads "
+            f"each job's own record, {records / folder}/<its overrides, sorted>.json: move these out of "
+            f"{records / folder} (an older run's records: into a folder of their own under {records}) or delete them."
+        )
+
+
+def named_files(paths: list[Path], most: int = 5) -> str:
+    """The files, the first ``most`` named and the rest counted."""
+    shown = ", ".join(map(str, paths[:most]))
+    return shown + (f" and {len(paths) - most} more" if len(paths) > most else "")
+
+
+@functools.cache
+def maze_script():
+    """examples/sds_maze.py as a module (loaded once): its ``Config``, which loading it registers as the
+    schema of its hydra config, and its ``NOT_LEARNED``."""
+    loaded = sys.modules.get(SCRIPT.stem)
+    if loaded is not None and Path(getattr(loaded, "__file__", "")).resolve() == SCRIPT:
+        return loaded
+    spec = importlib.util.spec_from_file_location(SCRIPT.stem, SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # where dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+@functools.cache
+def composed(sweep: str, groups: tuple = ()) -> DictConfig:
+    """examples/sds_maze.py's config as hydra composes it for a job of ``sweep`` with the config groups'
+    options ``groups`` (``((group, option), ...)``, e.g. an ablation)."""
+    maze_script()
+    with initialize_config_dir(str(CONFIGS), version_base=None):
+        return compose("config", overrides=[f"sweep={sweep}", *(f"{k}={v}" for k, v in groups)])
+
+
+def planned_config(sweep: str, job: dict) -> dict:
+    """The settings that ``sweep`` plans for ``job`` (``{key: value as text}``, of its grid), as a record's
+    ``config`` holds them, but for those that do not change what a run learned (examples/sds_maze.py's
+    ``NOT_LEARNED``): the sweep's config composed with the job's overrides."""
+    script = maze_script()
+    fields = {field.name for field in dataclasses.fields(script.Config)}
+    config = copy.deepcopy(composed(sweep, tuple((k, v) for k, v in job.items() if k not in fields)))
+    for key, value in job.items():
+        if key in fields:
+            OmegaConf.update(config, key, value)  # typed by the schema, as hydra types an override
+    return {key: config[key] for key in config if key not in script.NOT_LEARNED}
+
+
+def differing(record: dict, planned: dict) -> list[str]:
+    """The record's settings that are not ``planned`` (:func:`planned_config`), as ``name: value, planned value``;
+    those that do not change what a run learned are left out."""
+    recorded = {k: v for k, v in record["config"].items() if k not in maze_script().NOT_LEARNED}
+    keys = [*planned, *sorted(set(recorded) - set(planned))]
+    return [
+        f"{key}: {recorded.get(key, 'not recorded')}, planned {planned.get(key, 'no such setting')}"
+        for key in keys
+        if key not in recorded or key not in planned or recorded[key] != planned[key]
+    ]
+
+
+def code_of(record: dict) -> str:
+    """The version of the code that made ``record``; :data:`UNVERSIONED` where it carries none."""
+    return record.get("code", UNVERSIONED)
+
+
+def check_code(path: Path, record: dict, sweep: str, accepted=()) -> None:
+    """Refuses (``ValueError``) the record at ``path`` unless the current code of its labelling or a version in
+    ``accepted`` made it: a page plans the current code's runs, and says which older code it accepted."""
+    labelling = record["config"].get("labels")
+    code, current = code_of(record), current_code(labelling)
+    if code == current or code in accepted:
+        return
+    made_by = f"code `{code}`" if code != UNVERSIONED else "code from before records carried a version"
+    raise ValueError(
+        f"{path} was made by {made_by}, not by the current code of the {labelling} labelling, `{current}` "
+        f"(torchrl_sds.records.code_version): rerun the sweep to retrain it (`python examples/sds_maze.py -m "
+        f"sweep={sweep}`, docs/sweeps.md), or pass `--accept-code {code}` to build the page from records of "
+        "that code version."
+    )
+
+
+def check_settings(path: Path, record: dict, sweep: str, job: dict) -> None:
+    """Refuses (``ValueError``, naming the settings) the record at ``path`` if its settings are not those
+    ``sweep`` plans for ``job`` (:func:`planned_config`), the swept ones or any other."""
+    wrong = differing(record, planned_config(sweep, job))
+    if wrong:
+        raise ValueError(
+            f"{path} holds a run of other settings than the {sweep} sweep plans for its job: {'; '.join(wrong)}. "
+            f"A page holds only runs of its planned settings: delete it (the sweep trains the job again) or move it "
+            f"out of {path.parent}."
+        )
+
+
+def check_provenance(records: dict[Path, dict]) -> None:
+    """Refuses (``ValueError``, naming the files and versions) the records of one page, ``{path: record}``,
+    where those that carry their library versions (``libraries``) do not all carry the same, or those of
+    one dataset id carry different digests of its manifest (``dataset_sha256``). Records made before
+    records carried them are left to :func:`code_note` to count."""
+
+    def disagreement(values: dict[Path, object]) -> str:  # each value, with the files that have it
+        by_value = {}
+        for path, value in values.items():
+            by_value.setdefault(value, []).append(path)
+        return " against ".join(f"{value} ({named_files(paths)})" for value, paths in by_value.items())
+
+    carrying = {path: record["libraries"] for path, record in records.items() if "libraries" in record}
+    if len({json.dumps(libraries, sort_keys=True) for libraries in carrying.values()}) > 1:
+        as_dicts = {p: v if isinstance(v, dict) else {"libraries": v} for p, v in carrying.items()}
+        names = sorted({name for libraries in as_dicts.values() for name in libraries})
+        shown = lambda libraries, name: libraries.get(name, "not recorded")  # noqa: E731
+        lines = [
+            f"{name} {disagreement({p: shown(libraries, name) for p, libraries in as_dicts.items()})}"
+            for name in names
+            if len({json.dumps(shown(libraries, name)) for libraries in as_dicts.values()}) > 1
+        ]
+        raise ValueError(
+            f"The page's records were made with different library versions: {'; '.join(lines)}. A page compares "
+            "runs of the same libraries: rerun the jobs of the other versions (delete their records, then run the "
+            "sweep) or move their records out of the sweep's records folder."
+        )
+    digests = {}
+    for path, record in records.items():
+        if "dataset_sha256" in record:
+            digests.setdefault(record.get("dataset"), {})[path] = record["dataset_sha256"]
+    for dataset, by_path in digests.items():
+        if len(set(by_path.values())) > 1:
+            raise ValueError(
+                f"The page's records of the dataset {dataset} were made from different data, its manifest's sha256 "
+                f"{disagreement(by_path)}. A page compares runs of the same data: rerun the jobs of the other data "
+                "(delete their records, then run the sweep) or move their records out of the sweep's records folder."
+            )
+
+
+def load(records: Path, sweep: str, jobs: list[dict], accepted=()) -> dict[tuple, tuple[Path, dict]]:
+    """``{job: (path, record)}`` for the ``jobs`` (``tuple(job.items())``) of ``sweep`` recorded under ``records``,
+    each read from its own file (:func:`record_path`); refused (``ValueError`` naming the file) where the file
+    is not a record (``read_record``), neither the current code nor ``accepted`` code made it, or its settings
+    are not the planned ones."""
     found = {}
-    for path in sorted(records.rglob("*.json")):
+    paths = {record_path(sweep, job, records): job for job in jobs}
+    for path, job in sorted(paths.items(), key=lambda item: item[0]):  # a page's rows in its files' order
+        if not path.exists():
+            continue
         record = read_record(path)
-        for job in jobs:
-            if all(setting(record, key) == value for key, value in job.items()):
-                found[tuple(job.items())] = record
+        check_code(path, record, sweep, accepted)
+        check_settings(path, record, sweep, job)
+        found[tuple(job.items())] = path, record
     return found
 
 
-def collect(sweep: str, records_dir: Path) -> tuple[dict, int]:
+def collect(sweep: str, records_dir: Path, accept_code=()) -> tuple[dict, int]:
     """The page's records, ``{job: record}``, and how many jobs its grid (and the runs it adds) plan.
 
-    No records when the sweep itself has none: the runs a page adds only stand beside the sweep's own.
+    Each folder the page reads is checked first (:func:`check_folder`), and its records as they are read
+    (:func:`load`, with ``accept_code``, the older code versions accepted) and together
+    (:func:`check_provenance`). No records when the sweep itself has none: the runs a page adds only stand
+    beside the sweep's own.
     """
     jobs, standing = {sweep: grid(sweep)}, {}
     extra = PAGES[sweep].get("with_runs")
     if extra is not None:
         other, values, standing = extra
         jobs[other] = [job for job in grid(other) if all(job.get(k) in v for k, v in values.items())]
+    for folder in dict.fromkeys(PAGES[name].get("records", name) for name in jobs):
+        check_folder(records_dir, folder)
     keys = list(jobs[sweep][0])
     planned_count = sum(map(len, jobs.values()))
-    records = {}
+    records, read = {}, {}
     for name, planned in jobs.items():
-        found = load(records_dir / PAGES[name].get("records", name), planned)
+        found = load(records_dir, name, planned, accept_code)
         if name == sweep and not found:
             return {}, planned_count
+        read.update(found.values())
+        found = {job: record for job, (_, record) in found.items()}
         if name != sweep:  # named as this page's jobs: its swept settings, with the values the runs stand for
             found = {
                 tuple((k, v) for k, v in {**dict(job), **standing}.items() if k in keys): r for job, r in found.items()
             }
         records.update(found)
+    check_provenance(read)
     return records, planned_count
 
 
@@ -199,19 +368,30 @@ def current_code(labelling: str | None) -> str:
 
 
 def code_note(records: dict) -> str:
-    """Which code made the records: all the current code (a version per labelling), or how many older code made."""
+    """Which code made the records: all the current code (a version per labelling), or how many records each
+    accepted older version made; and how many records carry no library versions or dataset digest."""
     labels_of = {job: record["config"].get("labels") for job, record in records.items()}
-    older = [r.get("code") for job, r in records.items() if r.get("code") != current_code(labels_of[job])]
+    older = [code_of(r) for job, r in records.items() if r.get("code") != current_code(labels_of[job])]
     if not older:
         versions = ", ".join(f"{name} `{current_code(name)}`" for name in dict.fromkeys(labels_of.values()))
-        return f"All made by the current code (`torchrl_sds.records.code_version`, per labelling: {versions})."
-    named = sorted({v for v in older if v})
-    which = ", ".join(f"`{v}`" for v in named) + (" and " if named and None in older else "")
-    which += "code from before records carried a version" if None in older else ""
-    return (
-        f"{len(older)} of {len(records)} made by older code ({which}): "
-        "their numbers are that code's; rerunning the sweep retrains them."
-    )
+        note = f"All made by the current code (`torchrl_sds.records.code_version`, per labelling: {versions})."
+    else:
+        made = {v: older.count(v) for v in sorted(set(older), key=lambda v: (v == UNVERSIONED, v))}
+        which = ", ".join(
+            f"{count} by " + (f"`{v}`" if v != UNVERSIONED else "code from before records carried a version")
+            for v, count in made.items()
+        )
+        note = (
+            f"{len(older)} of {len(records)} made by older code, accepted by `--accept-code` ({which}): "
+            "their numbers are that code's; rerunning the sweep retrains them."
+        )
+    lacking = sum(not {"libraries", "dataset_sha256"} <= set(r) for r in records.values())
+    if lacking:
+        note += (
+            f" {lacking} of {counted(len(records), 'record')} do not record their library versions or dataset "
+            "digest (made before records carried them)."
+        )
+    return note
 
 
 def training_time(records: dict) -> str:
@@ -532,7 +712,7 @@ def plot_bars(cells: dict, stats: dict, columns: list[str], blind: dict, path: P
         bar_panel(ax, stats["cells"][key], columns, blind[key])
         ax.set_title(" / ".join(key), fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure_atomically(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -660,7 +840,7 @@ def plot_curves(records: dict, cells: dict, column: str, columns: list[str], pat
         # below the panel: nine curves that reach 1.0 leave no free corner inside it
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure_atomically(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -673,14 +853,25 @@ def context_blind(records: dict, column: str) -> dict:
     return {key: sum(values) / len(values) for key, values in pooled.items()}
 
 
-def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: Path | None = None) -> str:
+def build(
+    sweep: str,
+    records_dir: Path,
+    docs: Path,
+    reps: int = REPS,
+    readme: Path | None = None,
+    accept_code: tuple[str, ...] = (),
+) -> str:
     """Writes the sweep's page, its JSON and plots under ``docs``, and its table into ``readme`` if
-    the page is the README's; returns the page's text."""
+    the page is the README's; returns the page's text.
+
+    The page holds the records of its planned runs alone (:func:`collect`): each job's own file, of the
+    settings the sweep plans, made by the current code or by an older version in ``accept_code``; any
+    other is refused (``ValueError`` naming the file) before anything is written."""
     page = PAGES[sweep]
     readme = readme if page.get("readme") else None
     if readme is not None:
         readme_with_table(readme, "")  # a README without its table lines is refused before anything is written
-    records, planned = collect(sweep, records_dir)
+    records, planned = collect(sweep, records_dir, tuple(accept_code))
     if not records:
         raise SystemExit(f"no record of the {sweep} sweep under {records_dir}: run it first (docs/sweeps.md)")
     jobs = grid(sweep)
@@ -716,13 +907,14 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
             for key, by_column in cells.items()
         }
 
-    (docs / f"{name}.json").write_text(
+    write_text_atomically(
+        docs / f"{name}.json",
         json.dumps(
             by_cell(cells, stats)
             | {"overall": stats["overall"], "overall_cells": [" / ".join(key) for key in stats["overall_cells"]]}
             | {"late_average": by_cell(late, late_stats)},
             indent=1,
-        )
+        ),
     )
     first = next(iter(records.values()))
     cfg = first["config"]
@@ -784,7 +976,7 @@ def build(sweep: str, records_dir: Path, docs: Path, reps: int = REPS, readme: P
         "to the highest seed, and in grey the last third of training, over which the plateau is measured."
         f"\n\n![learning curves]({curves.name})\n" + value_maps(records, docs, name)
     )
-    (docs / f"{name}.md").write_text(text)
+    write_text_atomically(docs / f"{name}.md", text)
     append_sections(docs)
     if readme is not None:
         write_text_atomically(readme, readme_with_table(readme, table))
@@ -882,7 +1074,7 @@ def value_maps(records: dict, docs: Path, name: str) -> str:
         task = record["config"]["task"]
         picture, made = docs / f"{name}_values_{task}.png", Path(record["config"]["output_dir"]) / "value_maps.png"
         if made.exists():
-            shutil.copy(made, picture)
+            write_bytes_atomically(picture, made.read_bytes())
         if picture.exists():
             lines += f"\n![SDS value maps, {task}]({picture.name})\n"
     if not lines:
@@ -917,7 +1109,7 @@ def append_sections(docs: Path) -> None:
                 + (f"{kept.group(1)}\n\n" if kept else "")
                 + f"|{table}"
             )
-    quick.write_text(text + "\n")
+    write_text_atomically(quick, text + "\n")
 
 
 def main(argv=None) -> None:
@@ -931,9 +1123,18 @@ def main(argv=None) -> None:
         help="the README that shows the quick sweep's table (default: the repository's, with --docs's default)",
     )
     parser.add_argument("--reps", type=positive_int, default=REPS, help="bootstrap resamples per interval")
+    parser.add_argument(
+        "--accept-code",
+        action="append",
+        default=[],
+        metavar="VERSION[,VERSION]",
+        help="build the page from records of these older code versions too (torchrl_sds.records.code_version; "
+        f"{UNVERSIONED!r}: records from before records carried one), which its code note counts; repeatable",
+    )
     args = parser.parse_args(argv)
     readme = args.readme or (ROOT / "README.md" if args.docs.resolve() == DOCS else None)  # other docs: --readme
-    print(build(args.sweep, args.records, args.docs, args.reps, readme=readme))
+    accepted = tuple(v.strip() for values in args.accept_code for v in values.split(",") if v.strip())
+    print(build(args.sweep, args.records, args.docs, args.reps, readme=readme, accept_code=accepted))
 
 
 if __name__ == "__main__":

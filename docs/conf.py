@@ -1,15 +1,16 @@
 """Sphinx configuration of the torchrl-sds documentation (``python -m sphinx -W docs build``)."""
 
-import shutil
 import sys
 from pathlib import Path
 
 import torchrl_sds
+from torchrl_sds.checkpoint import write_bytes_atomically
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE / "_ext"))
 # the tutorial notebook lives with the examples; the site executes a copy at build time
-shutil.copy(HERE.parent / "examples" / "notebooks" / "sds_quickstart.ipynb", HERE / "tutorial.ipynb")
+TUTORIAL = HERE.parent / "examples" / "notebooks" / "sds_quickstart.ipynb"
+write_bytes_atomically(HERE / "tutorial.ipynb", TUTORIAL.read_bytes())
 
 project = "torchrl-sds"
 release = version = torchrl_sds.__version__

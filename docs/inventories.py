@@ -26,6 +26,8 @@ import re
 import zlib
 from pathlib import Path
 
+from torchrl_sds.checkpoint import write_bytes_atomically
+
 OUT = Path(__file__).parent / "_inventories"
 
 #: project -> (its documented modules, the first that exports an object naming its page;
@@ -170,7 +172,7 @@ def write(project: str, version: str, path: Path, sources: Path | None = None) -
     lines = "".join(f"{name} py:{role} 1 {url} -\n" for (name, role), url in sorted(entries(project, sources).items()))
     header = f"# Sphinx inventory version 2\n# Project: {project}\n# Version: {version}\n"
     header += "# The remainder of this file is compressed using zlib.\n"
-    path.write_bytes(header.encode() + zlib.compress(lines.encode(), 9))
+    write_bytes_atomically(path, header.encode() + zlib.compress(lines.encode(), 9))
 
 
 if __name__ == "__main__":

@@ -3,9 +3,13 @@ pages from the runs' records."""
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
+import math
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -35,13 +39,20 @@ TINY = dict(
 )
 
 
-@pytest.fixture(scope="module")
-def results():
+@functools.cache
+def results_script():
+    """benchmarks/results.py, loaded once: the fixtures, lanes and :func:`record` share it."""
     return load_script("benchmarks/results.py")
 
 
 @pytest.fixture(scope="module")
+def results():
+    return results_script()
+
+
+@pytest.fixture(scope="module")
 def lanes():
+    results_script()  # the module lanes imports
     return load_script("benchmarks/lanes.py")
 
 
@@ -60,7 +71,9 @@ def multirun(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
     return done
 
 
-def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_built(results, lanes, tmp_path):
+def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_built(
+    results, lanes, tmp_path, monkeypatch
+):
     multirun(tmp_path, "seed=0,1", "task=four_rooms", "labels=sds,oracle")
     records = sorted((tmp_path / "records" / "quick").glob("*.json"))
     assert len(records) == 4
@@ -81,7 +94,20 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
     assert again.stdout.count("finished: ") == 4 and "sds + iql" not in again.stderr
     assert sorted((tmp_path / "records" / "quick").glob("*.json")) == records
 
-    results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "200"])
+    # the page reads each job's own record, of the settings the quick sweep plans: its yaml sets the others, so
+    # its records are named by the swept settings alone. Here the page plans this multirun's tiny settings and
+    # reads its records under those names.
+    planned, tiny = results.planned_config, {**TINY, "data_root": str(tmp_path / "minari")}
+    tiny = {key: value for key, value in tiny.items() if key != "compile"}
+    monkeypatch.setattr(results, "planned_config", lambda sweep, job: {**planned(sweep, job), **tiny})
+    for path in records:
+        config = json.loads(path.read_text())["config"]
+        job = {key: str(config[key]) for key in ("seed", "task", "labels")}
+        results.record_path("quick", job, tmp_path / "page_records").parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, results.record_path("quick", job, tmp_path / "page_records"))
+    with pytest.raises(ValueError, match="that no job of the quick and quick_ten_seeds sweeps writes"):
+        results.build("quick", tmp_path / "records", tmp_path)  # named by other settings: not the quick grid's
+    results.main(["quick", "--records", str(tmp_path / "page_records"), "--docs", str(tmp_path), "--reps", "200"])
     text = (tmp_path / "results.md").read_text()
     assert "4 runs of 180 planned" in text and "All made by the current code" in text  # quick's 135, with 45 seeds more
     row = results_row(text, "four_rooms / other_rooms")
@@ -99,34 +125,58 @@ def results_row(text: str, cell: str) -> str:
     return next(line for line in text.splitlines() if line.startswith(f"| {cell} |"))
 
 
-def record(path: Path, *, labels="sds", seed=0, task="four_rooms", success=0.5, code="abc", **config):
-    """A run's record as examples/sds_maze.py writes it."""
+#: What a run's record says of the libraries it ran with (``torchrl_sds.records.library_versions``).
+LIBRARIES = {"torch": "2.6.0", "torchrl": "0.7.0", "numpy": "2.2.0"}
+CURRENT = "the current code"  # record()'s default code: the current version of the record's labelling
+
+
+def record(
+    folder: Path,
+    *,
+    labels="sds",
+    seed=0,
+    task="four_rooms",
+    ablation=None,
+    success=0.5,
+    code=CURRENT,
+    libraries=LIBRARIES,
+    dataset_sha256="d" * 64,
+    **changed,
+) -> Path:
+    """A run's record as examples/sds_maze.py writes it, for the job of the sweep named by ``folder`` (the
+    ablations sweep's by its ``ablation``), where the job writes it; its settings those the sweep plans but for
+    ``changed``. ``code``: the version that made it (None: from before records carried one); ``libraries`` and
+    ``dataset_sha256`` None: from before records carried them. Returns its path."""
+    results = results_script()
+    sweep = folder.name
+    job = dict(ablation=ablation, seed=str(seed)) if ablation else dict(seed=str(seed), task=task, labels=labels)
+    where = dict(output_dir="gone", record="", logger="csv", device="cpu", compile=True)  # not what a run learned
+    config = {**results.planned_config(sweep, job), **where, **changed}
+    entries = dict(
+        code=results.current_code(config["labels"]) if code == CURRENT else code,
+        libraries=libraries,
+        dataset_sha256=dataset_sha256,
+    )
+    path = results.record_path(sweep, job, folder.parent)
     write_record(
-        path / f"labels={labels},seed={seed},task={task}.json",
+        path,
         {
             "success": {"other_rooms": success},
+            "ci95": {"other_rooms": [max(0.0, success - 0.1), min(1.0, success + 0.1)]},
+            "success_per_context": {"other_rooms": None},
             "context_blind_success": {"other_rooms": 0.3},
             "history": [[5, {"other_rooms": success / 2}], [10, {"other_rooms": success}]],
             "train_seconds": 60.0,
+            "dataset": f"sds/pointmaze-{config['maze'].lower()}-{config['data_kind']}-{config['data_size']}-v0",
             "dataset_transitions": 2000,
-            "config": dict(
-                task=task,
-                labels=labels,
-                seed=seed,
-                maze="Medium",
-                data_kind="diverse",
-                loss="iql",
-                hidden=256,
-                batch_size=256,
-                steps=5000,
-                eval_episodes=100,
-                output_dir="gone",
-                **config,
-            ),  # fmt: skip
-            "code": code,
-            "overrides": [f"labels={labels}", f"seed={seed}", f"task={task}"],
+            "goal_examples": 100,
+            "config": config,
+            **{name: value for name, value in entries.items() if value is not None},
+            "command": "python examples/sds_maze.py -m " + " ".join(f"{k}={v}" for k, v in job.items()),
+            "overrides": [f"{k}={v}" for k, v in job.items()],
         },
     )
+    return path
 
 
 @pytest.mark.parametrize(
@@ -218,6 +268,35 @@ def test_a_claim_takes_the_first_job_no_running_process_holds(results, lanes, tm
         holder.wait()
 
 
+@pytest.mark.parametrize("content", [b"12ab", b"", b"  \n", b"\x00\xff\xfe\x80", b"0", b"-1", b"99999999999999999999"])
+def test_a_broken_claim_is_warned_about_and_taken_over(results, lanes, tmp_path, content):
+    first = ("quick", results.grid("quick")[0])
+    path = lanes.claim_path(*first, tmp_path / "lanes")
+    path.parent.mkdir(parents=True)
+    path.write_bytes(content)
+    with pytest.warns(UserWarning, match=f"{re.escape(str(path))} holds .*, not a lane's process id: a broken claim"):
+        assert lanes.claim(["quick"], tmp_path / "lanes", records=tmp_path / "records") == first
+    assert path.read_text() == str(os.getpid())
+
+
+@pytest.mark.parametrize("broken", ["truncated", "other settings"])
+def test_a_lane_counts_a_broken_or_unplanned_record_as_not_recorded(results, lanes, tmp_path, broken):
+    path = record(tmp_path / "records" / "quick", steps=200)
+    record(tmp_path / "records" / "quick", seed=1)  # as planned: recorded
+    if broken == "truncated":
+        path.write_text(path.read_text()[:50])
+        with pytest.warns(UserWarning, match=f"{re.escape(str(path))} is truncated or corrupt"):
+            pending = lanes.pending_jobs(["quick"], tmp_path / "records")
+    else:
+        pending = lanes.pending_jobs(["quick"], tmp_path / "records")
+    jobs = [job for _, job in pending]
+    assert (
+        jobs[0] == dict(seed="0", task="four_rooms", labels="sds")
+        and dict(seed="1", task="four_rooms", labels="sds") not in jobs
+    )
+    assert lanes.record_path is results.record_path  # one function names a job's record, for the page and the lanes
+
+
 def test_two_lanes_claiming_at_once_never_take_the_same_job(results, lanes, tmp_path):
     # each claims five jobs, then holds them (stays running) until the test has read both
     claimer = (
@@ -246,7 +325,9 @@ def test_a_lane_runs_and_commits_claimed_jobs_until_none_is_left_and_tries_a_fai
     monkeypatch.setattr(
         lanes, "pending_jobs", lambda sweeps, records=None: [("quick", j) for j in (good, broken) if j not in done]
     )
-    monkeypatch.setattr(lanes, "recorded", lambda path: any(path == lanes.record_path("quick", j) for j in done))
+    monkeypatch.setattr(
+        lanes, "recorded", lambda path, *planned: any(path == lanes.record_path("quick", j) for j in done)
+    )
 
     def run_job(command, log):
         job = good if "labels=pds" in command else broken
@@ -255,7 +336,7 @@ def test_a_lane_runs_and_commits_claimed_jobs_until_none_is_left_and_tries_a_fai
         if job is good:
             done.append(job)
             return 0
-        log.write_text("Traceback: the broken job\n")
+        log.write_bytes(b"Traceback: the broken job\n\xff\xfe not UTF-8\n")  # a log is whatever the job wrote
         return 1
 
     monkeypatch.setattr(lanes, "run_job", run_job)
@@ -344,16 +425,19 @@ def test_the_quick_page_reads_the_ten_seed_runs_and_says_which_cells_have_them(r
     assert lanes.record_path("quick_ten_seeds", job) == lanes.record_path("quick", job)
 
 
-def test_the_page_keeps_the_grids_records_and_says_which_code_made_them(results, tmp_path):
+def test_the_page_keeps_the_grids_records_and_says_which_accepted_code_made_them(results, tmp_path):
     quick = tmp_path / "records" / "quick"
     record(quick, seed=0, success=0.6, code=code_version(ROOT / "examples" / "sds_maze.py", labelling="sds"))
     record(quick, seed=1, success=0.4, code="older")
     record(quick, seed=2, success=0.5, code=None)
-    record(quick, seed=12, success=1.0)  # not a seed of the grid
-    record(quick, labels="oracle", seed=0, success=0.2)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    record(quick, labels="oracle", seed=0, success=0.2, libraries=None, dataset_sha256=None)
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=100, accept_code=("older", "none", "unused"))
     assert "4 runs of 180 planned" in text
-    assert "3 of 4 made by older code (`abc`, `older` and code from before records carried a version" in text
+    assert (
+        "2 of 4 made by older code, accepted by `--accept-code` (1 by `older`, 1 by code from before records "
+        "carried a version): their numbers are that code's" in text
+    )
+    assert "1 of 4 records do not record their library versions or dataset digest" in text
     row = results_row(text, "four_rooms / other_rooms")
     sds, oracle = (cell.strip() for cell in row.split("|")[2:4])
     assert sds.startswith("**0.50 [") and sds.endswith("**") and oracle == "0.20 (1 seed)"
@@ -370,7 +454,7 @@ def test_the_readme_shows_the_quick_pages_table_and_keeps_the_rest(results, tmp_
     readme = tmp_path / "README.md"
     before = f"# title\n\nintro\n\n{start}\n| an old | table |\n{end}\n\nafter\n"
     readme.write_text(before)
-    record(tmp_path / "records" / sweep, success=0.6, ablation="loss_cql")
+    ablation_record(tmp_path / "records", "loss_cql" if sweep == "ablations" else "default", 0, 0.6)
     for success in (0.9, 0.2):  # a second build replaces the first's table
         record(tmp_path / "records" / "quick", labels="oracle", success=success)
         text = results.build(sweep, tmp_path / "records", tmp_path, reps=100, readme=readme)
@@ -395,13 +479,156 @@ def test_a_readme_without_its_table_lines_once_each_is_refused(results, tmp_path
     assert readme.read_text() == before and not (tmp_path / "results.md").exists()  # refused before any write
 
 
-@pytest.mark.parametrize("made_by, older", [("oracle", False), ("sds", True)])
-def test_each_record_is_checked_against_its_own_labellings_code_version(results, tmp_path, made_by, older):
+@pytest.mark.parametrize("made_by", ["oracle", "sds"])
+def test_each_record_is_checked_against_its_own_labellings_code_version(results, tmp_path, made_by):
     script = ROOT / "examples" / "sds_maze.py"
     record(tmp_path / "records" / "quick", labels="sds", code=code_version(script, labelling="sds"))
     record(tmp_path / "records" / "quick", labels="oracle", code=code_version(script, labelling=made_by))
+    if made_by == "oracle":
+        text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+        assert "All made by the current code" in text and "older code" not in text
+        return
+    with pytest.raises(ValueError, match=r"labels=oracle,seed=0,task=four_rooms\.json was made by code `\w+`, not by "
+                       "the current code of the oracle labelling"):  # fmt: skip
+        results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    sds_code = code_version(script, labelling="sds")
+    text = results.build("quick", tmp_path / "records", tmp_path, reps=100, accept_code=(sds_code,))
+    assert f"1 of 2 made by older code, accepted by `--accept-code` (1 by `{sds_code}`)" in text
+
+
+@pytest.mark.parametrize(
+    "stray",
+    [
+        "old/labels=sds,seed=0,task=four_rooms.json",  # a stale copy in a subfolder
+        "labels=sds,seed=0,task=four_rooms (copy).json",  # a duplicate under another name
+        "seed=0,task=four_rooms,labels=sds.json",  # the job's record, named in another order
+        "labels=sds,seed=12,task=four_rooms.json",  # a job no sweep recording there plans
+    ],
+)
+def test_a_file_that_no_planned_job_writes_is_refused_naming_it(results, tmp_path, stray):
+    quick = tmp_path / "records" / "quick"
+    path = record(quick, success=1.0)
+    (quick / stray).parent.mkdir(parents=True, exist_ok=True)
+    (quick / stray).write_text(path.read_text().replace('"other_rooms": 1.0', '"other_rooms": 0.56'))
+    with pytest.raises(
+        ValueError, match=re.escape(f"that no job of the quick and quick_ten_seeds sweeps writes: {quick / stray}")
+    ):
+        results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    assert not (tmp_path / "results.md").exists()
+    with pytest.raises(ValueError, match=f"move these out of {re.escape(str(quick))}.* or delete them"):
+        results.build("language", tmp_path / "records", tmp_path, reps=100)  # the folder of the runs it adds too
+
+
+def test_a_folder_that_sweeps_share_holds_each_ones_records(results, tmp_path):
+    record(tmp_path / "records" / "language", task="four_rooms_language")
+    record(tmp_path / "records" / "quick", seed=7)  # a quick_ten_seeds job: not the language page's, not a stray
+    text = results.build("language", tmp_path / "records", tmp_path, reps=100)
+    assert "1 run of 21 planned" in text
+
+
+@pytest.mark.parametrize(
+    "sweep, changed, named",
+    [
+        ("quick", dict(steps=200), "steps: 200, planned 60000"),
+        (
+            "quick",
+            dict(data_size="tiny", eval_episodes=2),
+            "data_size: tiny, planned quick; eval_episodes: 2, planned 100",
+        ),
+        ("held_out", dict(lr=1e-4), "lr: 0.0001, planned 0.0003"),
+        ("ablations", dict(loss="iql"), "loss: iql, planned cql"),  # the ablation loss_cql's, of its config group
+        ("quick", dict(gpu_count=1), "gpu_count: 1, planned no such setting"),
+    ],
+)
+def test_a_record_of_other_settings_than_the_page_plans_is_refused_naming_them(
+    results, tmp_path, sweep, changed, named
+):
+    jobs = dict(held_out=dict(task="random_cells_held_out"), ablations=dict(ablation="loss_cql"))
+    path = record(tmp_path / "records" / sweep, **jobs.get(sweep, {}), **changed)
+    with pytest.raises(
+        ValueError,
+        match=re.escape(f"{path} holds a run of other settings than the {sweep} sweep plans for its job: {named}."),
+    ):
+        results.build(sweep, tmp_path / "records", tmp_path, reps=100)
+
+
+def test_settings_that_do_not_change_what_a_run_learned_may_differ(results, tmp_path):
+    record(tmp_path / "records" / "quick", device="cuda", compile=False, output_dir="/elsewhere", logger="")
+    assert "1 run of 180 planned" in results.build("quick", tmp_path / "records", tmp_path, reps=100)
+
+
+@pytest.mark.parametrize(
+    "code, argv",
+    [
+        ("older", ["--accept-code", "older"]),
+        ("older", ["--accept-code", "0123456789ab,older"]),
+        (None, ["--accept-code", "0123456789ab", "--accept-code", "none"]),
+    ],
+)
+def test_a_record_of_older_code_is_refused_unless_its_version_is_accepted(results, tmp_path, capsys, code, argv):
+    path = record(tmp_path / "records" / "quick", code=code)
+    record(tmp_path / "records" / "quick", labels="oracle")
+    made_by = "code `older`" if code else "code from before records carried a version"
+    version = code or "none"
+    with pytest.raises(
+        ValueError, match=re.escape(f"{path} was made by {made_by}, not by the current code of the sds labelling")
+    ) as refused:
+        results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "100"])
+    message = str(refused.value)
+    assert "rerun the sweep to retrain it" in message and f"pass `--accept-code {version}`" in message
+    results.main(["quick", "--records", str(tmp_path / "records"), "--docs", str(tmp_path), "--reps", "100", *argv])
+    by = f"`{code}`" if code else "code from before records carried a version"
+    assert (
+        f"1 of 2 made by older code, accepted by `--accept-code` (1 by {by})" in (tmp_path / "results.md").read_text()
+    )
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda data: data.pop("success"),
+        lambda data: data.update(history=[]),
+        lambda data: data.update(success={"other_rooms": "0.9"}),
+        lambda data: data.update(success={"other_rooms": math.nan}),
+        lambda data: data.update(success={"other_rooms": 7.5}),
+    ],
+    ids=["no success", "empty history", "string success", "NaN success", "success 7.5"],
+)
+def test_a_malformed_record_is_refused_by_read_record_naming_the_file(results, tmp_path, damage):
+    record(tmp_path / "records" / "quick", seed=1)
+    path = record(tmp_path / "records" / "quick")
+    data = json.loads(path.read_text())
+    damage(data)
+    write_record(path, data)
+    with pytest.raises(ValueError, match=re.escape(f"{path} is not a run's record (")):
+        results.build("quick", tmp_path / "records", tmp_path, reps=100)
+
+
+@pytest.mark.parametrize(
+    "other, named",
+    [
+        (dict(libraries={**LIBRARIES, "torch": "2.5.1"}), "torch 2.6.0 ({a}) against 2.5.1 ({b})"),
+        (dict(libraries={"torch": "2.6.0", "torchrl": "0.7.0"}), "numpy 2.2.0 ({a}) against not recorded ({b})"),
+        (dict(dataset_sha256="e" * 64), "sds/pointmaze-medium-diverse-quick-v0 were made from different data"),
+    ],
+)
+def test_records_of_other_library_versions_or_play_data_are_refused_naming_them(results, tmp_path, other, named):
+    a = record(tmp_path / "records" / "quick", seed=0)
+    b = record(tmp_path / "records" / "quick", seed=1, **other)
+    with pytest.raises(ValueError, match=re.escape(named.format(a=a, b=b))):
+        results.build("quick", tmp_path / "records", tmp_path, reps=100)
+
+
+def test_records_from_before_records_carried_their_provenance_are_counted_not_refused(results, tmp_path):
+    record(tmp_path / "records" / "quick", seed=0)
+    record(tmp_path / "records" / "quick", seed=1, libraries=None, dataset_sha256=None)
+    record(tmp_path / "records" / "quick", seed=2, libraries={"torch": "2.0.0"}, dataset_sha256=None)
+    with pytest.raises(ValueError, match="different library versions: numpy"):  # those that carry them must agree
+        results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    record(tmp_path / "records" / "quick", seed=2, libraries=None, dataset_sha256=None)
     text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
-    assert ("1 of 2 made by older code" in text) is older and ("All made by the current code" in text) is not older
+    assert "All made by the current code" in text
+    assert "2 of 3 records do not record their library versions or dataset digest" in text
 
 
 def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
@@ -530,19 +757,11 @@ def test_the_aggregate_over_cells_decides_what_no_single_cell_does(results, tmp_
     assert row.split("|")[5].strip() in judged[0]
 
 
-def ablation_record(records: Path, ablation: str, seed: int, success: float) -> None:
-    """An ablation sweep's record: the run's record, named and overridden by its ablation; the
-    default's runs are the quick sweep's."""
+def ablation_record(records: Path, ablation: str, seed: int, success: float) -> Path:
+    """An ablation sweep's record, named and overridden by its ablation; the default's runs are the quick sweep's."""
     if ablation == "default":
-        record(records / "quick", seed=seed, success=success)
-        return
-    path = records / "ablations" / f"ablation={ablation},seed={seed}.json"
-    record(path.parent, seed=seed, success=success)
-    written = path.parent / f"labels=sds,seed={seed},task=four_rooms.json"
-    data = json.loads(written.read_text())
-    data["overrides"] = [f"ablation={ablation}", f"seed={seed}"]
-    written.unlink()
-    write_record(path, data)
+        return record(records / "quick", seed=seed, success=success)
+    return record(records / "ablations", ablation=ablation, seed=seed, success=success)
 
 
 def test_ablations_are_one_row_each_with_every_seed(results, tmp_path):

@@ -472,3 +472,69 @@ def test_no_code_of_the_project_loads_anything_unsafely():
     assert any(path.name == "checkpoint.py" for path in files)  # the scan sees the project
     found = {str(path.relative_to(ROOT)): unsafe_loads(path.read_text()) for path in files}
     assert {name: calls for name, calls in found.items() if calls} == {}
+
+
+#: Calls that write a file in place, and each place that may: not a file a reader could meet torn.
+_WRITE_METHODS = {"write_text", "write_bytes", "savefig", "memmap", "memmap_like", "to_csv"}
+_WRITE_FUNCTIONS = {"torch.save", "json.dump", "np.save", "numpy.save", "pickle.dump", "shutil.copy", "shutil.copyfile"}
+_IN_PLACE_WRITES_ALLOWED = {
+    # a lock file: its content is never read back, the kernel lock is the point
+    ("benchmarks/lanes.py", "open(path, 'w')"),
+    ("torchrl_sds/data/maze_data.py", "open(Path(root) / f\".recording-{name.replace('/', '_')}.lock\", 'w')"),
+    # a job's output, streamed by its process as it runs
+    ("benchmarks/lanes.py", "open(log, 'w')"),
+    # the benchmark's scratch data, marked whole by a marker written after it (atomically)
+    ("benchmarks/memmap.py", "transitions_with_episodes(1).expand(size).memmap_like(path)"),
+    # into a folder of this writer alone, renamed into place once whole
+    ("torchrl_sds/goals.py", "self._data.memmap(staging, copy_existing=True)"),
+    # into a private temporary folder
+    ("docs/_ext/api_members.py", "index.write_text('\\n'.join(lines) + '\\n')"),
+}
+
+
+def in_place_writes(source: str) -> list[str]:
+    """The calls of ``source`` that write a file in place (not through ``torchrl_sds.checkpoint``)."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Call):
+            continue
+        name = _dotted(node.func)
+        writes = name in _WRITE_FUNCTIONS
+        writes |= isinstance(node.func, ast.Attribute) and node.func.attr in _WRITE_METHODS
+        if name == "open":
+            modes = [*node.args[1:2], *(k.value for k in node.keywords if k.arg == "mode")]
+            mode = modes[0] if modes else None
+            writes |= mode is not None and not (isinstance(mode, ast.Constant) and set(mode.value) <= {"r", "b", "t"})
+        if writes:
+            found.append(ast.unparse(node))
+    return found
+
+
+@pytest.mark.parametrize(
+    "source, writes",
+    [
+        ("path.write_text(text)", True),
+        ("fig.savefig(path, dpi=120)", True),
+        ("torch.save(state, path)", True),
+        ("open(path, 'a')", True),
+        ("open(path, mode='wb')", True),
+        ("open(path)", False),
+        ("open(path, 'rb')", False),
+        ("write_text_atomically(path, text)", False),
+        ("path.read_text()", False),
+    ],
+)
+def test_the_scan_finds_every_write_in_place_and_only_those(source, writes):
+    assert bool(in_place_writes(source)) is writes
+
+
+def test_every_file_the_project_writes_goes_through_the_one_writer():
+    writers = {}
+    for path in _project_files():
+        name = str(path.relative_to(ROOT))
+        if name.startswith("tests/") or name == "torchrl_sds/checkpoint.py":  # tests make damaged files on purpose
+            continue
+        calls = [call for call in in_place_writes(path.read_text()) if (name, call) not in _IN_PLACE_WRITES_ALLOWED]
+        if calls:
+            writers[name] = calls
+    assert writers == {}
