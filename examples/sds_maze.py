@@ -246,6 +246,7 @@ def train(cfg: Config, dataset_sha256: str) -> dict:
             hidden=cfg.hidden,
             depth=cfg.depth,
             actor=cfg.actor,
+            action_space=labelling.action_space,  # the critic reads actions as the env does
         )
     )
     policy = actor if labelling.goal_module is None else TensorDictSequential(labelling.goal_module, actor)

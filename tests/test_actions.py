@@ -114,3 +114,51 @@ def test_check_names_key_and_problem():
         space.check(torch.zeros(4, 2, dtype=torch.long))
     with pytest.raises(TypeError, match="integer"):
         AugmentedActionSpace(Categorical(3)).check(torch.zeros(4))
+
+
+@pytest.mark.parametrize("name", SPECS)
+@pytest.mark.parametrize("batch_shape", [(), (7,), (2, 3)])
+def test_the_canonical_reading_is_the_identity_on_the_datas_actions(name, batch_shape):
+    space = AugmentedActionSpace(SPECS[name]())
+    real = space.embed(space.base_spec.rand(batch_shape))
+    a_plus = space.fictitious(batch_shape)
+    for action in (real, a_plus):
+        canonical = space.canonical(action)
+        assert canonical.dtype == action.dtype and torch.equal(canonical, action)  # bit for bit
+
+
+@pytest.mark.parametrize("batch_shape", [(), (5,), (2, 3)])
+@pytest.mark.parametrize(
+    "flag, is_a_plus",
+    [(0.0, False), (0.25, False), (0.2501, True), (0.5, True), (1.0, True), (-1.0, False), (0.1, False)],
+)
+def test_the_canonical_reading_takes_an_action_as_the_env_does(batch_shape, flag, is_a_plus):
+    space = AugmentedActionSpace(SPECS["bounded"]())
+    real = space.base_spec.rand(batch_shape)
+    action = torch.cat([real, torch.full((*batch_shape, 1), flag)], -1)
+    canonical = space.canonical(action)
+    assert (space.is_fictitious(action) == is_a_plus).all()
+    assert (space.split(action)[1] == is_a_plus).all()  # the env's reading (AugmentedActionTransform)
+    expected = space.fictitious(batch_shape) if is_a_plus else space.embed(real)
+    assert torch.equal(canonical, expected)
+    assert (space.canonical(canonical) == canonical).all()  # a fixed point
+
+
+def test_gradients_reach_the_real_channels_of_a_real_action_and_none_reach_its_flag():
+    space = AugmentedActionSpace(SPECS["bounded"]())
+    action = torch.tensor([[0.3, 1.0, 0.1], [0.0, 1.0, 0.4]], requires_grad=True)
+    space.canonical(action).sum().backward()
+    assert action.grad.tolist() == [[1.0, 1.0, 0.0], [0.0, 0.0, 0.0]]  # the second is a+: a constant
+
+
+def test_canonical_action_writes_its_own_entry_and_refuses_to_overwrite_the_action():
+    from tensordict import TensorDict
+
+    from torchrl_sds import CanonicalAction
+
+    space = AugmentedActionSpace(SPECS["bounded"]())
+    action = torch.tensor([[0.3, 1.0, 0.4]])
+    out = CanonicalAction(space)(TensorDict(action=action.clone(), batch_size=[1]))
+    assert torch.equal(out["action"], action) and torch.equal(out["canonical_action"], space.fictitious((1,)))
+    with pytest.raises(ValueError, match="in_key and out_key are both 'action'"):
+        CanonicalAction(space, out_key="action")

@@ -103,6 +103,16 @@ def test_logs_after_a_resume_hold_each_step_once(example, data_root, tmp_path, l
     ]
 
 
+def test_cqls_critic_loss_stays_bounded_when_it_reads_actions_as_the_env_does(example, data_root, tmp_path):
+    # Read raw, a+ is one point of the data that CQL's sampled actions never meet: on these settings
+    # the critic's loss climbs to 6.5 by step 800 (14.6 by 1000). Read canonically it stays at 1.3 or less.
+    cfg = tiny_config(example, data_root, tmp_path, loss="cql", steps=800, batch_size=128, hidden=64, log_every=100)
+    example.main(cfg)
+    logged = (tmp_path / "logs" / "scalars" / "loss_qvalue.csv").read_text().splitlines()
+    losses = [float(row.split(",")[1]) for row in logged]
+    assert len(losses) == 8 and max(losses) < 3.0, losses
+
+
 def test_a_rerun_with_fewer_steps_than_its_checkpoint_is_refused_not_mislabelled(example, data_root, tmp_path):
     example.main(tiny_config(example, data_root, tmp_path, steps=20))
     with pytest.raises(RuntimeError, match=r"checkpoint.pt is at step 20, past steps=10: a run cannot resume back"):

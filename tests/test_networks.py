@@ -70,3 +70,29 @@ def test_maximum_likelihood_on_bang_bang_actions(actor, expected):
 def test_unknown_actor_is_refused():
     with pytest.raises(ValueError, match="Unknown actor 'beta'"):
         _networks("beta")
+
+
+def test_iqls_terms_are_bit_identical_with_and_without_the_canonical_reading_on_data_actions():
+    from torchrl.objectives import IQLLoss
+
+    from torchrl_sds import AugmentedActionSpace
+
+    space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
+
+    def terms(action_space):
+        torch.manual_seed(0)
+        conditioning = TensorDictModule(
+            ContextEncoder(Categorical(4, dtype=torch.int64)), in_keys=["context"], out_keys=["context_features"]
+        )
+        networks = make_networks(conditioning, 2, space.spec, hidden=32, action_space=action_space)
+        torch.manual_seed(1)
+        n = 16
+        fictitious = torch.arange(n) % 2 == 0
+        actions = torch.where(fictitious[:, None], space.fictitious((n,)), space.embed(2 * torch.rand(n, 2) - 1))
+        batch = _batch(n).update({"action": actions, "next": _batch(n).update({"reward": torch.rand(n, 1)})})
+        batch["next", "done"] = batch["next", "terminated"] = fictitious[:, None]
+        return IQLLoss(*networks)(batch)
+
+    with_reading, without = terms(space), terms(None)
+    for key in ("loss_actor", "loss_qvalue", "loss_value"):
+        assert torch.equal(with_reading[key], without[key]), key

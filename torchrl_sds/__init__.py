@@ -4,7 +4,7 @@ Unlabeled dynamics transitions plus positive context-goal examples become batche
 action-augmented MDP, on which stock TorchRL losses learn context-conditioned policies.
 """
 
-from torchrl_sds.actions import FICTITIOUS_FLAG, AugmentedActionSpace
+from torchrl_sds.actions import FICTITIOUS_FLAG, AugmentedActionSpace, CanonicalAction
 from torchrl_sds.buffer import SDSReplayBuffer
 from torchrl_sds.context import CatContext, ContextEncoder
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform, real_action_spec
@@ -15,6 +15,7 @@ from torchrl_sds.transform import REWARD_SCHEMES, RewardScheme, SDSTransform
 __all__ = [
     "AugmentedActionSpace",
     "AugmentedActionTransform",
+    "CanonicalAction",
     "CatContext",
     "ContextEncoder",
     "ContextGoalDataset",

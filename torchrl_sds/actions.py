@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import torch
-from tensordict import NestedKey
+from tensordict import NestedKey, TensorDictBase, unravel_key
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import (
     Binary,
     Bounded,
@@ -16,7 +17,7 @@ from torchrl.data import (
     Unbounded,
 )
 
-__all__ = ["AugmentedActionSpace", "FICTITIOUS_FLAG"]
+__all__ = ["AugmentedActionSpace", "CanonicalAction", "FICTITIOUS_FLAG"]
 
 #: Value of the extra action channel that marks ``a+`` for continuous actions. Real actions
 #: carry ``0`` there. It sits strictly inside the channel's bounds ``[-1, 1]`` so that a
@@ -182,25 +183,122 @@ class AugmentedActionSpace:
         a_plus = self._fictitious if device is None else self._fictitious.to(device)
         return a_plus.expand(torch.Size([*batch_shape, *a_plus.shape])).clone()
 
+    def is_fictitious(self, action: torch.Tensor) -> torch.Tensor:
+        """Whether each augmented action is read as ``a+`` (by the env, the critic and the data
+        checks alike): a continuous action whose extra channel is above half of
+        :data:`FICTITIOUS_FLAG`, index ``n``, or a one-hot vector hot at its last entry.
+
+        Returns a mask of the action's shape without the spec's event dimension.
+
+        Examples:
+            >>> from torchrl.data import Bounded
+            >>> space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
+            >>> space.is_fictitious(torch.tensor([[0.3, 0.1, 0.0], [0.3, 0.1, 0.26], [0.0, 0.0, 0.25]]))
+            tensor([False,  True, False])
+        """
+        if self.kind == "categorical":
+            return action == self.n
+        if self.kind == "continuous":
+            return action[..., self.n] > _FLAG_THRESHOLD
+        return action[..., self.n].bool()
+
+    def canonical(self, action: torch.Tensor) -> torch.Tensor:
+        """Each augmented action as the env reads it: exactly ``a+`` where
+        :meth:`is_fictitious`, else the real action with the extra channel at 0.
+
+        A critic that reads actions through this (:class:`CanonicalAction`) sees one point for
+        every action the env takes as ``a+``, not only the data's exact ``a+``, and the real
+        action alone for the others. On the data's actions (real ones, whose extra channel is
+        0, and the exact ``a+``) it is the identity, bit for bit; discrete actions are their
+        own canonical form.
+
+        Examples:
+            >>> from torchrl.data import Bounded
+            >>> space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
+            >>> space.canonical(torch.tensor([[0.3, 0.1, 0.2], [0.3, 0.1, 0.9], [0.3, 0.1, -0.7]]))
+            tensor([[0.3000, 0.1000, 0.0000],
+                    [0.0000, 0.0000, 0.5000],
+                    [0.3000, 0.1000, 0.0000]])
+        """
+        if self.kind != "continuous":
+            return action
+        real = torch.cat([action[..., : self.n], torch.zeros_like(action[..., self.n :])], -1)
+        a_plus = self._fictitious.to(device=action.device, dtype=action.dtype)
+        return torch.where(self.is_fictitious(action).unsqueeze(-1), a_plus, real)
+
     def split(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Maps augmented actions back to real ones.
 
         Returns:
             ``(real_action, is_fictitious)``: ``is_fictitious`` marks the elements that were
-            ``a+`` (shape: the action's shape without the spec's event dimension), and those
-            elements of ``real_action`` hold the placeholder action.
+            ``a+`` (:meth:`is_fictitious`; shape: the action's shape without the spec's event
+            dimension), and those elements of ``real_action`` hold the placeholder action.
         """
         placeholder = self._placeholder.to(action.device)
+        is_fictitious = self.is_fictitious(action)
         if self.kind == "categorical":
-            is_fictitious = action == self.n
-            real = torch.where(is_fictitious, placeholder, action)
-            return real, is_fictitious
-        if self.kind == "continuous":
-            is_fictitious = action[..., self.n] > _FLAG_THRESHOLD
-        else:
-            is_fictitious = action[..., self.n].bool()
+            return torch.where(is_fictitious, placeholder, action), is_fictitious
         real = torch.where(is_fictitious.unsqueeze(-1), placeholder, action[..., : self.n])
         return real, is_fictitious
+
+
+class CanonicalAction(TensorDictModuleBase):
+    """Writes the canonical form of the augmented action (:meth:`AugmentedActionSpace.canonical`)
+    for a critic to read: put it in front of any Q-network that acts in the augmented space.
+
+    In the data ``a+`` is one exact point, while the env reads any action whose extra channel is
+    above the threshold as ``a+``. A critic reading raw actions can learn a spike at the data's
+    point that the actor's sampled actions (in CQL's backup and penalty) never meet; through
+    this module it reads every action as the env does. On the data's actions it changes
+    nothing, bit for bit, so a loss that reads Q only at data actions (IQL's) is unchanged.
+    The input entry is left as it is: a loss may still read the sampled action there.
+
+    Args:
+        action_space (AugmentedActionSpace): the augmented action space.
+
+    Keyword Args:
+        in_key (NestedKey, optional): the augmented action. Defaults to ``"action"``.
+        out_key (NestedKey, optional): where its canonical form goes. Defaults to
+            ``"canonical_action"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictSequential
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.modules import MLP, ValueOperator
+        >>> space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
+        >>> mlp = MLP(in_features=7, out_features=1, num_cells=[16])
+        >>> critic = ValueOperator(mlp, in_keys=["observation", "canonical_action"], out_keys=["state_action_value"])
+        >>> qvalue = TensorDictSequential(CanonicalAction(space), critic)
+        >>> qvalue.in_keys
+        ['action', 'observation']
+        >>> actions = torch.tensor([[0.1, 0.2, 0.3], [0.0, 0.0, 0.5]])  # both read as a+
+        >>> q = qvalue(TensorDict(observation=torch.zeros(2, 4), action=actions, batch_size=[2]))["state_action_value"]
+        >>> torch.equal(q[0], q[1])
+        True
+    """
+
+    def __init__(
+        self,
+        action_space: AugmentedActionSpace,
+        *,
+        in_key: NestedKey = "action",
+        out_key: NestedKey = "canonical_action",
+    ):
+        super().__init__()
+        if not isinstance(action_space, AugmentedActionSpace):
+            raise TypeError(f"action_space must be an AugmentedActionSpace, got {type(action_space).__name__}.")
+        if unravel_key(in_key) == unravel_key(out_key):
+            raise ValueError(
+                f"CanonicalAction: in_key and out_key are both {in_key!r}; the sampled action would be lost."
+            )
+        self.action_space = action_space
+        self.in_keys = [in_key]
+        self.out_keys = [out_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict.set(self.out_keys[0], self.action_space.canonical(tensordict.get(self.in_keys[0])))
 
 
 def _spec_kind(spec: TensorSpec) -> str:

@@ -14,6 +14,8 @@ from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
 
+from torchrl_sds.actions import AugmentedActionSpace, CanonicalAction
+
 __all__ = ["ACTORS", "make_networks"]
 
 #: The actor's distributions: ``"gaussian"``, the IQL authors' (and SDS's authors') policy, a Normal
@@ -32,6 +34,7 @@ def make_networks(
     hidden: int = 256,
     depth: int = 2,
     actor: str = "gaussian",
+    action_space: AugmentedActionSpace | None = None,
 ) -> tuple[ProbabilisticActor, TensorDictSequential, TensorDictSequential]:
     """An actor, a Q and a V network, each reading ``"observation"`` and ``conditioning``'s features.
 
@@ -62,6 +65,11 @@ def make_networks(
         depth (int, optional): hidden layers per network. Defaults to 2.
         actor (str, optional): the actor's distribution, one of :data:`ACTORS`. Defaults to
             ``"gaussian"``.
+        action_space (AugmentedActionSpace, optional): the augmented action space that
+            ``action_spec`` is the spec of. With it, the Q network reads each action as the env
+            does (:class:`~torchrl_sds.CanonicalAction`): exactly ``a+`` wherever the env would
+            take ``a+``. Defaults to none: the Q network reads the action as it is (a labelling
+            without ``a+``).
 
     Returns:
         ``(actor, qvalue, value)``, the networks of TorchRL's ``IQLLoss`` (``CQLLoss`` uses
@@ -113,8 +121,11 @@ def make_networks(
     policy = ProbabilisticActor(
         TensorDictSequential(conditioning, *head), in_keys=["loc", "scale"], spec=action_spec, **distribution
     )
-    qvalue = TensorDictSequential(
-        conditioning, ValueOperator(mlp(state_dim + action_dim, 1), in_keys=[*state_keys, "action"])
+    reading = [] if action_space is None else [CanonicalAction(action_space)]
+    action_key = "action" if action_space is None else "canonical_action"
+    critic = ValueOperator(
+        mlp(state_dim + action_dim, 1), in_keys=[*state_keys, action_key], out_keys=["state_action_value"]
     )
+    qvalue = TensorDictSequential(conditioning, *reading, critic)
     value = TensorDictSequential(conditioning, ValueOperator(mlp(state_dim, 1), in_keys=state_keys))
     return policy, qvalue, value
