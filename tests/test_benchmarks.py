@@ -888,6 +888,7 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
         ("results", ["--reps", "0"]),
         ("evaluation_speed", ["--episodes", "0"]),
         ("play_data", ["--pairs", "0"]),
+        ("update_flops", ["--batch-size", "0"]),
     ],
 )
 def test_benchmark_scripts_refuse_counts_below_one(script, argv):
@@ -1054,3 +1055,10 @@ def test_the_play_data_route_is_a_shortest_path_from_the_start_into_the_room(roo
     assert ((maze.cell_to_xy(path[-1]) >= low) & (maze.cell_to_xy(path[-1]) <= high)).all()
     assert not any(((maze.cell_to_xy(cell) >= low) & (maze.cell_to_xy(cell) <= high)).all() for cell in path[:-1])
     assert len(path) - 1 == maze.distance[maze.cell_index(task.start_cell), maze.cell_index(path[-1])]
+
+
+def test_an_sds_update_with_a_separate_actor_batch_costs_the_flops_of_a_plain_update_on_its_rows(capsys):
+    update_flops = load_script("benchmarks/update_flops.py")
+    update_flops.main(["--batch-size", "16", "--hidden", "16", "--depth", "1"])
+    rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if line.startswith(("| iql", "| cql"))]
+    assert {row[1].strip(): float(row[4]) for row in rows} == {"iql": 1.0, "cql": 1.0}

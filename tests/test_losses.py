@@ -181,3 +181,13 @@ def test_discrete_cql_target_ignores_target_network():
     loss_module.target_value_network_params.apply_(lambda p: p.data.add_(10.0))
     after = loss_module.value_loss(batch.clone())[1]["target_value"]
     assert after == before
+
+
+def test_cql_losss_private_alpha_is_the_alpha_its_forward_reports():
+    """SDSLoss reports ``CQLLoss._alpha`` beside the terms it computes one by one; this pins that
+    private property to what TorchRL's own forward reports as ``alpha``."""
+    rb, spec = sds_buffer(ACTION_SPECS["cql"]())
+    loss_module = make_loss("cql", spec)
+    with torch.no_grad():
+        loss_module.log_alpha.fill_(0.3)
+    assert torch.equal(loss_module(rb.sample())["alpha"], loss_module._alpha)

@@ -86,13 +86,20 @@ def test_a_separate_actor_batch_gives_each_term_its_own_batch(name):
     stock = set(seeded(loss_module, batch).keys())
     wrapped = seeded(SDSLoss(loss_module), batch)
     assert set(wrapped.keys()) == stock
-    # each batch alone through the stock module, in the wrapper's order and with its draws
+    # each term on its own batch alone, as the stock module computes it: bit for bit
     loss_module.reduction = "mean"  # SDSLoss set it to "none"
     torch.manual_seed(1)
-    critic, actor = loss_module(batch[:half].clone()), loss_module(batch[half:].clone())
+    critic_batch, actor_batch = batch[:half].clone(), batch[half:].clone()
+    if name == "cql":  # only the kept terms, each drawing its random actions in the wrapper's order
+        critic = {"loss_qvalue": loss_module.q_loss(critic_batch)[0], "loss_cql": loss_module.cql_loss(critic_batch)[0]}
+        actor = {"loss_actor_bc": loss_module.actor_bc_loss(actor_batch)[0]}
+        actor["loss_actor"], metadata = loss_module.actor_loss(actor_batch)
+        actor["loss_alpha"], _ = loss_module.alpha_loss(metadata, mask_tensordict=actor_batch)
+    else:  # IQL's terms draw nothing: the whole module on each batch, what the wrapper computed before
+        critic, actor = loss_module(critic_batch), loss_module(actor_batch)
     for key in (k for k in wrapped.keys() if k.startswith("loss_")):
         expected = actor[key] if key in ACTOR_TERMS else critic[key]
-        torch.testing.assert_close(wrapped[key], expected, msg=key)
+        torch.testing.assert_close(wrapped[key], expected, rtol=0, atol=0, msg=key)
     loss_module.reduction = "none"  # per-row terms: each is zero outside its own batch
     per_row = seeded(SDSLoss(loss_module), batch)
     assert per_row.batch_size == batch.batch_size and (per_row["loss_qvalue"][half:] == 0).all()

@@ -43,9 +43,11 @@ class SDSLoss(LossModule):
       of ``2B`` elements holds the critic's batch of ``B`` (fictitious and relabelled rows) and
       a separate batch of ``B`` relabelled rows for the actor (the last ``B`` of the flattened
       batch, marked at ``actor_batch_key``), so the actor sees as many rows per step as a
-      baseline's actor does. The wrapped module is then called on each batch alone (some
-      terms, such as CQL's ``loss_cql``, mix the rows of the batch they are computed on), and
-      its other entries (diagnostics) are the critic batch's.
+      baseline's actor does. Each term is then computed on its own batch alone (some terms,
+      such as CQL's ``loss_cql``, mix the rows of the batch they are computed on), through the
+      wrapped loss's own term methods, so that nothing is computed that is thrown away: the
+      critic's terms on the critic's batch, the actor's on the actor's (with the actor batch's
+      ``entropy``).
 
     The wrapped module computes per-row terms (its ``reduction`` is set to ``"none"``) and
     the wrapper reduces them the way the wrapped module was asked to (``"mean"``, the
@@ -55,8 +57,8 @@ class SDSLoss(LossModule):
 
     .. note:: The reductions are masked sums (no boolean indexing, no host-device sync), so
         the wrapper compiles with ``torch.compile`` like the wrapped module. With a separate
-        actor batch the wrapped module runs on both batches, each of ``B`` rows: the cost of
-        one call on ``2B`` rows.
+        actor batch an update costs about what the wrapped module's update on ``B`` rows costs:
+        each term once, on ``B`` rows (``docs/performance.md`` has the FLOP counts).
 
     Attributes of the wrapped module (``actor_network_params``, ``make_value_estimator``,
     ``value_network``, ...) are read through the wrapper, and its parameters and state dict
@@ -182,25 +184,51 @@ class SDSLoss(LossModule):
         # the batch they are computed on, so rows of the other batch must not enter them.
         flat = tensordict.reshape(-1)
         half = flat.batch_size[0] // 2
-        critic, scalars = self._split(self.loss_module(flat[:half]), flat[:half].batch_size)
-        actor, _ = self._split(self.loss_module(flat[half:]), flat[half:].batch_size)
+        critic, actor, scalars = self._terms_on_their_batches(flat[:half], flat[half:])
         if self.reduction != "none":  # each term over all rows of its own batch
-            return self._output(
-                {key: actor[key] if key in ACTOR_TERMS else value for key, value in critic.items()},
-                scalars,
-                None,
-                None,
-                None,
-            )
+            return self._output({**actor, **critic}, scalars, None, None, None)
         # per-row terms over the whole sample: each is zero outside its own batch
         terms = {
             key: torch.cat(
-                [torch.zeros_like(actor[key]), actor[key]] if key in ACTOR_TERMS else [value, torch.zeros_like(value)]
+                [torch.zeros_like(value), value] if key in actor else [value, torch.zeros_like(value)]
             ).reshape(*tensordict.batch_size, *value.shape[1:])
-            for key, value in critic.items()
+            for key, value in {**actor, **critic}.items()
         }
         actor_rows = (torch.arange(2 * half, device=fictitious.device) >= half).reshape(tensordict.batch_size)
         return self._output(terms, scalars, actor_rows, ~actor_rows, tensordict.batch_size)
+
+    def _terms_on_their_batches(self, critic_batch: TensorDictBase, actor_batch: TensorDictBase):
+        """``(critic terms, actor terms, scalars)``, each term computed on its own batch alone.
+
+        Of TorchRL's losses only the kept terms are computed, through the loss's own term
+        methods: for IQL the Q and value regressions on the critic's rows and the actor's
+        regression on the actor's, for CQL the Q regression and the CQL penalty on the
+        critic's rows and the actor's, behaviour-cloning and entropy terms on the actor's,
+        for discrete CQL (no actor) the critic's rows alone. The scalar diagnostics are then
+        the actor batch's (``entropy``) and the loss's own (``alpha``). A loss written on
+        ``LossModule`` runs whole on each batch, and its other entries are the critic batch's.
+        """
+        loss = self.loss_module
+        log_prob_key = getattr(getattr(loss, "tensor_keys", None), "log_prob", None)
+        if isinstance(loss, IQLLoss):  # DiscreteIQLLoss too
+            loss_actor, _ = loss.actor_loss(actor_batch)
+            critic = {"loss_qvalue": loss.qvalue_loss(critic_batch)[0], "loss_value": loss.value_loss(critic_batch)[0]}
+            entropy = -actor_batch.get(log_prob_key).detach().mean()
+            return critic, {"loss_actor": loss_actor}, {"entropy": entropy}
+        if isinstance(loss, CQLLoss):
+            critic = {"loss_qvalue": loss.q_loss(critic_batch)[0], "loss_cql": loss.cql_loss(critic_batch)[0]}
+            loss_actor_bc, _ = loss.actor_bc_loss(actor_batch)
+            loss_actor, metadata = loss.actor_loss(actor_batch)
+            loss_alpha, _ = loss.alpha_loss(metadata, mask_tensordict=actor_batch)
+            actor = {"loss_actor": loss_actor, "loss_actor_bc": loss_actor_bc, "loss_alpha": loss_alpha}
+            # CQLLoss._alpha: the clamped entropy weight its forward reports (pinned in tests/test_losses.py)
+            return critic, actor, {"alpha": loss._alpha, "entropy": -metadata[log_prob_key].detach().mean()}
+        critic, scalars = self._split(loss(critic_batch), critic_batch.batch_size)
+        if isinstance(loss, DiscreteCQLLoss):  # no actor: nothing of it on the actor's rows
+            return critic, {}, scalars
+        actor, _ = self._split(loss(actor_batch), actor_batch.batch_size)
+        actor = {key: value for key, value in actor.items() if key in ACTOR_TERMS}
+        return {key: value for key, value in critic.items() if key not in actor}, actor, scalars
 
     def _output(self, terms: dict, scalars: dict, actor_rows, critic_rows, batch_size) -> TensorDictBase:
         """The terms reduced over their rows (``None``: all), with the other entries beside them."""

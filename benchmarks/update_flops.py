@@ -1,0 +1,87 @@
+"""Matmul FLOPs of one update: SDS with the separate actor batch against the plain loss on B rows.
+
+The example's own pieces (``make_networks`` with the canonical action reading, ``make_loss``,
+``SDSLoss``) on AntMaze-sized batches: one forward and backward of the summed terms of
+``LOSS_TERMS``, counted by a dispatch mode with torch's own FLOP formulas (matmuls, as
+``torch.utils.flop_counter`` counts them). ``sds`` samples ``2B`` rows from ``SDSTransform(...,
+separate_actor_batch=True)`` (the critic's ``B`` and the actor's ``B``); ``plain`` is the same
+loss, unwrapped, on ``B`` rows that already hold their labels. The count is exact and
+deterministic: it does not depend on what else runs on the machine.
+
+    python benchmarks/update_flops.py [--batch-size 256] [--hidden 256] [--depth 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+from antmaze_sized import ACTION_SPEC, OBS_DIM, random_goal_data, random_transitions
+from tensordict.nn import TensorDictModule
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils.flop_counter import flop_registry
+from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
+
+from torchrl_sds import ContextEncoder, SDSLoss, SDSTransform
+from torchrl_sds.backbones import LOSS_TERMS, make_loss
+from torchrl_sds.networks import make_networks
+from torchrl_sds.validation import positive_int
+
+
+class MatmulFlops(TorchDispatchMode):
+    """Counts the FLOPs of the operations torch has a FLOP formula for, as they run."""
+
+    def __init__(self):
+        super().__init__()
+        self.total = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        out = func(*args, **(kwargs or {}))
+        formula = flop_registry.get(func._overloadpacket)
+        if formula is not None:
+            self.total += formula(*args, **(kwargs or {}), out_val=out)
+        return out
+
+
+def update_flops(loss_module, batch, terms) -> int:
+    """FLOPs of one forward and backward of the sum of ``terms`` on ``batch``."""
+    with MatmulFlops() as counter:
+        out = loss_module(batch.clone())
+        sum(out[key] for key in terms).backward()
+    return counter.total
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--batch-size", type=positive_int, default=256)
+    parser.add_argument("--hidden", type=positive_int, default=256)
+    parser.add_argument("--depth", type=positive_int, default=2)
+    args = parser.parse_args(argv)
+    torch.manual_seed(0)
+    play = random_transitions(4 * args.batch_size)
+    sds = SDSTransform(random_goal_data(), action_spec=ACTION_SPEC, separate_actor_batch=True)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(len(play)), transform=sds)
+    buffer.extend(play)
+    sample = buffer.sample(2 * args.batch_size)
+    labelled = sample[: args.batch_size].exclude(sds.actor_batch_key)  # the critic's rows, labels and all
+    conditioning = TensorDictModule(
+        ContextEncoder(Categorical(4, dtype=torch.int64)), in_keys=["context"], out_keys=["context_features"]
+    )
+    print("| loss | sds, separate actor batch (MFLOP) | plain on B rows (MFLOP) | sds / plain |\n|---|---|---|---|")
+    for name, terms in LOSS_TERMS.items():
+        actor, qvalue, value = make_networks(
+            conditioning,
+            OBS_DIM,
+            sds.augmented_action_spec,
+            hidden=args.hidden,
+            depth=args.depth,
+            action_space=sds.action_space,
+        )
+        loss_module, _ = make_loss(name, actor, qvalue, value if name == "iql" else None)
+        plain = update_flops(loss_module, labelled, terms)
+        wrapped = update_flops(SDSLoss(loss_module), sample, terms)
+        print(f"| {name} | {wrapped / 1e6:.1f} | {plain / 1e6:.1f} | {wrapped / plain:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
