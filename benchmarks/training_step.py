@@ -12,7 +12,7 @@ over all parameters and a soft target update, at the same batch size:
   ``sds / plain`` is the whole cost SDS adds to a step.
 - ``sds_separate``: ``sds`` with the authors' separate actor batch (``SDSTransform(...,
   separate_actor_batch=True)``: the critic's batch and as many relabelled rows for the actor),
-  the example's default. The loss runs on twice the rows.
+  the example's default. Each term runs on its own batch of the sample's two.
 - ``handwritten``: IQL in plain PyTorch, in one function (in the manner of CORL), on batches of
   the plain buffer. ``plain / handwritten`` is TorchRL's framework overhead.
 
