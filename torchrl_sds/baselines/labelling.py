@@ -20,6 +20,7 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.baselines.reward_labels import RewardLabelTransform
+from torchrl_sds.buffer import SDSReplayBuffer
 from torchrl_sds.context import ContextEncoder
 from torchrl_sds.suite import LoadedTask
 from torchrl_sds.transform import SDSTransform
@@ -114,8 +115,11 @@ def label_with_sds(loaded: LoadedTask, settings: LabellingSettings) -> Labelling
         separate_actor_batch=settings.separate_actor_batch,
     )
     rows = settings.batch_size * (1 + settings.separate_actor_batch)
+    # the fast path: batches of the same semantics gathered straight from the storage
+    buffer = SDSReplayBuffer(sds, storage=LazyTensorStorage(loaded.transitions.numel()), batch_size=rows)
+    buffer.extend(loaded.transitions)
     return Labelling(
-        buffer=labelled_buffer(loaded.transitions, sds, rows),
+        buffer=buffer,
         action_space=sds.action_space,
         conditioning=context_conditioning(loaded.context_spec),
         goal_module=None,
