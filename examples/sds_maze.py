@@ -265,8 +265,9 @@ def train(cfg: Config, dataset_sha256: str) -> dict:
     actor_parameters = list(loss_module.actor_network_params.values(include_nested=True, leaves_only=True))
     in_actor = {id(p) for p in actor_parameters}
     critic_parameters = [p for p in loss_module.parameters() if id(p) not in in_actor]
-    # the actor in a parameter group of its own, whose learning rate the schedule sets
-    optimizer = torch.optim.Adam([{"params": actor_parameters}, {"params": critic_parameters}], lr=cfg.lr)
+    # the actor in a parameter group of its own, whose learning rate the schedule sets; fused: one
+    # kernel for all parameters (0.38 ms a step against 1.36 ms on one CPU thread, docs/performance.md)
+    optimizer = torch.optim.Adam([{"params": actor_parameters}, {"params": critic_parameters}], lr=cfg.lr, fused=True)
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
     # a fresh compile cache: in a process training run after run (a multirun's joblib worker) the old
     # runs' graphs would reach the recompile limit and fall back to eager
