@@ -59,6 +59,12 @@ class Config:
     expectile: float = 0.9  # IQL's expectile of the value regression
     temperature: float = 10.0  # IQL's beta, the advantage weighting of the actor
     tau: float = 0.005  # target networks' exponential moving average
+    # CQL's alpha, the weight of loss_cql: TorchRL's 1 flattens the gaps between the actions' values until
+    # near-ties flip, 0 leaves a+ no negatives, so it wins everywhere (docs/findings.md, discrete CQL)
+    cql_weight: float = 0.3
+    # where CQL's TD target comes from: the "online" network (what TorchRL's DiscreteCQLLoss computes, its
+    # target parameters unread: docs/upstream.md), or its "target" network (the workaround; slower here)
+    cql_value_target: str = "online"
     eval_episodes: int = 100  # evaluation episodes, from the top-left room toward the three others
     # the run's folder: summary, value-map plot and hydra's copy of the settings (.hydra/); in a multirun (-m),
     # the sweep's folder, in which each job has its own, named by its overrides
@@ -69,7 +75,7 @@ class Config:
             self,
             choices=CHOICES,
             positive=POSITIVE,
-            non_negative=["seed"],
+            non_negative=["seed", "cql_weight"],
             unit_interval=["fictitious_ratio", "gamma", "expectile", "tau"],
         )
 
@@ -80,6 +86,7 @@ CHOICES = {
     "loss": tuple(LOSS_TERMS),
     "reward_scheme": tuple(REWARD_SCHEMES),
     "actor_rows": ("relabelled", "separate", "all"),
+    "cql_value_target": ("online", "target"),
 }
 POSITIVE = ("play_transitions", "steps", "batch_size", "lr", "hidden", "temperature", "eval_episodes")
 
@@ -123,6 +130,22 @@ def make_loss(cfg, task, action_spec, join):
     raise ValueError(f"unknown loss {cfg.loss!r}")
 
 
+def read_target_network(loss_module: DiscreteCQLLoss) -> None:
+    """Makes ``loss_module``'s TD target come from its target network, as ``delay_value`` promises.
+
+    TorchRL's ``DiscreteCQLLoss.value_loss`` hands its target parameters to the TD(0) estimator
+    as ``params=``, which the estimator does not read: the target comes from the online network
+    (docs/upstream.md). This forwards them as ``target_params=``, which it reads. Call it after
+    ``make_value_estimator``; ``tests/test_losses.py`` fails once TorchRL reads them itself.
+    """
+    estimate = loss_module.value_estimator.value_estimate
+
+    def value_estimate(tensordict, params=None, target_params=None, **kwargs):
+        return estimate(tensordict, target_params=params if target_params is None else target_params, **kwargs)
+
+    loss_module.value_estimator.value_estimate = value_estimate
+
+
 def main(cfg: Config) -> dict:
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
@@ -155,13 +178,16 @@ def main(cfg: Config) -> dict:
     # 3. A stock discrete loss; SDSLoss keeps IQL's actor off the fictitious rows.
     loss_module, policy = make_loss(cfg, task, sds.augmented_action_spec, join)
     loss_module.make_value_estimator(gamma=cfg.gamma)
+    if cfg.loss == "cql" and cfg.cql_value_target == "target":
+        read_target_network(loss_module)
     target_updater = SoftUpdate(loss_module, tau=cfg.tau)
+    weights = {"loss_cql": cfg.cql_weight}  # each term's weight in the update: 1 unless set
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
     losses_of = loss_module if cfg.actor_rows == "all" else SDSLoss(loss_module)
     for _ in tqdm(range(cfg.steps), desc=f"SDS + discrete {cfg.loss}", mininterval=5):
         losses = losses_of(buffer.sample())
         optimizer.zero_grad()
-        sum(losses[key] for key in LOSS_TERMS[cfg.loss]).backward()
+        sum(weights.get(key, 1.0) * losses[key] for key in LOSS_TERMS[cfg.loss]).backward()
         optimizer.step()
         target_updater.step()
 

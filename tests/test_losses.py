@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import load_script
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torchrl.data import Bounded, Categorical, LazyTensorStorage, OneHot, TensorDictReplayBuffer
@@ -170,17 +171,22 @@ def test_cql_reduction_none_mixes_rows_in_loss_cql():
     assert len(rows_feeding(loss_cql, rb.sample())) > 1
 
 
-def test_discrete_cql_target_ignores_target_network():
+@pytest.mark.parametrize("workaround", [False, True], ids=["torchrl", "read_target_network"])
+def test_discrete_cql_target_ignores_target_network(workaround):
     """Upstream behaviour in torchrl 0.14.1, checked so we notice when it changes:
     DiscreteCQLLoss passes its target parameters as ``params=``, which the TD(0) estimator
-    does not read, so the value target comes from the online network."""
+    does not read, so the value target comes from the online network. The gridworld example's
+    workaround (``read_target_network``) makes it read them; once TorchRL does, the first case
+    fails and the workaround can go."""
     rb, spec = sds_buffer(ACTION_SPECS["discrete_cql"]())
     loss_module = make_loss("discrete_cql", spec)
+    if workaround:
+        load_script("examples/sds_gridworld.py").read_target_network(loss_module)
     batch = rb.sample()
     before = loss_module.value_loss(batch.clone())[1]["target_value"]
     loss_module.target_value_network_params.apply_(lambda p: p.data.add_(10.0))
     after = loss_module.value_loss(batch.clone())[1]["target_value"]
-    assert after == before
+    assert bool(after != before) is workaround
 
 
 def test_cql_losss_private_alpha_is_the_alpha_its_forward_reports():

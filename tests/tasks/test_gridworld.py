@@ -127,6 +127,17 @@ def test_example_trains_evaluates_and_plots_through_the_command_line(tmp_path, m
         assert (job / "values.png").stat().st_size > 10_000 and (job / ".hydra" / "config.yaml").exists()
 
 
+@pytest.mark.parametrize("cql_weight, reaches_every_room", [(0.3, True), (1.0, False)], ids=["example", "torchrl"])
+def test_discrete_cql_reaches_every_room_at_the_examples_weight_of_its_penalty(
+    example, tmp_path, cql_weight, reaches_every_room
+):
+    # seed 0, the example's settings: at TorchRL's weight 1 the penalty flattens the gaps between the
+    # actions' values until near-ties at walls flip, and a room fails (0.39 here; docs/findings.md)
+    cfg = example.Config(loss="cql", cql_weight=cql_weight, seed=0, output_dir=str(tmp_path))
+    per_room = example.main(cfg)["success_per_context"]
+    assert all(success == 1.0 for success in per_room.values()) is reaches_every_room, per_room
+
+
 def test_cql_deploys_greedy_over_real_actions_only(example):
     from torchrl.data import OneHot
 
