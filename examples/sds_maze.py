@@ -336,6 +336,8 @@ def train(cfg: Config, dataset_sha256: str) -> dict:
         "context_blind_success": {name: r["success"] for name, r in blind.items()},
         "history": history,
         "train_seconds": round(train_seconds, 1),
+        # gradient steps a second of the training loop, its evaluations included: what a run costs
+        "steps_per_second": round(cfg.steps / train_seconds, 2) if train_seconds > 0 else None,
         "dataset": dataset,
         "dataset_sha256": dataset_sha256,
         "libraries": library_versions(),

@@ -171,9 +171,10 @@ def test_summary_and_plots(example, data_root, tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert set(summary["success"]) == {"same", "shifted"}
     assert 0.0 <= summary["success"]["same"] <= 1.0 and summary["dataset_transitions"] == 2000
+    assert summary["steps_per_second"] == pytest.approx(10 / summary["train_seconds"], rel=0.1)
     for picture in ("sds_maze.png", "value_maps.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
-    assert not (tmp_path / "summary.json.partial").exists()  # written whole, then renamed
+    assert not list(tmp_path.glob("*.partial")) and not list(tmp_path.glob(".*.partial"))  # whole, then renamed
 
 
 @pytest.mark.parametrize("damage", ["empty", "truncated", "garbage", "foreign"])
