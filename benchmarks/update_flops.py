@@ -6,7 +6,10 @@ The example's own pieces (``make_networks`` with the canonical action reading, `
 ``torch.utils.flop_counter`` counts them). ``sds`` samples ``2B`` rows from ``SDSTransform(...,
 separate_actor_batch=True)`` (the critic's ``B`` and the actor's ``B``); ``plain`` is the same
 loss, unwrapped, on ``B`` rows that already hold their labels. The count is exact and
-deterministic: it does not depend on what else runs on the machine.
+deterministic: it does not depend on what else runs on the machine. The last column is the
+matmul floor: the update's FLOPs at the rate this machine's ``torch.mm`` reaches on the
+networks' hidden-layer shape (``B x hidden`` times ``hidden x hidden``, timed here, with torch's
+threads), the steps a second no implementation of the same update can beat by much.
 
     python benchmarks/update_flops.py [--batch-size 256] [--hidden 256] [--depth 2]
 """
@@ -14,6 +17,8 @@ deterministic: it does not depend on what else runs on the machine.
 from __future__ import annotations
 
 import argparse
+import statistics
+import time
 
 import torch
 from antmaze_sized import ACTION_SPEC, OBS_DIM, random_goal_data, random_transitions
@@ -51,6 +56,21 @@ def update_flops(loss_module, batch, terms) -> int:
     return counter.total
 
 
+def matmul_rate(rows: int, width: int, seconds: float = 1.0) -> float:
+    """FLOP/s of ``torch.mm`` on ``[rows, width] @ [width, width]``, the median of ten timings."""
+    a, b = torch.randn(rows, width), torch.randn(width, width)
+    for _ in range(10):  # warm-up
+        torch.mm(a, b)
+    rates = []
+    for _ in range(10):
+        count, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds / 10:
+            torch.mm(a, b)
+            count += 1
+        rates.append(2 * rows * width * width * count / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--batch-size", type=positive_int, default=256)
@@ -67,7 +87,12 @@ def main(argv=None) -> None:
     conditioning = TensorDictModule(
         ContextEncoder(Categorical(4, dtype=torch.int64)), in_keys=["context"], out_keys=["context_features"]
     )
-    print("| loss | sds, separate actor batch (MFLOP) | plain on B rows (MFLOP) | sds / plain |\n|---|---|---|---|")
+    rate = matmul_rate(args.batch_size, args.hidden)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; torch.mm at {rate / 1e9:.1f} GFLOP/s")
+    print(
+        "| loss | sds, separate actor batch (MFLOP) | plain on B rows (MFLOP) | sds / plain | matmul floor (steps/s) |"
+        "\n|---|---|---|---|---|"
+    )
     for name, terms in LOSS_TERMS.items():
         actor, qvalue, value = make_networks(
             conditioning,
@@ -80,7 +105,7 @@ def main(argv=None) -> None:
         loss_module, _ = make_loss(name, actor, qvalue, value if name == "iql" else None)
         plain = update_flops(loss_module, labelled, terms)
         wrapped = update_flops(SDSLoss(loss_module), sample, terms)
-        print(f"| {name} | {wrapped / 1e6:.1f} | {plain / 1e6:.1f} | {wrapped / plain:.3f} |")
+        print(f"| {name} | {wrapped / 1e6:.1f} | {plain / 1e6:.1f} | {wrapped / plain:.3f} | {rate / wrapped:.0f} |")
 
 
 if __name__ == "__main__":
