@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import pickle
 import signal
 import subprocess
@@ -161,8 +162,11 @@ def test_checkpoint_write_killed_half_way_keeps_the_last_good_one(tmp_path):
         torch.load(partial, weights_only=True)
     kept = torch.load(checkpoint, weights_only=True)
     assert kept["step"] == 1 and torch.equal(kept["weights"], good["weights"])
-    # the next save replaces both the good checkpoint and the leftover
+    # the next save replaces the good checkpoint and leaves the dead writer's side file while it is recent
     save_atomically(checkpoint, {"step": 3, "weights": torch.ones(3)})
+    assert partial.exists()
+    os.utime(partial, (partial.stat().st_atime - 120, partial.stat().st_mtime - 120))
+    save_atomically(checkpoint, {"step": 3, "weights": torch.ones(3)})  # then it goes
     assert torch.load(checkpoint, weights_only=True)["step"] == 3 and not partial.exists()
 
 

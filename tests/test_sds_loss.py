@@ -264,3 +264,18 @@ def test_a_stock_update_puts_the_actors_mass_on_a_plus_unless_wrapped(wrap):
         assert p_a_plus < 0.1
     else:
         assert p_a_plus > 0.5
+
+
+def test_a_subclass_whose_forward_adds_a_term_keeps_it_with_a_separate_actor_batch():
+    from torchrl.objectives import IQLLoss
+
+    class WithExtraTerm(IQLLoss):
+        def forward(self, tensordict):
+            out = super().forward(tensordict)
+            out["loss_extra"] = out["loss_qvalue"] * 0 + 1.0
+            return out
+
+    batch, stock = batch_and_losses("iql", separate_actor_batch=True)
+    loss_module = WithExtraTerm(stock.actor_network, stock.qvalue_network, stock.value_network)
+    wrapped = seeded(SDSLoss(loss_module), batch)
+    assert "loss_extra" in wrapped.keys() and wrapped["loss_extra"] == 1.0

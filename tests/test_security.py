@@ -12,8 +12,10 @@ import json
 import math
 import multiprocessing
 import os
+import stat
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -538,3 +540,127 @@ def test_every_file_the_project_writes_goes_through_the_one_writer():
         if calls:
             writers[name] = calls
     assert writers == {}
+
+
+# --- what a review of the readers and the writer found ---------------------------------------
+
+
+@pytest.mark.parametrize(
+    "meta, message",
+    [
+        ({"": {"type": "TensorDict"}}, "has an entry '' that is not a tensor"),
+        ({".hidden": {"type": "TensorDict"}}, "has an entry '.hidden' that is not a tensor"),
+        ({"context": {"device": "cpu", "shape": [1e400], "dtype": "torch.int64", "is_nested": False}}, "shape"),
+        ({"context": {"device": "cpu", "shape": [2**70], "dtype": "torch.int64", "is_nested": False}}, "shape"),
+        ({"context": {"device": "cpu", "shape": "4", "dtype": "torch.int64", "is_nested": False}}, "shape"),
+        ({"context": {"device": "cpu", "shape": [4], "dtype": [], "is_nested": False}}, "dtype"),
+        ({"shape": "4"}, "is not a TensorDict folder's metadata"),
+        ({"shape": [4e400]}, "is not a TensorDict folder's metadata"),
+        ({"device": ["cpu"]}, "is not a TensorDict folder's metadata"),
+    ],
+    ids=[
+        "empty-key",
+        "dot-key",
+        "inf-size",
+        "huge-size",
+        "string-shape",
+        "list-dtype",
+        "folder-string-shape",
+        "folder-inf-shape",
+        "list-device",
+    ],
+)
+def test_malformed_metadata_is_refused_with_a_named_error_never_a_crash(tmp_path, meta, message):
+    path = _goal_folder(tmp_path)
+    (path / "manifest.json").unlink()
+    _edit_meta(path / "meta.json", **meta)
+    with pytest.raises(ValueError, match=message) as refused:
+        ContextGoalDataset.load(path)
+    assert str(path) in str(refused.value)
+
+
+@pytest.mark.parametrize("name", ["meta.json", "manifest.json"])
+@pytest.mark.parametrize("kind", ["fifo", "link-out", "folder"])
+def test_metadata_that_is_not_a_plain_file_of_the_folder_is_refused_unread(tmp_path, name, kind):
+    path = _goal_folder(tmp_path)
+    if name == "meta.json":  # the folder's reader, past the manifest (which would refuse it first)
+        (path / "manifest.json").unlink()
+    target = path / name
+    outside = tmp_path / "outside.json"
+    outside.write_bytes(target.read_bytes())
+    target.unlink()
+    if kind == "fifo":
+        os.mkfifo(target)  # read, it would block forever
+    elif kind == "link-out":
+        target.symlink_to(outside)
+    else:
+        target.mkdir()
+    with pytest.raises(ValueError, match=f"{name}' is not a plain file of the saved folder|{name}' is not a manifest"):
+        ContextGoalDataset.load(path)
+
+
+@pytest.mark.parametrize("change", ["empty-manifest", "file-added"])
+def test_a_file_the_manifest_does_not_list_is_refused(tmp_path, change):
+    path = _goal_folder(tmp_path)
+    if change == "empty-manifest":
+        (path / "manifest.json").write_text("{}")
+    else:
+        (path / "goal" / "notes.txt").write_text("added after the save")
+    with pytest.raises(ValueError, match="holds files its manifest does not list"):
+        ContextGoalDataset.load(path)
+
+
+def test_a_write_leaves_another_targets_live_side_file_alone(tmp_path):
+    # ".seed.4000000.json.<pid>..." is the side file of "seed.4000000.json", not a dead writer of "seed"
+    other = tmp_path / f".seed.4000000.json.{os.getpid()}.abcd1234.partial"
+    other.write_text("a live write")
+    os.utime(other, (0, 0))  # old enough to be swept, were it "seed"'s
+    write_text_atomically(tmp_path / "seed", "{}")
+    assert other.exists()
+    dead = tmp_path / ".seed.999999999.abcd1234.partial"  # no such process
+    dead.write_text("a killed write")
+    os.utime(dead, (0, 0))
+    write_text_atomically(tmp_path / "seed", "{}")
+    assert not dead.exists()
+
+
+def test_a_rewritten_file_keeps_its_mode_and_a_new_one_gets_the_umasks(tmp_path):
+    private = tmp_path / "private.json"
+    private.write_text("{}")
+    private.chmod(0o600)
+    write_text_atomically(private, '{"a": 1}')
+    assert stat.S_IMODE(private.stat().st_mode) == 0o600
+    write_text_atomically(tmp_path / "new.json", "{}")
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert stat.S_IMODE((tmp_path / "new.json").stat().st_mode) == 0o666 & ~mask
+
+
+def test_a_saved_goal_folder_has_the_mode_mkdir_gives(tmp_path):
+    path = _goal_folder(tmp_path)
+    (tmp_path / "made").mkdir()
+    assert stat.S_IMODE(path.stat().st_mode) == stat.S_IMODE((tmp_path / "made").stat().st_mode)
+
+
+@pytest.mark.parametrize("entry, found", [({"config": [1]}, "config a list"), ({"step": "9"}, "step a str")])
+def test_a_checkpoint_whose_entries_have_other_types_is_refused_naming_them(tmp_path, entry, found):
+    state = {"step": 1, "loss_module": {}, "optimizer": {}, "rng": torch.get_rng_state(), "history": [], "config": {}}
+    torch.save({**state, **entry}, tmp_path / "checkpoint.pt")
+    with pytest.raises(RuntimeError, match=f"is not a checkpoint of this script \\({found}\\)"):
+        TrainingCheckpoint(tmp_path / "checkpoint.pt", {}, limit=None).load()
+
+
+def test_a_sole_writer_within_another_of_the_same_folder_is_refused_and_a_forked_child_holds_nothing(tmp_path):
+    with sole_writer(tmp_path):
+        with pytest.raises(RuntimeError, match="writes into .* already"):
+            with sole_writer(tmp_path):
+                pass
+        child = os.fork()
+        if child == 0:  # the child lives on after the parent leaves the block
+            time.sleep(3)
+            os._exit(0)
+    try:
+        with sole_writer(tmp_path):  # free: the child closed its copy of the lock
+            pass
+    finally:
+        os.waitpid(child, 0)

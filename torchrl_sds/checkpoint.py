@@ -11,12 +11,14 @@ import json
 import os
 import pickle
 import re
+import shutil
 import stat
 import tempfile
+import time
 import warnings
 from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, TextIO
 
 import torch
 from tensordict import TensorDict
@@ -45,9 +47,25 @@ MANIFEST = "manifest.json"
 _MISSING = object()
 
 
-# The mode a new file gets from open(): mkstemp's side files are private (0600) until renamed.
-_UMASK = os.umask(0)
-os.umask(_UMASK)
+def current_umask() -> int:
+    """This process's umask, read without changing it where Linux tells it (``os.umask`` sets it,
+    and a thread creating a file meanwhile would get the wrong mode)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: A side file's (or folder's) name: ``.<target name>.<writer's pid>.<mkstemp's random part>.partial``,
+#: and ``-replaced`` after it for the folder a folder's writer moves aside.
+_SIDE_FILE = r"\.{name}\.(\d+)\.[A-Za-z0-9_]{{8}}\.partial(-replaced)?"
+#: How old a dead writer's side file must be before a write removes it.
+_LEFTOVER_SECONDS = 60.0
 
 
 def refuse_unless_plain_file(path: str | Path) -> Path:
@@ -69,27 +87,56 @@ def refuse_unless_plain_file(path: str | Path) -> Path:
 
 def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
     """``write`` into a side file of this writer alone, made durable (fsync), then renamed over
-    ``path`` (atomic): a reader sees the old file or the new one, and two writers never share a
-    side file. The side files that killed writers left beside ``path`` go with the next write."""
+    ``path`` (atomic; the folder is synced after, so the rename is durable too): a reader sees
+    the old file or the new one, and two writers never share a side file. A file that is
+    rewritten keeps its mode; a new one gets the umask's. The side files that killed writers
+    left beside ``path`` go with the next write."""
     path = refuse_unless_plain_file(path)
-    prefix = f".{path.name}."
-    descriptor, partial = tempfile.mkstemp(dir=path.parent, prefix=f"{prefix}{os.getpid()}.", suffix=".partial")
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        mode = 0o666 & ~current_umask()
+    descriptor, partial = tempfile.mkstemp(dir=path.parent, prefix=side_name(path), suffix=".partial")
     try:
         with os.fdopen(descriptor, "wb") as file:
             write(file)
             file.flush()
+            os.fchmod(file.fileno(), mode)  # mkstemp's are private (0600)
             os.fsync(file.fileno())
-        os.chmod(partial, 0o666 & ~_UMASK)
         os.replace(partial, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(partial)
         raise
-    for leftover in path.parent.glob(f"{glob.escape(prefix)}*.partial"):
-        writer = leftover.name[len(prefix) :].split(".", 1)[0]
-        if writer.isdigit() and not _running(int(writer)):
-            with contextlib.suppress(FileNotFoundError):
-                leftover.unlink()
+    _sync_folder(path.parent)
+    remove_dead_writers_leftovers(path)
+
+
+def side_name(path: Path) -> str:
+    """The prefix of this process's side files (or folders) for ``path``."""
+    return f".{path.name}.{os.getpid()}."
+
+
+def remove_dead_writers_leftovers(path: Path) -> None:
+    """Removes the side files and folders beside ``path`` of writers that are gone (killed
+    mid-write), once they are a minute old; a live writer's are left alone."""
+    side_file = re.compile(_SIDE_FILE.format(name=re.escape(path.name)))
+    for leftover in path.parent.glob(f".{glob.escape(path.name)}.*.partial*"):
+        writer = side_file.fullmatch(leftover.name)
+        with contextlib.suppress(FileNotFoundError):  # another writer may remove it first
+            old = time.time() - leftover.lstat().st_mtime > _LEFTOVER_SECONDS
+            if writer and old and not _running(int(writer.group(1))):
+                shutil.rmtree(leftover) if leftover.is_dir() and not leftover.is_symlink() else leftover.unlink()
+
+
+def _sync_folder(folder: Path) -> None:
+    """fsync ``folder``, making a rename in it durable (where the platform allows it)."""
+    with contextlib.suppress(OSError):
+        descriptor = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(descriptor)
+        finally:
+            os.close(descriptor)
 
 
 def _running(pid: int) -> bool:
@@ -171,6 +218,9 @@ def sole_writer(folder: str | Path) -> Iterator[None]:
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    key = folder.resolve()
+    if key in _HELD_FOLDERS:
+        raise RuntimeError(f"this process writes into {str(folder)!r} already (a sole_writer within another).")
     lock_path = refuse_unless_plain_file(folder / ".writer.lock")
     with open(lock_path, "a+") as lock:
         try:
@@ -186,10 +236,27 @@ def sole_writer(folder: str | Path) -> Iterator[None]:
         lock.truncate()
         lock.write(f"{os.getpid()}\n")
         lock.flush()
+        _HELD_FOLDERS[key] = lock
         try:
             yield
         finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+            _HELD_FOLDERS.pop(key, None)
+            if not lock.closed:  # a forked child closed its copy (_release_in_child)
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+#: The lock files of the folders this process holds (:func:`sole_writer`).
+_HELD_FOLDERS: dict[Path, TextIO] = {}
+
+
+def _release_in_child() -> None:
+    """A forked child closes its copies of the parent's locks, so they go with the parent."""
+    for lock in _HELD_FOLDERS.values():
+        lock.close()
+    _HELD_FOLDERS.clear()
+
+
+os.register_at_fork(after_in_child=_release_in_child)
 
 
 def cuda_rng_state() -> list[torch.Tensor] | None:
@@ -254,8 +321,16 @@ def _digest(path: Path) -> str:
     return sha.hexdigest()
 
 
+def _saved_files(folder: Path) -> list[Path]:
+    """Every entry of ``folder`` that is not a folder (links and FIFOs included), its manifest aside."""
+    return sorted(p for p in folder.rglob("*") if not (p.is_dir() and not p.is_symlink()) and p != folder / MANIFEST)
+
+
 def _manifest_text(folder: Path) -> str:
-    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != MANIFEST)
+    files = _saved_files(folder)
+    for path in files:  # a link would digest a file elsewhere, a FIFO block the digest forever
+        if path.is_symlink() or not path.is_file():
+            raise ValueError(f"{str(path)!r} is not a plain file: a saved folder holds plain files only.")
     manifest = {str(p.relative_to(folder)): {"bytes": p.stat().st_size, "sha256": _digest(p)} for p in files}
     return json.dumps(manifest, indent=1)
 
@@ -267,23 +342,29 @@ def write_manifest(folder: str | Path) -> None:
 
 def verify_manifest(folder: str | Path, remedy: str) -> bool:
     """Raises ``ValueError``, naming the file and ``remedy``, if a file of ``folder`` is missing,
-    truncated or changed since :func:`write_manifest`, or if the manifest is not one (it names a
-    file outside ``folder``, or is not a table of sizes and digests). Returns False if there is
-    no manifest."""
+    truncated or changed since :func:`write_manifest`, if the folder holds a file the manifest
+    does not list, or if the manifest is not one (not a plain file of the folder, or not a table
+    of sizes and digests). Returns False if there is no manifest."""
     folder = Path(folder)
     manifest_path = folder / MANIFEST
-    if not manifest_path.exists():
+    if not os.path.lexists(manifest_path):
         return False
     try:
-        manifest = json.loads(manifest_path.read_text())
-        entries = [(name, int(entry["bytes"]), str(entry["sha256"])) for name, entry in manifest.items()]
-    except (UnicodeDecodeError, json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError) as error:
-        raise ValueError(f"{str(manifest_path)!r} is not a manifest ({error!r}); {remedy}") from error
-    for name, size, sha256 in entries:
+        manifest = json.loads(read_small_file(folder, manifest_path))
+        entries = {name: (entry["bytes"], entry["sha256"]) for name, entry in manifest.items()}
+        if not all(type(size) is int and isinstance(sha256, str) for size, sha256 in entries.values()):
+            raise ValueError("an entry whose bytes are not a whole number or whose sha256 is not a string")
+    except (ValueError, UnicodeDecodeError, AttributeError, KeyError, TypeError) as error:
+        raise ValueError(f"{str(manifest_path)!r} is not a manifest ({error}); {remedy}") from error
+    listed = {folder / name for name in entries}
+    unlisted = [str(p.relative_to(folder)) for p in _saved_files(folder) if p not in listed]
+    if unlisted:
+        raise ValueError(f"{str(folder)!r} holds files its manifest does not list: {unlisted[:5]}; {remedy}")
+    for name, (size, sha256) in entries.items():
         path = folder / name
-        if not _inside(folder, path):
+        if "\0" in name or not _inside(folder, path):
             raise ValueError(f"{str(manifest_path)!r} names {name!r}, a file outside the folder; {remedy}")
-        if not path.is_file():
+        if path.is_symlink() or not path.is_file():
             raise ValueError(f"{str(path)!r} is missing from the saved folder {str(folder)!r}; {remedy}")
         if path.stat().st_size != size or _digest(path) != sha256:
             change = (
@@ -311,7 +392,7 @@ def manifest_digest(folder: str | Path) -> str:
     """
     folder = Path(folder)
     manifest = folder / MANIFEST
-    text = manifest.read_bytes() if manifest.exists() else _manifest_text(folder).encode()
+    text = read_small_file(folder, manifest) if os.path.lexists(manifest) else _manifest_text(folder).encode()
     return hashlib.sha256(text).hexdigest()
 
 
@@ -391,28 +472,60 @@ def load_memmap_safely(path: str | Path, *, memory_map: bool = False) -> TensorD
     return _read_folder(root, root, memory_map, allowed_extra={MANIFEST})
 
 
-def _read_folder(root: Path, folder: Path, memory_map: bool, allowed_extra=frozenset()) -> TensorDict:
+#: How deep a saved folder may nest, and how large its metadata files may be.
+_MAX_DEPTH, _MAX_METADATA_BYTES = 64, 16 << 20
+
+
+def read_small_file(root: Path, path: Path, limit: int = _MAX_METADATA_BYTES) -> bytes:
+    """The bytes of ``path``, a plain file (not a link, a FIFO or a device) inside ``root``, of at
+    most ``limit`` bytes; else ``ValueError`` naming it (a FIFO would block a reader forever)."""
+    try:
+        mode = os.lstat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        raise ValueError(f"{str(path)!r} is missing from the saved folder {str(root)!r}") from None
+    if not stat.S_ISREG(mode) or not _inside(root, path):
+        raise ValueError(f"{str(path)!r} is not a plain file of the saved folder {str(root)!r}")
+    with open(path, "rb") as file:
+        data = file.read(limit + 1)
+    if len(data) > limit:
+        raise ValueError(f"{str(path)!r} is larger than {limit} bytes, more than any metadata of a saved folder")
+    return data
+
+
+def _shape(value) -> list[int] | None:
+    """``value`` as a shape (a list of sizes a tensor can have), or None."""
+    if not isinstance(value, list) or not all(type(n) is int and 0 <= n < 2**62 for n in value):
+        return None
+    return value
+
+
+def _read_folder(root: Path, folder: Path, memory_map: bool, allowed_extra=frozenset(), depth: int = 0) -> TensorDict:
     def refuse(path: Path, problem: str) -> ValueError:
         return ValueError(f"{str(path)!r} {problem}; it is refused unread (only folders of plain tensors are loaded).")
 
     meta_path = folder / "meta.json"
+    if depth > _MAX_DEPTH:
+        raise refuse(folder, f"nests deeper than {_MAX_DEPTH} folders")
     if folder.is_symlink() or not _inside(root, folder):
         raise refuse(folder, "is a link out of the saved folder")
     try:
-        meta = json.loads(meta_path.read_text())
-        batch_size = [int(n) for n in meta["shape"]]
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
-        raise refuse(meta_path, f"is not a TensorDict folder's metadata ({error!r})") from error
+        meta = json.loads(read_small_file(root, meta_path))
+        batch_size = _shape(meta["shape"])
+        device = meta.get("device")
+        if batch_size is None or not (device is None or isinstance(device, str)):
+            raise ValueError(f"shape {meta['shape']!r}, device {device!r}")
+    except (ValueError, UnicodeDecodeError, KeyError, TypeError) as error:  # JSONDecodeError is a ValueError
+        raise refuse(meta_path, f"is not a TensorDict folder's metadata ({error})") from error
     if meta.get("_type") != _TENSORDICT_TYPE:
         raise refuse(meta_path, f"describes a {meta.get('_type')!r}, not a plain TensorDict")
     entries, expected = {}, {"meta.json", *allowed_extra}
     for key, entry in meta.items():
         if key in _FOLDER_ENTRIES:
             continue
-        if not isinstance(entry, dict) or key in (".", "..") or "/" in key or os.sep in key:
+        if not isinstance(entry, dict) or not key or key.startswith(".") or "/" in key or "\0" in key:
             raise refuse(meta_path, f"has an entry {key!r} that is not a tensor or a TensorDict")
-        if entry.get("type") == "TensorDict":
-            entries[key] = _read_folder(root, folder / key, memory_map)
+        if entry == {"type": "TensorDict"}:
+            entries[key] = _read_folder(root, folder / key, memory_map, depth=depth + 1)
             expected.add(key)
         elif set(entry) == {"device", "shape", "dtype", "is_nested"} and entry["is_nested"] is False:
             entries[key] = _read_tensor(root, folder / f"{key}.memmap", entry, memory_map, refuse)
@@ -423,20 +536,17 @@ def _read_folder(root: Path, folder: Path, memory_map: bool, allowed_extra=froze
     if strays:
         raise refuse(folder / strays[0], f"is not one of the folder's entries (strays: {strays})")
     try:
-        device = None if meta.get("device") is None else torch.device(str(meta["device"]))
-        return TensorDict(entries, batch_size=batch_size, device=device)
-    except (RuntimeError, ValueError) as error:  # a batch size or device the entries do not fit
-        raise refuse(meta_path, f"does not fit its entries ({error})") from error
+        return TensorDict(entries, batch_size=batch_size, device=None if device is None else torch.device(device))
+    except (RuntimeError, ValueError, AssertionError) as error:  # a batch size or device the entries do not fit
+        raise refuse(meta_path, f"does not fit its entries, or names a device not here ({error})") from error
 
 
 def _read_tensor(root: Path, path: Path, entry: dict, memory_map: bool, refuse) -> torch.Tensor:
-    dtype = _DTYPES.get(entry["dtype"])
-    try:
-        shape = torch.Size(int(n) for n in entry["shape"])
-    except (TypeError, ValueError):
-        shape = None
-    if dtype is None or shape is None or any(n < 0 for n in shape):
+    dtype = _DTYPES.get(entry["dtype"]) if isinstance(entry["dtype"], str) else None
+    shape = _shape(entry["shape"])
+    if dtype is None or shape is None:
         raise refuse(path, f"is declared as dtype {entry['dtype']!r}, shape {entry['shape']!r}, not a tensor's")
+    shape = torch.Size(shape)
     if path.is_symlink() or not path.is_file() or not _inside(root, path):
         raise refuse(path, "is missing, or not a plain file of the folder")
     size, expected = path.stat().st_size, shape.numel() * dtype.itemsize
@@ -538,6 +648,11 @@ class TrainingCheckpoint:
             required=(self.counter, "loss_module", "optimizer", "rng", "history", "config"),
         )
         start_over = f"pass another output directory or delete {self.path.parent} to start over."
+        kinds = {self.counter: int, "config": dict, "history": list, "rng": torch.Tensor}
+        wrong = [key for key, kind in kinds.items() if not isinstance(state[key], kind) or isinstance(state[key], bool)]
+        if wrong:
+            found = ", ".join(f"{key} a {type(state[key]).__name__}" for key in wrong)
+            raise RuntimeError(f"{self.path} is not a checkpoint of this script ({found}); {start_over}")
         recorded = {**self.defaults, **state["config"]}
         changed = sorted(
             key

@@ -10,7 +10,14 @@ from pathlib import Path
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 
-from torchrl_sds.checkpoint import load_memmap_safely, verify_manifest, write_manifest
+from torchrl_sds.checkpoint import (
+    current_umask,
+    load_memmap_safely,
+    remove_dead_writers_leftovers,
+    side_name,
+    verify_manifest,
+    write_manifest,
+)
 from torchrl_sds.validation import check_rows, non_finite_rows
 
 __all__ = ["ContextGoalDataset"]
@@ -141,8 +148,11 @@ class ContextGoalDataset:
 
         A folder that exists and is not empty is refused unless ``overwrite=True``, so no
         earlier data is lost by accident. The folder is written beside ``path`` under a name of
-        this writer alone and renamed into place: a reader sees the old folder or the new one,
-        and a killed save leaves the old one as it was. A symbolic link at ``path`` is refused.
+        this writer alone and renamed into place, so a killed save leaves the old folder as it
+        was. Replacing a folder takes two renames (the old one aside, the new one in): between
+        them, an instant, ``path`` is missing, and a save killed there leaves the old folder
+        beside it as ``.<name>.<pid>.<random>.partial-replaced``. A symbolic link at ``path`` is
+        refused. The folder gets the mode of one that ``mkdir`` makes.
         """
         path = Path(path)
         if path.is_symlink():
@@ -150,9 +160,10 @@ class ContextGoalDataset:
         if path.exists() and (not path.is_dir() or any(path.iterdir())) and not overwrite:
             raise FileExistsError(f"{str(path)!r} exists and is not empty; pass overwrite=True to replace it.")
         path.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial"))
+        staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=side_name(path), suffix=".partial"))
         replaced = staging.with_name(staging.name + "-replaced")
         try:
+            os.chmod(staging, 0o777 & ~current_umask())  # mkdtemp's are private (0700)
             self._data.memmap(staging, copy_existing=True)
             write_manifest(staging)  # so that load detects a truncated or altered copy
             if path.exists():
@@ -169,6 +180,7 @@ class ContextGoalDataset:
                     shutil.rmtree(leftover)
                 elif leftover.exists():
                     leftover.unlink()
+        remove_dead_writers_leftovers(path)
 
     @classmethod
     def load(cls, path: str | Path) -> ContextGoalDataset:

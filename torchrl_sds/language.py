@@ -58,6 +58,19 @@ class SentenceEncoder:
         self._mean, self._scale = None, None
         if self.cache_path is not None and self.cache_path.exists():
             saved = load_checkpoint(self.cache_path, required=("sentences", "embeddings"), kind="embedding cache")
+            sentences, embeddings = saved["sentences"], saved["embeddings"]
+            if not (
+                isinstance(sentences, list)
+                and all(isinstance(s, str) for s in sentences)
+                and isinstance(embeddings, torch.Tensor)
+                and embeddings.is_floating_point()
+                and embeddings.shape[:1] == (len(sentences),)
+                and embeddings.ndim == 2
+            ):
+                raise RuntimeError(
+                    f"{str(self.cache_path)!r} is not an embedding cache (sentences must be a list of strings, "
+                    f"embeddings a float tensor of one row each); delete it to encode them again."
+                )
             self._cache = dict(zip(saved["sentences"], saved["embeddings"]))
 
     @property

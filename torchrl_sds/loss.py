@@ -205,17 +205,23 @@ class SDSLoss(LossModule):
         regression on the actor's, for CQL the Q regression and the CQL penalty on the
         critic's rows and the actor's, behaviour-cloning and entropy terms on the actor's,
         for discrete CQL (no actor) the critic's rows alone. The scalar diagnostics are then
-        the actor batch's (``entropy``) and the loss's own (``alpha``). A loss written on
-        ``LossModule`` runs whole on each batch, and its other entries are the critic batch's.
+        the actor batch's (``entropy``) and the loss's own (``alpha``). A loss whose ``forward``
+        is not TorchRL's own (a subclass's), or whose output a forward hook rewrites, runs whole on each batch, and its
+        other entries are the critic batch's. The batch's ``td_error`` (priority) is not written:
+        SDS batches refuse prioritized samplers.
         """
         loss = self.loss_module
         log_prob_key = getattr(getattr(loss, "tensor_keys", None), "log_prob", None)
-        if isinstance(loss, IQLLoss):  # DiscreteIQLLoss too
+        # the term methods stand for the forward only where it is TorchRL's own and nothing
+        # rewrites its output (a forward hook, as select_out_keys registers; TorchRL's own
+        # pre-hook only checks for a target updater)
+        stock_forward = not loss._forward_hooks
+        if stock_forward and type(loss).forward in (IQLLoss.forward, DiscreteIQLLoss.forward):
             loss_actor, _ = loss.actor_loss(actor_batch)
             critic = {"loss_qvalue": loss.qvalue_loss(critic_batch)[0], "loss_value": loss.value_loss(critic_batch)[0]}
             entropy = -actor_batch.get(log_prob_key).detach().mean()
             return critic, {"loss_actor": loss_actor}, {"entropy": entropy}
-        if isinstance(loss, CQLLoss):
+        if stock_forward and type(loss).forward is CQLLoss.forward:
             critic = {"loss_qvalue": loss.q_loss(critic_batch)[0], "loss_cql": loss.cql_loss(critic_batch)[0]}
             loss_actor_bc, _ = loss.actor_bc_loss(actor_batch)
             loss_actor, metadata = loss.actor_loss(actor_batch)
