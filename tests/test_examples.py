@@ -18,7 +18,7 @@ from conftest import compose_config, load_script
 from omegaconf import OmegaConf
 
 from torchrl_sds.backbones import LOSS_TERMS
-from torchrl_sds.checkpoint import save_atomically, sole_writer
+from torchrl_sds.checkpoint import save_atomically
 
 
 @pytest.fixture(scope="module")
@@ -121,10 +121,25 @@ def test_a_rerun_with_fewer_steps_than_its_checkpoint_is_refused_not_mislabelled
     assert json.loads((tmp_path / "summary.json").read_text())["config"]["steps"] == 20
 
 
+_HOLD_FOLDER = """
+import sys, time
+from torchrl_sds.checkpoint import sole_writer
+with sole_writer(sys.argv[1]):
+    print("holding", flush=True)
+    time.sleep(60)
+"""
+
+
 def test_a_run_folder_another_process_writes_into_is_refused_before_any_work(example, data_root, tmp_path):
-    with sole_writer(tmp_path):  # as a worker a killed multirun left running holds it
-        with pytest.raises(RuntimeError, match=r"another process \(pid \d+\) is writing into"):
+    # as a worker a killed multirun left running holds it
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_FOLDER, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "holding"
+        with pytest.raises(RuntimeError, match=rf"another process \(pid {holder.pid}\) is writing into"):
             example.main(tiny_config(example, data_root, tmp_path))
+    finally:
+        holder.kill()
+        holder.wait()
     assert not (tmp_path / "checkpoint.pt").exists() and not (tmp_path / "logs").exists()
 
 

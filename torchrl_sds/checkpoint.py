@@ -648,11 +648,9 @@ class TrainingCheckpoint:
             required=(self.counter, "loss_module", "optimizer", "rng", "history", "config"),
         )
         start_over = f"pass another output directory or delete {self.path.parent} to start over."
-        kinds = {self.counter: int, "config": dict, "history": list, "rng": torch.Tensor}
-        wrong = [key for key, kind in kinds.items() if not isinstance(state[key], kind) or isinstance(state[key], bool)]
-        if wrong:
-            found = ", ".join(f"{key} a {type(state[key]).__name__}" for key in wrong)
-            raise RuntimeError(f"{self.path} is not a checkpoint of this script ({found}); {start_over}")
+        if not isinstance(state["config"], dict):
+            kind = type(state["config"]).__name__
+            raise RuntimeError(f"{self.path} is not a checkpoint of this script (config a {kind}); {start_over}")
         recorded = {**self.defaults, **state["config"]}
         changed = sorted(
             key
@@ -667,6 +665,11 @@ class TrainingCheckpoint:
         for key, value in self.identity.items():
             if state.get(key, value) != value:
                 raise RuntimeError(f"{self.path} was trained on {key} {state[key]!r}, not {value!r}; {start_over}")
+        kinds = {self.counter: int, "history": list, "rng": torch.Tensor}
+        wrong = [key for key, kind in kinds.items() if not isinstance(state[key], kind) or isinstance(state[key], bool)]
+        if wrong:
+            found = ", ".join(f"{key} a {type(state[key]).__name__}" for key in wrong)
+            raise RuntimeError(f"{self.path} is not a checkpoint of this script ({found}); {start_over}")
         for key, value in self.version.items():
             saved = state.get(key, "unversioned")
             if saved != value:
