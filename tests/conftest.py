@@ -1,3 +1,4 @@
+import contextlib
 import dataclasses
 import importlib.util
 import itertools
@@ -69,3 +70,26 @@ def help_meanings(help_text: str, config_class) -> dict[str, str]:
             lines = itertools.takewhile(lambda line: line.startswith(" " * 6), entry.splitlines()[1:])
             meanings[f.name] = " ".join(" ".join(lines).split())
     return meanings
+
+
+_HOLD_FOLDER = """
+import sys, time
+from torchrl_sds.checkpoint import sole_writer
+with sole_writer(sys.argv[1]):
+    print("holding", flush=True)
+    time.sleep(60)
+"""
+
+
+@contextlib.contextmanager
+def folder_held_by_another_process(folder):
+    """Another process holds ``folder`` as its sole writer (``torchrl_sds.checkpoint.sole_writer``)
+    for the block, as a worker a killed multirun left running would; yields its pid."""
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_FOLDER, str(folder)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "holding"
+        yield holder.pid
+    finally:
+        holder.kill()
+        holder.wait()
+        holder.stdout.close()

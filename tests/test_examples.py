@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import compose_config, load_script
+from conftest import compose_config, folder_held_by_another_process, load_script
 from omegaconf import OmegaConf
 
 from torchrl_sds.backbones import LOSS_TERMS
@@ -121,25 +121,10 @@ def test_a_rerun_with_fewer_steps_than_its_checkpoint_is_refused_not_mislabelled
     assert json.loads((tmp_path / "summary.json").read_text())["config"]["steps"] == 20
 
 
-_HOLD_FOLDER = """
-import sys, time
-from torchrl_sds.checkpoint import sole_writer
-with sole_writer(sys.argv[1]):
-    print("holding", flush=True)
-    time.sleep(60)
-"""
-
-
 def test_a_run_folder_another_process_writes_into_is_refused_before_any_work(example, data_root, tmp_path):
-    # as a worker a killed multirun left running holds it
-    holder = subprocess.Popen([sys.executable, "-c", _HOLD_FOLDER, str(tmp_path)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "holding"
-        with pytest.raises(RuntimeError, match=rf"another process \(pid {holder.pid}\) is writing into"):
+    with folder_held_by_another_process(tmp_path) as pid:
+        with pytest.raises(RuntimeError, match=rf"another process \(pid {pid}\) is writing into"):
             example.main(tiny_config(example, data_root, tmp_path))
-    finally:
-        holder.kill()
-        holder.wait()
     assert not (tmp_path / "checkpoint.pt").exists() and not (tmp_path / "logs").exists()
 
 

@@ -14,13 +14,12 @@ import multiprocessing
 import os
 import stat
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import load_script
+from conftest import folder_held_by_another_process, load_script
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tensordict import NonTensorData, TensorDict
@@ -353,28 +352,12 @@ def test_a_write_through_anything_but_a_plain_file_is_refused(tmp_path, kind):
 
 
 def test_a_second_writer_of_a_run_folder_is_refused_naming_the_first(tmp_path):
-    holder = subprocess.Popen(
-        [sys.executable, "-c", _HOLD_FOLDER, str(tmp_path)], stdout=subprocess.PIPE, text=True, cwd=ROOT
-    )
-    try:
-        assert holder.stdout.readline().strip() == "holding"
-        with pytest.raises(RuntimeError, match=rf"another process \(pid {holder.pid}\) is writing into"):
+    with folder_held_by_another_process(tmp_path) as pid:
+        with pytest.raises(RuntimeError, match=rf"another process \(pid {pid}\) is writing into"):
             with sole_writer(tmp_path):
                 pass
-    finally:
-        holder.kill()
-        holder.wait()
     with sole_writer(tmp_path):  # the lock went with its process
         pass
-
-
-_HOLD_FOLDER = """
-import sys, time
-from torchrl_sds.checkpoint import sole_writer
-with sole_writer(sys.argv[1]):
-    print("holding", flush=True)
-    time.sleep(60)
-"""
 
 
 @pytest.mark.parametrize(
