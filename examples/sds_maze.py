@@ -46,6 +46,7 @@ from torchrl_sds import SDSLoss
 from torchrl_sds.backbones import LOSS_TERMS, make_loss
 from torchrl_sds.baselines import LABELLINGS, make_labelling
 from torchrl_sds.checkpoint import (
+    MANIFEST,
     TrainingCheckpoint,
     manifest_digest,
     save_atomically,
@@ -174,8 +175,12 @@ def check_config(cfg: Config) -> None:
 def play_data_sha256(cfg: Config) -> str:
     """The digest of the run's play data (their manifest's), recording them first if they are not on disk:
     a dataset id names how data were made, the digest what they hold."""
-    load_or_record(cfg.maze, robot=cfg.robot, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root, seed=cfg.seed)
-    return manifest_digest(Path(cfg.data_root) / dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size))
+    folder = Path(cfg.data_root) / dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)
+    if not (folder / MANIFEST).exists():  # not recorded yet, or being recorded: load_or_record waits its turn
+        load_or_record(
+            cfg.maze, robot=cfg.robot, kind=cfg.data_kind, size=cfg.data_size, root=cfg.data_root, seed=cfg.seed
+        )
+    return manifest_digest(folder)
 
 
 def main(cfg: Config, dataset_sha256: str | None = None) -> dict:

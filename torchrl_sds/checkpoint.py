@@ -160,7 +160,7 @@ def save_atomically(path: str | Path, state) -> None:
         >>> import tempfile, torch
         >>> path = Path(tempfile.mkdtemp()) / "checkpoint.pt"
         >>> save_atomically(path, {"step": 3})
-        >>> torch.load(path)["step"]
+        >>> torch.load(path, weights_only=True)["step"]
         3
     """
     _replace_atomically(path, lambda file: torch.save(state, file))
