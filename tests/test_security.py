@@ -403,23 +403,25 @@ def _keyword(call: ast.Call, name: str):
     return None
 
 
+def _calls(source: str):
+    """Every call of ``source``."""
+    return (node for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Call))
+
+
+def _loads_unsafely(node: ast.Call) -> bool:
+    name = _dotted(node.func)
+    unsafe = name in _UNSAFE_CALLS
+    unsafe |= name == "torch.load" and _keyword(node, "weights_only") is not True
+    unsafe |= name in ("np.load", "numpy.load") and _keyword(node, "allow_pickle") not in (None, False)
+    # tensordict's reader imports the module a folder's metadata names, with or without pickle
+    unsafe |= name.endswith("load_memmap")
+    loader = next((_dotted(k.value) for k in node.keywords if k.arg == "Loader"), None)
+    return unsafe or (name == "yaml.load" and loader not in ("yaml.SafeLoader", "yaml.CSafeLoader"))
+
+
 def unsafe_loads(source: str) -> list[str]:
     """The calls of ``source`` that may unpickle: ``line: call``."""
-    found = []
-    for node in ast.walk(ast.parse(source)):
-        if not isinstance(node, ast.Call):
-            continue
-        name = _dotted(node.func)
-        unsafe = name in _UNSAFE_CALLS
-        unsafe |= name == "torch.load" and _keyword(node, "weights_only") is not True
-        unsafe |= name in ("np.load", "numpy.load") and _keyword(node, "allow_pickle") not in (None, False)
-        # tensordict's reader imports the module a folder's metadata names, with or without pickle
-        unsafe |= name.endswith("load_memmap")
-        loader = next((_dotted(k.value) for k in node.keywords if k.arg == "Loader"), None)
-        unsafe |= name == "yaml.load" and loader not in ("yaml.SafeLoader", "yaml.CSafeLoader")
-        if unsafe:
-            found.append(f"{node.lineno}: {ast.unparse(node)}")
-    return found
+    return [f"{node.lineno}: {ast.unparse(node)}" for node in _calls(source) if _loads_unsafely(node)]
 
 
 @pytest.mark.parametrize(
@@ -477,22 +479,20 @@ _IN_PLACE_WRITES_ALLOWED = {
 }
 
 
+def _writes_in_place(node: ast.Call) -> bool:
+    name = _dotted(node.func)
+    writes = name in _WRITE_FUNCTIONS
+    writes |= isinstance(node.func, ast.Attribute) and node.func.attr in _WRITE_METHODS
+    if name == "open":
+        modes = [*node.args[1:2], *(k.value for k in node.keywords if k.arg == "mode")]
+        mode = modes[0] if modes else None
+        writes |= mode is not None and not (isinstance(mode, ast.Constant) and set(mode.value) <= {"r", "b", "t"})
+    return writes
+
+
 def in_place_writes(source: str) -> list[str]:
     """The calls of ``source`` that write a file in place (not through ``torchrl_sds.checkpoint``)."""
-    found = []
-    for node in ast.walk(ast.parse(source)):
-        if not isinstance(node, ast.Call):
-            continue
-        name = _dotted(node.func)
-        writes = name in _WRITE_FUNCTIONS
-        writes |= isinstance(node.func, ast.Attribute) and node.func.attr in _WRITE_METHODS
-        if name == "open":
-            modes = [*node.args[1:2], *(k.value for k in node.keywords if k.arg == "mode")]
-            mode = modes[0] if modes else None
-            writes |= mode is not None and not (isinstance(mode, ast.Constant) and set(mode.value) <= {"r", "b", "t"})
-        if writes:
-            found.append(ast.unparse(node))
-    return found
+    return [ast.unparse(node) for node in _calls(source) if _writes_in_place(node)]
 
 
 @pytest.mark.parametrize(
