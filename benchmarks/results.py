@@ -285,13 +285,12 @@ def check_provenance(records: dict[Path, dict]) -> None:
 
     carrying = {path: record["libraries"] for path, record in records.items() if "libraries" in record}
     if len({json.dumps(libraries, sort_keys=True) for libraries in carrying.values()}) > 1:
-        as_dicts = {p: v if isinstance(v, dict) else {"libraries": v} for p, v in carrying.items()}
-        names = sorted({name for libraries in as_dicts.values() for name in libraries})
+        names = sorted({name for libraries in carrying.values() for name in libraries})
         shown = lambda libraries, name: libraries.get(name, "not recorded")  # noqa: E731
         lines = [
-            f"{name} {disagreement({p: shown(libraries, name) for p, libraries in as_dicts.items()})}"
+            f"{name} {disagreement({p: shown(libraries, name) for p, libraries in carrying.items()})}"
             for name in names
-            if len({json.dumps(shown(libraries, name)) for libraries in as_dicts.values()}) > 1
+            if len({shown(libraries, name) for libraries in carrying.values()}) > 1
         ]
         raise ValueError(
             f"The page's records were made with different library versions: {'; '.join(lines)}. A page compares "

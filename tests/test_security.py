@@ -270,6 +270,8 @@ _GOOD_RECORD = {"config": {"seed": 0}, "success": {"same": 0.5}, "history": [[10
         ({"history": [["10", {"same": 0.1}]]}, "its history holds"),
         ({"context_blind_success": {"same": True}}, "its context_blind_success is not a probability"),
         ({"code": 12}, "its code is 12, not a string"),
+        ({"libraries": ["torch"]}, "its libraries are"),
+        ({"libraries": {"torch": 2.13}}, "its libraries are"),
         ({"train_seconds": math.inf * -1}, "its train_seconds is -inf"),
     ],
 )

@@ -182,6 +182,9 @@ def _check_record(record) -> str | None:
     for name in ("code", "dataset", "dataset_sha256"):
         if name in record and not isinstance(record[name], str):
             return f"its {name} is {record[name]!r}, not a string"
+    libraries = record.get("libraries", {})
+    if not isinstance(libraries, dict) or not all(v is None or isinstance(v, str) for v in libraries.values()):
+        return f"its libraries are {str(libraries)[:80]}, not a version (or null) per library"
     seconds = record.get("train_seconds", 0.0)
     if not isinstance(seconds, (int, float)) or isinstance(seconds, bool) or not seconds >= 0:
         return f"its train_seconds is {seconds!r}"
