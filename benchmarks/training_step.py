@@ -1,243 +1,304 @@
-"""Training-step time: SDS + IQLLoss vs plain IQLLoss vs a hand-written PyTorch IQL.
+"""Training-step speed: the example's update against a hand-written one and the matmul floor.
 
-All three train the same networks (actor, two Q-networks and V, ``--depth`` x ``--hidden``
-units, reading a 29-float observation and a 2-float context, AntMaze-sized) with one Adam
-over all parameters and a soft target update, at the same batch size:
+Every step is one gradient update of ``examples/sds_maze.py`` at its defaults (batch ``B``, the
+separate actor batch: a sample of ``2B`` rows from ``SDSReplayBuffer``, the critic's ``B`` and
+the actor's ``B``; 2 x 256 ReLU networks; the Gaussian actor; the canonical action reading;
+fused Adam; the actor's gradient norm clipped at 0.1; the soft target update) on AntMaze-sized
+synthetic data (29-float observations, 8-float actions, 4 integer contexts). Each step
+includes sampling. The ways of making it:
 
-- ``plain``: TorchRL's ``IQLLoss`` on a replay buffer whose storage already holds contexts,
-  rewards, done flags and 9-dimensional actions, so its batches look exactly like SDS's.
-- ``sds``: the same loss on a buffer of unlabeled transitions (observation, 8-dim action, next
-  observation) sampled through ``SDSTransform``, the loss wrapped in ``SDSLoss`` (the actor
-  on the batch's relabelled rows), as ``examples/sds_maze.py actor_rows=relabelled`` does.
-  ``sds / plain`` is the whole cost SDS adds to a step.
-- ``sds_separate``: ``sds`` with the authors' separate actor batch (``SDSTransform(...,
-  separate_actor_batch=True)``: the critic's batch and as many relabelled rows for the actor),
-  the example's default. Each term runs on its own batch of the sample's two.
-- ``handwritten``: IQL in plain PyTorch, in one function (in the manner of CORL), on batches of
-  the plain buffer. ``plain / handwritten`` is TorchRL's framework overhead.
+- ``example``: the example's own pieces (``make_networks``, ``make_loss``, ``SDSLoss``,
+  ``make_optimizer``, ``make_update``), eager.
+- ``example, loss compiled``: the same with ``torch.compile`` on the loss, as ``compile=true``
+  does; ``example, update compiled``: ``torch.compile`` on the whole update (loss, backward,
+  clip, Adam, target update).
+- ``hand-written`` (IQL only): the same update written directly in PyTorch on the batch's tensors
+  (:class:`HandwrittenIQL`; its terms equal the example's on the same weights and batch,
+  ``tests/test_benchmarks.py``), eager and with its loss compiled.
+- ``matmul floor``: the update's own matrix products alone, every ``mm``/``addmm``/``bmm`` of the
+  example's forward and backward with its operands' shapes and strides, replayed back to back on
+  random tensors: no implementation of the same networks beats it by much.
 
-Each step includes sampling. Methods are timed interleaved, ``--repeats`` times
-``--steps`` steps each; ratios are medians of per-repeat ratios.
+Steps/s are of process CPU time (robust to what else runs on the machine, not to what shares its
+caches). The ways are timed interleaved: ``--repeats`` rounds, each way running ``--seconds``
+per round; the table gives the median rate and, against three references, the median over
+rounds of the ratio of step times (below 1: faster). Compiling happens in three warm-up steps
+before the first round, whose wall-clock seconds are the last column.
 
-    python benchmarks/training_step.py [--batch-sizes 256 1024] [--compile]
+    python benchmarks/training_step.py [--batch-size 256] [--losses iql cql] [--seconds 2] [--repeats 5]
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import math
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
-from antmaze_sized import ACTION_DIM, ACTION_SPEC, NUM_GOALS, OBS_DIM, random_goal_data
-from tensordict import TensorDict
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from antmaze_sized import ACTION_SPEC, OBS_DIM, random_goal_data, random_transitions
+from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import IQLLoss, SoftUpdate
+from torch.utils._python_dispatch import TorchDispatchMode
+from torchrl.data import Categorical, LazyTensorStorage
 
-from torchrl_sds import SDSLoss, SDSTransform
+from torchrl_sds import ContextEncoder, SDSLoss, SDSReplayBuffer, SDSTransform
+from torchrl_sds.backbones import LOSS_TERMS, make_loss
+from torchrl_sds.networks import make_networks
 from torchrl_sds.validation import positive_int
 
-CONTEXT_DIM = 2
-GAMMA, TAU, EXPECTILE, TEMPERATURE, LR = 0.99, 0.005, 0.7, 10.0, 3e-4
-STATE_KEYS = ["observation", "context"]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+from sds_maze import Config, make_optimizer, make_update  # noqa: E402  (the example's own pieces)
+
+NUM_CONTEXTS = 4
+MATMULS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default}
 
 
-def mlp(in_features, out_features, hidden, depth) -> nn.Module:
-    return MLP(in_features=in_features, out_features=out_features, num_cells=[hidden] * depth)
+def make_buffer(batch_size: int, size: int, generator: torch.Generator) -> SDSReplayBuffer:
+    """The example's buffer: SDS with the separate actor batch, ``2 * batch_size`` rows a sample."""
+    contexts = torch.randint(NUM_CONTEXTS, (20_000,), generator=generator)
+    sds = SDSTransform(random_goal_data(contexts, generator), action_spec=ACTION_SPEC, separate_actor_batch=True)
+    buffer = SDSReplayBuffer(sds, storage=LazyTensorStorage(size), batch_size=2 * batch_size)
+    buffer.extend(random_transitions(size, generator))
+    return buffer
 
 
-def make_torchrl_step(buffer, hidden, depth, sds, deactivate_vmap, compile_loss):
-    """One TorchRL IQL update (sample, loss, backward, Adam, soft update), as a closure.
-
-    With ``sds`` the loss is wrapped in SDSLoss (the actor on relabelled rows only)."""
-    action_spec = Bounded(-1.0, 1.0, shape=(ACTION_DIM + 1,))
-    state_dim, action_dim = OBS_DIM + CONTEXT_DIM, ACTION_DIM + 1
-    actor = ProbabilisticActor(
-        TensorDictSequential(
-            TensorDictModule(mlp(state_dim, 2 * action_dim, hidden, depth), in_keys=STATE_KEYS, out_keys=["params"]),
-            TensorDictModule(NormalParamExtractor(), in_keys=["params"], out_keys=["loc", "scale"]),
-        ),
-        in_keys=["loc", "scale"],
-        spec=action_spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+def make_example(name: str, sds: SDSTransform, hidden: int, depth: int):
+    """The example's loss module, the callable that computes its terms and its optimizer pieces."""
+    cfg = Config()
+    conditioning = TensorDictModule(
+        ContextEncoder(Categorical(NUM_CONTEXTS, dtype=torch.int64)), in_keys=["context"], out_keys=["context_features"]
     )
-    qvalue = ValueOperator(mlp(state_dim + action_dim, 1, hidden, depth), in_keys=[*STATE_KEYS, "action"])
-    value = ValueOperator(mlp(state_dim, 1, hidden, depth), in_keys=STATE_KEYS)
-    loss_module = IQLLoss(
-        actor, qvalue, value, expectile=EXPECTILE, temperature=TEMPERATURE, deactivate_vmap=deactivate_vmap
+    actor, qvalue, value = make_networks(
+        conditioning,
+        OBS_DIM,
+        sds.augmented_action_spec,
+        hidden=hidden,
+        depth=depth,
+        actor=cfg.actor,
+        action_space=sds.action_space,
     )
-    loss_module.make_value_estimator(gamma=GAMMA)
-    target_updater = SoftUpdate(loss_module, tau=TAU)
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=LR)
-    losses_of = SDSLoss(loss_module) if sds else loss_module
-    losses_of = torch.compile(losses_of) if compile_loss else losses_of
-
-    def step():
-        losses = losses_of(buffer.sample())
-        optimizer.zero_grad()
-        (losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_value"]).backward()
-        optimizer.step()
-        target_updater.step()
-
-    return step
-
-
-def make_handwritten_step(buffer, hidden, depth):
-    """The same update written directly in PyTorch on the plain buffer's tensors."""
-    state_dim, action_dim = OBS_DIM + CONTEXT_DIM, ACTION_DIM + 1
-    actor = mlp(state_dim, 2 * action_dim, hidden, depth)
-    q1, q2 = mlp(state_dim + action_dim, 1, hidden, depth), mlp(state_dim + action_dim, 1, hidden, depth)
-    value = mlp(state_dim, 1, hidden, depth)
-    q1_target, q2_target = copy.deepcopy(q1).requires_grad_(False), copy.deepcopy(q2).requires_grad_(False)
-    parameters = [*actor.parameters(), *q1.parameters(), *q2.parameters(), *value.parameters()]
-    optimizer = torch.optim.Adam(parameters, lr=LR)
-    eps = 1e-6
-
-    def log_prob(state, action):
-        loc, scale = actor(state).chunk(2, -1)
-        scale = nn.functional.softplus(scale) + 1e-4
-        action = action.clamp(-1 + eps, 1 - eps)
-        pre_tanh = torch.atanh(action)
-        normal = torch.distributions.Normal(loc, scale)
-        return (normal.log_prob(pre_tanh) - torch.log1p(-action.pow(2) + eps)).sum(-1)
-
-    def step():
-        batch = buffer.sample()
-        state = torch.cat([batch["observation"], batch["context"]], -1)
-        next_state = torch.cat([batch["next", "observation"], batch["next", "context"]], -1)
-        action = batch["action"]
-        reward, terminated = batch["next", "reward"], batch["next", "terminated"].float()
-        state_action = torch.cat([state, action], -1)
-        with torch.no_grad():
-            target_q = torch.min(q1_target(state_action), q2_target(state_action))
-            next_value = value(next_state)
-            q_target = reward + GAMMA * (1 - terminated) * next_value
-        v = value(state)
-        diff = target_q - v
-        value_loss = (torch.abs(EXPECTILE - (diff < 0).float()) * diff.pow(2)).mean()
-        q_loss = ((q1(state_action) - q_target).pow(2) + (q2(state_action) - q_target).pow(2)).mean()
-        weights = torch.exp(TEMPERATURE * (target_q - v.detach())).clamp(max=100.0).squeeze(-1)
-        actor_loss = -(weights * log_prob(state, action)).mean()
-        optimizer.zero_grad()
-        (value_loss + q_loss + actor_loss).backward()
-        optimizer.step()
-        with torch.no_grad():
-            for net, target in ((q1, q1_target), (q2, q2_target)):
-                for p, p_target in zip(net.parameters(), target.parameters()):
-                    p_target.lerp_(p, TAU)
-
-    return step
-
-
-def make_buffers(size, batch_size, goal_data):
-    """Plain: a labeled storage shaped like SDS's output. SDS: unlabeled transitions, labelled with
-    a shared batch, and with a separate actor batch (samples of twice the batch size)."""
-    observation, next_observation = torch.randn(size, OBS_DIM), torch.randn(size, OBS_DIM)
-    real_action = torch.rand(size, ACTION_DIM) * 2 - 1
-    context = torch.randn(size, CONTEXT_DIM)
-    flags = torch.zeros(size, dtype=torch.bool)
-    labeled = TensorDict(
-        observation=observation,
-        context=context,
-        action=torch.cat([real_action, torch.zeros(size, 1)], -1),
-        next=TensorDict(
-            observation=next_observation,
-            context=context,
-            reward=torch.rand(size, 1),
-            done=flags.unsqueeze(-1),
-            terminated=flags.unsqueeze(-1),
-            batch_size=[size],
-        ),
-        batch_size=[size],
+    loss_module, target_updater = make_loss(
+        name,
+        actor,
+        qvalue,
+        value if name == "iql" else None,
+        gamma=cfg.gamma,
+        tau=cfg.tau,
+        expectile=cfg.expectile,
+        temperature=cfg.temperature,
     )
-    unlabeled = TensorDict(
-        observation=observation,
-        action=real_action,
-        next=TensorDict(observation=next_observation, batch_size=[size]),
-        batch_size=[size],
+    optimizer, actor_parameters = make_optimizer(loss_module, cfg.lr)
+    return loss_module, SDSLoss(loss_module), optimizer, target_updater, actor_parameters
+
+
+def example_update(name, sds, hidden, depth, compile_what: str | None):
+    """The example's update; ``compile_what`` is None, ``"loss"`` or ``"update"``."""
+    _, losses_of, optimizer, target_updater, actor_parameters = make_example(name, sds, hidden, depth)
+    if compile_what == "loss":
+        losses_of = torch.compile(losses_of)
+    update = make_update(
+        losses_of, LOSS_TERMS[name], optimizer, target_updater, actor_parameters, Config().actor_grad_clip
     )
-    plain = TensorDictReplayBuffer(storage=LazyTensorStorage(size), batch_size=batch_size)
-    plain.extend(labeled)
-    sds, sds_separate = (
-        TensorDictReplayBuffer(
-            storage=LazyTensorStorage(size),
-            batch_size=batch_size * (1 + separate),
-            transform=SDSTransform(goal_data, action_spec=ACTION_SPEC, separate_actor_batch=separate),
+    return torch.compile(update) if compile_what == "update" else update
+
+
+class HandwrittenIQL:
+    """The example's IQL update in plain PyTorch, on the tensors of an SDS sample (critic rows first).
+
+    The actor is a Normal of the MLP's mean and one learned log-std (clamped at -5); the Q networks
+    read the canonical action; the Q regression is smooth L1 to ``r + gamma (1 - terminated) V(s')``
+    summed over the two Q networks; V is an expectile regression to the targets' smaller Q; the
+    actor's log-likelihood is weighted by ``exp(beta (Q_target - V))`` clamped at 100.
+    """
+
+    def __init__(self, action_space, state_dim: int, hidden: int, depth: int, cfg: Config, compile_loss: bool):
+        action_dim = action_space.spec.shape[-1]
+
+        def mlp(in_features, out_features):
+            layers, width = [], in_features
+            for _ in range(depth):
+                layers += [nn.Linear(width, hidden), nn.ReLU()]
+                width = hidden
+            return nn.Sequential(*layers, nn.Linear(width, out_features))
+
+        self.action_space, self.cfg = action_space, cfg
+        self.actor, self.log_std = mlp(state_dim, action_dim), nn.Parameter(torch.zeros(action_dim))
+        self.qvalues = [mlp(state_dim + action_dim, 1) for _ in range(2)]
+        self.value = mlp(state_dim, 1)
+        self.target_qvalues = [copy.deepcopy(q).requires_grad_(False) for q in self.qvalues]
+        self.actor_parameters = [*self.actor.parameters(), self.log_std]
+        critic_parameters = [p for net in (*self.qvalues, self.value) for p in net.parameters()]
+        self.optimizer = torch.optim.Adam(
+            [{"params": self.actor_parameters}, {"params": critic_parameters}], lr=cfg.lr, fused=True
         )
-        for separate in (False, True)
-    )
-    sds.extend(unlabeled)
-    sds_separate.extend(unlabeled)
-    return plain, sds, sds_separate
+        self.losses_of = torch.compile(self.losses) if compile_loss else self.losses
+
+    def copy_weights(self, loss_module) -> None:
+        """Takes the weights of an ``IQLLoss`` on ``make_networks``' networks (the tests compare terms)."""
+
+        def mlp_weights(params, index=None):  # the MLP's entries, keyed as in the MLP itself
+            flat = params.flatten_keys(".") if index is None else params[index].flatten_keys(".")
+            return {key.split(".module.")[-1]: value for key, value in flat.items() if "scale" not in key}
+
+        actor = loss_module.actor_network_params.flatten_keys(".")
+        self.actor.load_state_dict(mlp_weights(loss_module.actor_network_params))
+        with torch.no_grad():
+            self.log_std.copy_(next(value for key, value in actor.items() if key.endswith("state_independent_scale")))
+        for index in range(2):
+            self.qvalues[index].load_state_dict(mlp_weights(loss_module.qvalue_network_params, index))
+            self.target_qvalues[index].load_state_dict(mlp_weights(loss_module.target_qvalue_network_params, index))
+        self.value.load_state_dict(mlp_weights(loss_module.value_network_params))
+
+    def state(self, batch, nested=()):
+        observation = batch.get((*nested, "observation"))
+        context = nn.functional.one_hot(batch.get((*nested, "context")), NUM_CONTEXTS).to(observation.dtype)
+        return torch.cat([observation, context], -1)
+
+    def losses(self, critic_batch, actor_batch) -> dict:
+        cfg = self.cfg
+        state, next_state = self.state(critic_batch), self.state(critic_batch, ("next",))
+        state_action = torch.cat([state, self.action_space.canonical(critic_batch["action"])], -1)
+        reward = critic_batch["next", "reward"].squeeze(-1)
+        not_terminated = 1.0 - critic_batch["next", "terminated"].squeeze(-1).to(reward.dtype)
+        with torch.no_grad():
+            target_q = torch.min(*(q(state_action) for q in self.target_qvalues)).squeeze(-1)
+            q_target = reward + cfg.gamma * not_terminated * self.value(next_state).squeeze(-1)
+        value = self.value(state).squeeze(-1)
+        difference = target_q - value
+        loss_value = (torch.where(difference > 0, cfg.expectile, 1 - cfg.expectile) * difference.pow(2)).mean()
+        loss_qvalue = sum(
+            nn.functional.smooth_l1_loss(q(state_action).squeeze(-1), q_target, reduction="none") for q in self.qvalues
+        ).mean()
+
+        actor_state, action = self.state(actor_batch), actor_batch["action"]
+        with torch.no_grad():
+            actor_state_action = torch.cat([actor_state, self.action_space.canonical(action)], -1)
+            q = torch.min(*(q(actor_state_action) for q in self.target_qvalues)).squeeze(-1)
+            weight = torch.exp(cfg.temperature * (q - self.value(actor_state).squeeze(-1))).clamp_max(100.0)
+        scale = self.log_std.exp().clamp_min(math.exp(-5.0))
+        log_prob = torch.distributions.Normal(self.actor(actor_state), scale).log_prob(action).sum(-1)
+        loss_actor = -(weight * log_prob).mean()
+        return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_value": loss_value}
+
+    def update(self, batch) -> dict:
+        half = batch.batch_size[0] // 2
+        losses = self.losses_of(batch[:half], batch[half:])
+        self.optimizer.zero_grad(set_to_none=True)
+        sum(losses.values()).backward()
+        torch.nn.utils.clip_grad_norm_(self.actor_parameters, self.cfg.actor_grad_clip)
+        self.optimizer.step()
+        with torch.no_grad():
+            for q, target in zip(self.qvalues, self.target_qvalues):
+                torch._foreach_lerp_(list(target.parameters()), list(q.parameters()), self.cfg.tau)
+        return losses
 
 
-def time_steps(step, steps) -> float:
-    start = time.perf_counter()
-    for _ in range(steps):
-        step()
-    return (time.perf_counter() - start) / steps
+class MatmulRecorder(TorchDispatchMode):
+    """Records every matrix product that runs: its op and its operands' shapes, strides and scalars."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in MATMULS:
+            self.calls.append(
+                (func, [(a.shape, a.stride()) if isinstance(a, torch.Tensor) else a for a in args], kwargs or {})
+            )
+        return func(*args, **(kwargs or {}))
 
 
-def main():
+def matmul_floor(update, batch):
+    """A step of only the matrix products one call of ``update(batch)`` computes, replayed on random
+    tensors of the same shapes and strides (stride 0 included: an expanded operand stays expanded)."""
+    with MatmulRecorder() as recorder:
+        update(batch)
+
+    def operand(shape, stride):
+        span = 1 + sum((n - 1) * s for n, s in zip(shape, stride))
+        return torch.randn(span).as_strided(shape, stride)
+
+    calls = [
+        (func, [operand(*a) if isinstance(a, tuple) and isinstance(a[0], torch.Size) else a for a in args], kwargs)
+        for func, args, kwargs in recorder.calls
+    ]
+
+    def step(_batch=None):
+        for func, args, kwargs in calls:
+            func(*args, **kwargs)
+
+    return step, len(calls)
+
+
+def steps_per_second(update, sample, seconds: float) -> float:
+    """Steps a second of process CPU time of ``update(sample())``, over at least ``seconds``."""
+    steps, start = 0, time.process_time()
+    while (elapsed := time.process_time() - start) < seconds or steps < 3:
+        update(sample())
+        steps += 1
+    return steps / elapsed
+
+
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--size", type=positive_int, default=100_000, help="transitions in each buffer")
-    parser.add_argument("--batch-sizes", type=positive_int, nargs="+", default=[256, 1024])
-    parser.add_argument("--hidden", type=positive_int, default=256)
-    parser.add_argument("--depth", type=positive_int, default=2)
-    parser.add_argument("--steps", type=positive_int, default=50, help="steps per repeat and method")
-    parser.add_argument("--repeats", type=positive_int, default=5)
-    parser.add_argument("--compile", action="store_true", help="also time torch.compile(IQLLoss)")
-    args = parser.parse_args()
+    parser.add_argument("--batch-size", type=positive_int, default=Config().batch_size)
+    parser.add_argument("--hidden", type=positive_int, default=Config().hidden)
+    parser.add_argument("--depth", type=positive_int, default=Config().depth)
+    parser.add_argument("--size", type=positive_int, default=100_000, help="transitions in the buffer")
+    parser.add_argument("--losses", nargs="+", choices=list(LOSS_TERMS), default=list(LOSS_TERMS))
+    parser.add_argument("--seconds", type=float, default=2.0, help="CPU seconds per way and round")
+    parser.add_argument("--repeats", type=positive_int, default=5, help="rounds")
+    parser.add_argument("--no-compile", action="store_true", help="leave out the compiled ways")
+    args = parser.parse_args(argv)
     torch.manual_seed(0)
-    goal_data = random_goal_data(torch.randn(NUM_GOALS, CONTEXT_DIM))
+    buffer = make_buffer(args.batch_size, args.size, torch.Generator().manual_seed(0))
+    sds = buffer.sds
     print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.size:,} transitions, "
-        f"networks {args.depth}x{args.hidden}"
+        f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); batch {args.batch_size}, networks "
+        f"{args.depth} x {args.hidden}, {args.size:,} transitions; steps/s of process CPU time"
     )
-    names = ["plain", "sds", "sds_separate", "plain_no_vmap", "handwritten"] + (
-        ["plain_compiled"] if args.compile else []
-    )
-    print(
-        "| batch | " + " | ".join(f"{n} (ms)" for n in names) + " | sds / plain | sds_separate / plain "
-        "| plain / handwritten | plain_no_vmap / plain |" + (" plain_compiled / plain |" if args.compile else "")
-    )
-    print("|---|" + "---|" * (len(names) + 4 + args.compile))
-    for batch_size in args.batch_sizes:
-        plain_buffer, sds_buffer, separate_buffer = make_buffers(args.size, batch_size, goal_data)
-        steps = {
-            "plain": make_torchrl_step(plain_buffer, args.hidden, args.depth, False, False, False),
-            "sds": make_torchrl_step(sds_buffer, args.hidden, args.depth, True, False, False),
-            "sds_separate": make_torchrl_step(separate_buffer, args.hidden, args.depth, True, False, False),
-            "plain_no_vmap": make_torchrl_step(plain_buffer, args.hidden, args.depth, False, True, False),
-            "handwritten": make_handwritten_step(plain_buffer, args.hidden, args.depth),
-        }
-        if args.compile:
-            steps["plain_compiled"] = make_torchrl_step(plain_buffer, args.hidden, args.depth, False, False, True)
-        for step in steps.values():  # warm-up (and compilation)
-            time_steps(step, 5)
-        runs = {name: [] for name in steps}
+    references = ("example", "hand-written, loss compiled", "matmul floor")
+    print("| loss | step | steps/s | " + " | ".join(f"time / {way}" for way in references) + " | warm-up (s) |")
+    print("|---|---|---|---|---|---|---|")
+    for name in args.losses:
+        ways = {"example": example_update(name, sds, args.hidden, args.depth, None)}
+        if not args.no_compile:
+            ways["example, loss compiled"] = example_update(name, sds, args.hidden, args.depth, "loss")
+            ways["example, update compiled"] = example_update(name, sds, args.hidden, args.depth, "update")
+        if name == "iql":
+            state_dim = OBS_DIM + NUM_CONTEXTS
+            for compiled in (False, True)[: 1 if args.no_compile else 2]:
+                hand = HandwrittenIQL(sds.action_space, state_dim, args.hidden, args.depth, Config(), compiled)
+                ways["hand-written" + (", loss compiled" if compiled else "")] = hand.update
+        floor, products = matmul_floor(example_update(name, sds, args.hidden, args.depth, None), buffer.sample())
+        ways["matmul floor"] = floor
+        warm_up = {}
+        for way, update in ways.items():  # compilation happens here
+            start = time.perf_counter()
+            for _ in range(3):
+                update(buffer.sample())
+            warm_up[way] = time.perf_counter() - start
+        rates = {way: [] for way in ways}
         for _ in range(args.repeats):
-            for name, step in steps.items():
-                runs[name].append(time_steps(step, args.steps))
+            for way, update in ways.items():
+                rates[way].append(steps_per_second(update, buffer.sample, args.seconds))
 
-        def ratio(a, b, runs=runs):
-            return statistics.median(x / y for x, y in zip(runs[a], runs[b]))
+        def time_ratio(way, reference, rates=rates):  # the median over rounds of the step-time ratio
+            if reference not in rates:
+                return "-"
+            return f"{statistics.median(r / x for x, r in zip(rates[way], rates[reference])):.2f}x"
 
-        ratios = [
-            ratio("sds", "plain"),
-            ratio("sds_separate", "plain"),
-            ratio("plain", "handwritten"),
-            ratio("plain_no_vmap", "plain"),
-        ]
-        if args.compile:
-            ratios.append(ratio("plain_compiled", "plain"))
-        times = " | ".join(f"{statistics.median(runs[n]) * 1e3:.1f}" for n in names)
-        print(f"| {batch_size} | {times} | " + " | ".join(f"{r:.2f}x" for r in ratios) + " |", flush=True)
+        for way in ways:
+            label = f"matmul floor ({products} products)" if way == "matmul floor" else way
+            ratios = " | ".join(time_ratio(way, reference) for reference in references)
+            print(
+                f"| {name} | {label} | {statistics.median(rates[way]):.1f} | {ratios} | {warm_up[way]:.1f} |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -103,6 +103,9 @@ class Config:
     actor_lr_schedule: str = "cosine"
     tau: float = 0.005  # target networks' exponential moving average
     compile: bool = False  # torch.compile the loss (the same maths, faster steps: docs/performance.md)
+    # torch's intra-op threads: 1 keeps a step's speed when other processes share the cores, where two
+    # threads spin against each other (docs/performance.md); 0 leaves torch's own default
+    threads: int = 1
     device: str = "cpu"  # where the networks learn (cuda on a GPU); buffer and simulators stay on the CPU
     reward_model_steps: int = 2000  # steps fitting the model(s) of rp, uds_rp, pds and goal_prediction
     eval_every: int = 2500  # steps between evaluations (also at the last step)
@@ -123,7 +126,7 @@ class Config:
 
 # Settings that change how a run computes, not what it learns (compiled steps differ from eager
 # ones by rounding, docs/performance.md), so one run may switch them.
-HOW_IT_RUNS = {"device", "compile"}
+HOW_IT_RUNS = {"device", "compile", "threads"}
 # Settings that do not change what a finished run learned: how it computes, where it and its record
 # are kept (a runs directory may move), which logger it writes to. A record is reused across them.
 NOT_LEARNED = {"output_dir", "record", "logger", *HOW_IT_RUNS}
@@ -167,7 +170,7 @@ def check_config(cfg: Config) -> None:
         cfg,
         choices=CHOICES,
         positive=POSITIVE,
-        non_negative=["seed", "actor_grad_clip"],
+        non_negative=["seed", "actor_grad_clip", "threads"],
         unit_interval=IN_UNIT_INTERVAL,
     )
 
@@ -183,8 +186,40 @@ def play_data_sha256(cfg: Config) -> str:
     return manifest_digest(folder)
 
 
+def make_optimizer(loss_module, lr: float) -> tuple[torch.optim.Adam, list]:
+    """Adam over the loss's parameters, the actor's in the first parameter group (whose learning rate
+    the schedule sets), and the actor's parameters."""
+    actor_parameters = list(loss_module.actor_network_params.values(include_nested=True, leaves_only=True))
+    in_actor = {id(p) for p in actor_parameters}
+    critic_parameters = [p for p in loss_module.parameters() if id(p) not in in_actor]
+    # fused: one kernel for all parameters (0.38 ms a step against 1.36 ms on one CPU thread, docs/performance.md)
+    optimizer = torch.optim.Adam([{"params": actor_parameters}, {"params": critic_parameters}], lr=lr, fused=True)
+    return optimizer, actor_parameters
+
+
+def make_update(losses_of, terms, optimizer, target_updater, actor_parameters, actor_grad_clip: float):
+    """The gradient step of a batch, as a function of it: the sum of the loss's ``terms``, the actor's
+    gradient norm clipped at ``actor_grad_clip`` (0: not clipped), Adam, the target networks' update.
+    It returns the terms, for logging; ``benchmarks/training_step.py`` times it."""
+
+    def update(batch):
+        losses = losses_of(batch)
+        losses = {key: losses[key] for key in terms}
+        optimizer.zero_grad(set_to_none=True)
+        sum(losses.values()).backward()
+        if actor_grad_clip:  # advantage weights reach 100: the authors clip the actor's steps
+            torch.nn.utils.clip_grad_norm_(actor_parameters, actor_grad_clip)
+        optimizer.step()
+        target_updater.step()
+        return losses
+
+    return update
+
+
 def main(cfg: Config, dataset_sha256: str | None = None) -> dict:
     """Trains and evaluates the run of ``cfg``, resuming its checkpoint, the only process writing into its folder."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
     dataset_sha256 = dataset_sha256 or play_data_sha256(cfg)
     with sole_writer(cfg.output_dir):  # a worker a killed multirun left running cannot write beside it
         return train(cfg, dataset_sha256)
@@ -267,18 +302,16 @@ def train(cfg: Config, dataset_sha256: str) -> dict:
         expectile=cfg.expectile,
         temperature=cfg.temperature,
     )
-    actor_parameters = list(loss_module.actor_network_params.values(include_nested=True, leaves_only=True))
-    in_actor = {id(p) for p in actor_parameters}
-    critic_parameters = [p for p in loss_module.parameters() if id(p) not in in_actor]
-    # the actor in a parameter group of its own, whose learning rate the schedule sets; fused: one
-    # kernel for all parameters (0.38 ms a step against 1.36 ms on one CPU thread, docs/performance.md)
-    optimizer = torch.optim.Adam([{"params": actor_parameters}, {"params": critic_parameters}], lr=cfg.lr, fused=True)
+    optimizer, actor_parameters = make_optimizer(loss_module, cfg.lr)
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
     # a fresh compile cache: in a process training run after run (a multirun's joblib worker) the old
     # runs' graphs would reach the recompile limit and fall back to eager
     if cfg.compile:
         torch.compiler.reset()
     losses_of = torch.compile(losses_of) if cfg.compile else losses_of
+    update = make_update(
+        losses_of, LOSS_TERMS[cfg.loss], optimizer, target_updater, actor_parameters, cfg.actor_grad_clip
+    )
 
     # the mazes are built once: every evaluation meets the same episodes in them
     evaluator = Evaluator(
@@ -301,14 +334,7 @@ def train(cfg: Config, dataset_sha256: str) -> dict:
     for step in tqdm(range(first_step, cfg.steps + 1), desc=f"{cfg.labels} + {cfg.loss}", mininterval=5):
         if cfg.actor_lr_schedule == "cosine":  # a function of the step alone, so a resumed run goes on with it
             optimizer.param_groups[0]["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / cfg.steps))
-        batch = labelling.buffer.sample().to(cfg.device)
-        losses = losses_of(batch).select(*LOSS_TERMS[cfg.loss]).to_dict()
-        optimizer.zero_grad()
-        sum(losses.values()).backward()
-        if cfg.actor_grad_clip:  # advantage weights reach 100: the authors clip the actor's steps
-            torch.nn.utils.clip_grad_norm_(actor_parameters, cfg.actor_grad_clip)
-        optimizer.step()
-        target_updater.step()
+        losses = update(labelling.buffer.sample().to(cfg.device))
         if step % cfg.log_every == 0 or step == cfg.steps:  # one host sync per log_every steps
             values = {key: value.item() for key, value in losses.items()}
             if not all(math.isfinite(value) for value in values.values()):
@@ -386,8 +412,6 @@ register(Config, "sds_maze", __doc__, choices=CHOICES)
 def run(config: DictConfig) -> dict:
     """The command line: the finished run's record at once if there is one, else ``main``'s summary, recorded."""
     cfg = settings(Config, config)
-    if HydraConfig.get().mode == RunMode.MULTIRUN:
-        torch.set_num_threads(1)  # one job per core (the joblib launcher's n_jobs)
     record = Path(cfg.record or Path(cfg.output_dir) / "record.json")
     code = code_version(__file__, labelling=cfg.labels)
     dataset = dataset_id(cfg.maze, cfg.robot, cfg.data_kind, cfg.data_size)

@@ -882,7 +882,7 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
     "script, argv",
     [
         ("sampling", ["--repeats", "0"]),
-        ("training_step", ["--batch-sizes", "0"]),
+        ("training_step", ["--batch-size", "0"]),
         ("memory", ["--batches", "-1"]),
         ("kill_resume", ["--trials", "0"]),
         ("results", ["--reps", "0"]),
@@ -1062,3 +1062,61 @@ def test_an_sds_update_with_a_separate_actor_batch_costs_the_flops_of_a_plain_up
     update_flops.main(["--batch-size", "16", "--hidden", "16", "--depth", "1"])
     rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if line.startswith(("| iql", "| cql"))]
     assert {row[1].strip(): float(row[4]) for row in rows} == {"iql": 1.0, "cql": 1.0}
+
+
+@pytest.mark.parametrize("batch_size, hidden, depth", [(8, 16, 1), (32, 16, 2)])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_hand_written_iql_computes_the_example_terms_on_the_same_weights(batch_size, hidden, depth, seed):
+    training_step = load_script("benchmarks/training_step.py")
+    torch.manual_seed(seed)
+    buffer = training_step.make_buffer(batch_size, 200, torch.Generator().manual_seed(seed))
+    loss_module, losses_of, *_ = training_step.make_example("iql", buffer.sds, hidden, depth)
+    with torch.no_grad():  # targets unlike the online Q networks, so that reading the wrong ones shows
+        for target in loss_module.target_qvalue_network_params.values(True, True):
+            target.add_(0.1 * torch.randn_like(target))
+        scale = loss_module.actor_network_params.flatten_keys(".")
+        next(v for k, v in scale.items() if k.endswith("state_independent_scale")).fill_(-0.3)
+    state_dim = training_step.OBS_DIM + training_step.NUM_CONTEXTS
+    hand = training_step.HandwrittenIQL(
+        buffer.sds.action_space, state_dim, hidden, depth, training_step.Config(), compile_loss=False
+    )
+    hand.copy_weights(loss_module)
+    sample = buffer.sample()
+    assert sample["is_fictitious"].any() and (sample["next", "terminated"].any())
+    example = losses_of(sample.clone())
+    hand_written = hand.losses(sample[:batch_size], sample[batch_size:])
+    assert set(hand_written) == {"loss_actor", "loss_qvalue", "loss_value"}
+    for key, value in hand_written.items():
+        torch.testing.assert_close(value, example[key], rtol=1e-6, atol=1e-6)
+
+
+def test_the_matmul_floor_replays_the_products_of_the_update(capsys):
+    training_step = load_script("benchmarks/training_step.py")
+    update_flops = load_script("benchmarks/update_flops.py")
+    buffer = training_step.make_buffer(16, 200, torch.Generator().manual_seed(0))
+    for name in ("iql", "cql"):
+        update = training_step.example_update(name, buffer.sds, 16, 1, None)
+        floor, products = training_step.matmul_floor(update, buffer.sample())
+        with update_flops.MatmulFlops() as replayed:
+            floor()
+        loss_module, losses_of, *_ = training_step.make_example(name, buffer.sds, 16, 1)
+        terms = training_step.LOSS_TERMS[name]
+        assert products > 0 and replayed.total == update_flops.update_flops(losses_of, buffer.sample(), terms)
+
+
+def test_the_training_step_benchmark_times_every_way(capsys):
+    training_step = load_script("benchmarks/training_step.py")
+    argv = ["--batch-size", "8", "--hidden", "8", "--depth", "1", "--size", "100", "--seconds", "0.01"]
+    training_step.main([*argv, "--repeats", "1", "--no-compile"])
+    rows = [line.split("|")[1:-1] for line in capsys.readouterr().out.splitlines() if line.startswith(("| iql", "| cql"))]
+    ways = [(loss.strip(), way.strip().split(" (")[0]) for loss, way, *_ in rows]
+    assert ways == [
+        ("iql", "example"),
+        ("iql", "hand-written"),
+        ("iql", "matmul floor"),
+        ("cql", "example"),
+        ("cql", "matmul floor"),
+    ]
+    for _, _, rate, *ratios, _ in rows:
+        assert float(rate) > 0
+    assert [row[3].strip() for row in rows if row[1].strip() == "example"] == ["1.00x", "1.00x"]

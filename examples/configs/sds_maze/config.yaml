@@ -21,7 +21,7 @@ hydra:
     config:
       override_dirname:
         # what does not change what a job learns (or names the sweep) does not name its folder
-        exclude_keys: [sweep, output_dir, record, data_root, device, compile, logger]
+        exclude_keys: [sweep, output_dir, record, data_root, device, compile, threads, logger]
   callbacks:
     check_settings:  # a wrong value is refused before hydra makes the run's folder
       _target_: torchrl_sds.cli.CheckSettings
