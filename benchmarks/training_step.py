@@ -9,6 +9,8 @@ includes sampling. The ways of making it:
 
 - ``example``: the example's own pieces (``make_networks``, ``make_loss``, ``SDSLoss``,
   ``make_optimizer``, ``make_update``), eager.
+- ``plain loss on B labelled rows``: the same networks, loss (unwrapped) and update on batches of
+  ``B`` rows that hold their labels already: ``example`` against it is what SDS adds to a step.
 - ``example, loss compiled``: the same with ``torch.compile`` on the loss, as ``compile=true``
   does; ``example, update compiled``: ``torch.compile`` on the whole update (loss, backward,
   clip, Adam, target update).
@@ -26,6 +28,7 @@ rounds of the ratio of step times (below 1: faster). Compiling happens in three 
 before the first round, whose wall-clock seconds are the last column.
 
     python benchmarks/training_step.py [--batch-size 256] [--losses iql cql] [--seconds 2] [--repeats 5]
+    python benchmarks/training_step.py --losses iql --repeats 1 --profile "example, loss compiled"
 """
 
 from __future__ import annotations
@@ -39,11 +42,12 @@ import time
 from pathlib import Path
 
 import torch
+import torch._inductor.config as inductor_config
 from antmaze_sized import ACTION_SPEC, OBS_DIM, random_goal_data, random_transitions
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.utils._python_dispatch import TorchDispatchMode
-from torchrl.data import Categorical, LazyTensorStorage
+from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_sds import ContextEncoder, SDSLoss, SDSReplayBuffer, SDSTransform
 from torchrl_sds.backbones import LOSS_TERMS, make_loss
@@ -67,7 +71,7 @@ def make_buffer(batch_size: int, size: int, generator: torch.Generator) -> SDSRe
 
 
 def make_example(name: str, sds: SDSTransform, hidden: int, depth: int):
-    """The example's loss module, the callable that computes its terms and its optimizer pieces."""
+    """The example's loss module (unwrapped) and its optimizer pieces."""
     cfg = Config()
     conditioning = TensorDictModule(
         ContextEncoder(Categorical(NUM_CONTEXTS, dtype=torch.int64)), in_keys=["context"], out_keys=["context_features"]
@@ -92,18 +96,29 @@ def make_example(name: str, sds: SDSTransform, hidden: int, depth: int):
         temperature=cfg.temperature,
     )
     optimizer, actor_parameters = make_optimizer(loss_module, cfg.lr)
-    return loss_module, SDSLoss(loss_module), optimizer, target_updater, actor_parameters
+    return loss_module, optimizer, target_updater, actor_parameters
 
 
-def example_update(name, sds, hidden, depth, compile_what: str | None):
-    """The example's update; ``compile_what`` is None, ``"loss"`` or ``"update"``."""
-    _, losses_of, optimizer, target_updater, actor_parameters = make_example(name, sds, hidden, depth)
+def example_update(name, sds, hidden, depth, compile_what: str | None = None, plain: bool = False):
+    """The example's update; ``compile_what`` is None, ``"loss"`` or ``"update"``. ``plain``: the
+    loss unwrapped (no ``SDSLoss``), for batches of ``B`` rows that hold their labels."""
+    loss_module, optimizer, target_updater, actor_parameters = make_example(name, sds, hidden, depth)
+    losses_of = loss_module if plain else SDSLoss(loss_module)
     if compile_what == "loss":
         losses_of = torch.compile(losses_of)
     update = make_update(
         losses_of, LOSS_TERMS[name], optimizer, target_updater, actor_parameters, Config().actor_grad_clip
     )
     return torch.compile(update) if compile_what == "update" else update
+
+
+def labelled_buffer(buffer: SDSReplayBuffer, batch_size: int, size: int) -> TensorDictReplayBuffer:
+    """A buffer of ``size`` rows that hold SDS's labels already (critic halves of SDS samples), sampled
+    ``batch_size`` at a time: what a plain update on ``B`` rows reads."""
+    rows = torch.cat([buffer.sample()[:batch_size] for _ in range(-(-size // batch_size))])[:size]
+    plain = TensorDictReplayBuffer(storage=LazyTensorStorage(size), batch_size=batch_size)
+    plain.extend(rows.exclude("index", "is_actor_batch", "is_fictitious"))
+    return plain
 
 
 class HandwrittenIQL:
@@ -234,6 +249,17 @@ def matmul_floor(update, batch):
     return step, len(calls)
 
 
+def profile(name: str, way: str, ways: dict) -> None:
+    """Prints where 20 steps of ``way`` spend their CPU time, operator by operator (compiled kernels too)."""
+    if way not in ways:
+        raise SystemExit(f"--profile: no way {way!r} for {name}; the ways are {list(ways)}")
+    update, sample = ways[way]
+    with torch.profiler.profile() as profiler:
+        for _ in range(20):
+            update(sample())
+    print(f"{name}, {way}, 20 steps:\n" + profiler.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
+
+
 def steps_per_second(update, sample, seconds: float) -> float:
     """Steps a second of process CPU time of ``update(sample())``, over at least ``seconds``."""
     steps, start = 0, time.process_time()
@@ -253,7 +279,10 @@ def main(argv=None) -> None:
     parser.add_argument("--seconds", type=float, default=2.0, help="CPU seconds per way and round")
     parser.add_argument("--repeats", type=positive_int, default=5, help="rounds")
     parser.add_argument("--no-compile", action="store_true", help="leave out the compiled ways")
+    parser.add_argument("--profile", metavar="WAY", help="also print torch.profiler's table of 20 steps of this way")
     args = parser.parse_args(argv)
+    if args.profile:  # compiled kernels show in the profile by name
+        inductor_config.cpp.enable_kernel_profile = True
     torch.manual_seed(0)
     buffer = make_buffer(args.batch_size, args.size, torch.Generator().manual_seed(0))
     sds = buffer.sds
@@ -264,28 +293,38 @@ def main(argv=None) -> None:
     references = ("example", "hand-written, loss compiled", "matmul floor")
     print("| loss | step | steps/s | " + " | ".join(f"time / {way}" for way in references) + " | warm-up (s) |")
     print("|---|---|---|---|---|---|---|")
+    plain_buffer = labelled_buffer(buffer, args.batch_size, min(args.size, 20_000))
     for name in args.losses:
-        ways = {"example": example_update(name, sds, args.hidden, args.depth, None)}
+        ways = {"example": (example_update(name, sds, args.hidden, args.depth), buffer.sample)}
+        ways["plain loss on B labelled rows"] = (
+            example_update(name, sds, args.hidden, args.depth, plain=True),
+            plain_buffer.sample,
+        )
         if not args.no_compile:
-            ways["example, loss compiled"] = example_update(name, sds, args.hidden, args.depth, "loss")
-            ways["example, update compiled"] = example_update(name, sds, args.hidden, args.depth, "update")
+            for what in ("loss", "update"):
+                ways[f"example, {what} compiled"] = (
+                    example_update(name, sds, args.hidden, args.depth, what),
+                    buffer.sample,
+                )
         if name == "iql":
             state_dim = OBS_DIM + NUM_CONTEXTS
             for compiled in (False, True)[: 1 if args.no_compile else 2]:
                 hand = HandwrittenIQL(sds.action_space, state_dim, args.hidden, args.depth, Config(), compiled)
-                ways["hand-written" + (", loss compiled" if compiled else "")] = hand.update
-        floor, products = matmul_floor(example_update(name, sds, args.hidden, args.depth, None), buffer.sample())
-        ways["matmul floor"] = floor
+                ways["hand-written" + (", loss compiled" if compiled else "")] = (hand.update, buffer.sample)
+        floor, products = matmul_floor(example_update(name, sds, args.hidden, args.depth), buffer.sample())
+        ways["matmul floor"] = (floor, buffer.sample)
         warm_up = {}
-        for way, update in ways.items():  # compilation happens here
+        for way, (update, sample) in ways.items():  # compilation happens here
             start = time.perf_counter()
             for _ in range(3):
-                update(buffer.sample())
+                update(sample())
             warm_up[way] = time.perf_counter() - start
+        if args.profile:
+            profile(name, args.profile, ways)
         rates = {way: [] for way in ways}
         for _ in range(args.repeats):
-            for way, update in ways.items():
-                rates[way].append(steps_per_second(update, buffer.sample, args.seconds))
+            for way, (update, sample) in ways.items():
+                rates[way].append(steps_per_second(update, sample, args.seconds))
 
         def time_ratio(way, reference, rates=rates):  # the median over rounds of the step-time ratio
             if reference not in rates:

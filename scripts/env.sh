@@ -7,15 +7,15 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 venv="$root/.venv"
 stamp="$venv/.installed-$extra"
-want="$(cat setup.cfg pyproject.toml | sha256sum | cut -d' ' -f1)"
+want="$(cat setup.cfg pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$venv/bin/python" ]; then
     python3 -m venv "$venv"
 fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-    # torch is pinned and installed first so pip takes the local CPU wheel.
+    # the tested set (constraints.txt); torch first, so that pip takes the local CPU wheel
     "$venv/bin/python" -m pip install --quiet --upgrade pip
-    "$venv/bin/python" -m pip install --quiet "torch==2.13.0"
-    "$venv/bin/python" -m pip install --quiet -e ".[$extra]"
+    "$venv/bin/python" -m pip install --quiet -c constraints.txt torch
+    "$venv/bin/python" -m pip install --quiet -c constraints.txt -e ".[$extra]"
     echo "$want" > "$stamp"
 fi
 export PATH="$venv/bin:$PATH"

@@ -1070,7 +1070,8 @@ def test_the_hand_written_iql_computes_the_example_terms_on_the_same_weights(bat
     training_step = load_script("benchmarks/training_step.py")
     torch.manual_seed(seed)
     buffer = training_step.make_buffer(batch_size, 200, torch.Generator().manual_seed(seed))
-    loss_module, losses_of, *_ = training_step.make_example("iql", buffer.sds, hidden, depth)
+    loss_module, *_ = training_step.make_example("iql", buffer.sds, hidden, depth)
+    losses_of = training_step.SDSLoss(loss_module)
     with torch.no_grad():  # targets unlike the online Q networks, so that reading the wrong ones shows
         for target in loss_module.target_qvalue_network_params.values(True, True):
             target.add_(0.1 * torch.randn_like(target))
@@ -1099,24 +1100,29 @@ def test_the_matmul_floor_replays_the_products_of_the_update(capsys):
         floor, products = training_step.matmul_floor(update, buffer.sample())
         with update_flops.MatmulFlops() as replayed:
             floor()
-        loss_module, losses_of, *_ = training_step.make_example(name, buffer.sds, 16, 1)
-        terms = training_step.LOSS_TERMS[name]
-        assert products > 0 and replayed.total == update_flops.update_flops(losses_of, buffer.sample(), terms)
+        loss_module, *_ = training_step.make_example(name, buffer.sds, 16, 1)
+        counted = update_flops.update_flops(
+            training_step.SDSLoss(loss_module), buffer.sample(), training_step.LOSS_TERMS[name]
+        )
+        assert products > 0 and replayed.total == counted
 
 
 def test_the_training_step_benchmark_times_every_way(capsys):
     training_step = load_script("benchmarks/training_step.py")
     argv = ["--batch-size", "8", "--hidden", "8", "--depth", "1", "--size", "100", "--seconds", "0.01"]
     training_step.main([*argv, "--repeats", "1", "--no-compile"])
-    rows = [line.split("|")[1:-1] for line in capsys.readouterr().out.splitlines() if line.startswith(("| iql", "| cql"))]
+    rows = [
+        line.split("|")[1:-1] for line in capsys.readouterr().out.splitlines() if line.startswith(("| iql", "| cql"))
+    ]
     ways = [(loss.strip(), way.strip().split(" (")[0]) for loss, way, *_ in rows]
     assert ways == [
         ("iql", "example"),
+        ("iql", "plain loss on B labelled rows"),
         ("iql", "hand-written"),
         ("iql", "matmul floor"),
         ("cql", "example"),
+        ("cql", "plain loss on B labelled rows"),
         ("cql", "matmul floor"),
     ]
-    for _, _, rate, *ratios, _ in rows:
-        assert float(rate) > 0
+    assert all(float(row[2]) > 0 for row in rows)
     assert [row[3].strip() for row in rows if row[1].strip() == "example"] == ["1.00x", "1.00x"]
