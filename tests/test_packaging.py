@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import configparser
 import importlib.metadata
+import json
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -36,3 +40,68 @@ def test_the_metadata_gives_a_range_and_the_constraints_a_version_inside_it(name
 @pytest.mark.parametrize("name", PINNED)
 def test_the_tests_run_on_the_pinned_set(name):
     assert importlib.metadata.version(name).split("+")[0] == constraints()[name]
+
+
+def extras() -> set[str]:
+    config = configparser.ConfigParser()
+    config.read(ROOT / "setup.cfg")
+    return set(config["options.extras_require"])
+
+
+# What a user of the method imports: none of it may need an optional stack.
+CORE = (
+    "torchrl_sds",
+    "torchrl_sds.actions",
+    "torchrl_sds.buffer",
+    "torchrl_sds.checkpoint",
+    "torchrl_sds.context",
+    "torchrl_sds.env",
+    "torchrl_sds.goals",
+    "torchrl_sds.loss",
+    "torchrl_sds.transform",
+    "torchrl_sds.validation",
+)
+
+IMPORT_EVERY_MODULE = """
+import importlib, json, pkgutil, torchrl_sds
+outcome = {}
+for module in ["torchrl_sds", *(m.name for m in pkgutil.walk_packages(torchrl_sds.__path__, "torchrl_sds."))]:
+    try:
+        importlib.import_module(module)
+        outcome[module] = None
+    except ImportError as error:
+        outcome[module] = str(error)
+print(json.dumps(outcome))
+"""
+
+
+@pytest.fixture(scope="module")
+def fresh_venv(tmp_path_factory) -> Path:
+    """A venv holding the built wheel and only its required dependencies (the tested versions)."""
+    folder = tmp_path_factory.mktemp("wheel")
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(folder), str(ROOT)], check=True)
+    (wheel,) = folder.glob("torchrl_sds-*.whl")
+    venv = folder / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    install = [str(python), "-m", "pip", "--disable-pip-version-check", "-q", "install"]
+    subprocess.run([*install, "-c", str(ROOT / "constraints.txt"), str(wheel)], check=True)
+    return python
+
+
+def test_a_fresh_venv_with_only_the_required_dependencies_imports_the_core_and_names_the_extras(fresh_venv):
+    done = subprocess.run([str(fresh_venv), "-c", IMPORT_EVERY_MODULE], capture_output=True, text=True, check=True)
+    outcome = json.loads(done.stdout.splitlines()[-1])
+    assert set(CORE) <= set(outcome) and all(outcome[module] is None for module in CORE), outcome
+    failed = {module: message for module, message in outcome.items() if message is not None}
+    named = {module: re.search(r"pip install 'torchrl-sds\[(\w+)\]'", message) for module, message in failed.items()}
+    assert all(match is not None and match.group(1) in extras() for match in named.values()), failed
+    assert failed, "the fresh venv has no optional stack, so the modules that need one must refuse"
+
+
+def test_the_fresh_venv_holds_no_optional_stack(fresh_venv):
+    optional = ("gymnasium", "hydra", "matplotlib", "minari")
+    probe = f"import importlib.util as u; print([m for m in {optional!r} if u.find_spec(m)])"
+    done = subprocess.run([str(fresh_venv), "-c", probe], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"

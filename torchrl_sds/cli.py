@@ -16,13 +16,19 @@ import os
 import textwrap
 import tokenize
 
-from hydra.core.config_store import ConfigStore
-from hydra.core.hydra_config import HydraConfig
-from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import OverrideParseException
-from hydra.experimental.callback import Callback
-from hydra.types import RunMode
-from omegaconf import DictConfig, OmegaConf, ValidationError, open_dict
+from torchrl_sds._extras import missing_extra
+
+try:
+    from hydra.core.config_store import ConfigStore
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import OverrideParseException
+    from hydra.experimental.callback import Callback
+    from hydra.types import RunMode
+    from omegaconf import DictConfig, OmegaConf, ValidationError, open_dict
+except ImportError as error:
+    raise missing_extra(__name__, "examples", error) from error
+
 
 __all__ = ["CheckSettings", "field_docs", "help_page", "register", "settings"]
 

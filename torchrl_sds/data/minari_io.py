@@ -19,6 +19,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
+from torchrl_sds._extras import missing_extra
+
 __all__ = ["load_minari_transitions", "minari_replay_buffer"]
 
 _MAIN_DATA_FILE = "main_data.hdf5"
@@ -254,5 +256,5 @@ def _import_minari():
     try:
         import minari
     except ImportError as err:
-        raise ImportError("Reading Minari datasets needs minari and h5py: pip install 'minari[hdf5]'.") from err
+        raise missing_extra(__name__, "mazes", err) from err
     return minari

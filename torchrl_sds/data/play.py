@@ -25,6 +25,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from torchrl_sds.data.minari_io import _import_minari
 from torchrl_sds.tasks.ant import has_fallen
 from torchrl_sds.tasks.controllers import waypoint_controller
 from torchrl_sds.tasks.gym_mazes import env_id, make_maze_gym_env
@@ -125,8 +126,7 @@ def record_maze_dataset(
         >>> data.total_steps, data.total_episodes
         (300, 3)
     """
-    import minari
-    from minari import DataCollector
+    minari = _import_minari()
 
     if kind not in KINDS:
         raise ValueError(f"Unknown kind {kind!r}; expected one of {KINDS}.")
@@ -142,7 +142,7 @@ def record_maze_dataset(
         if controller is None and kind != "random":
             controller = waypoint_controller(geometry, robot, noise)
         generator = torch.Generator().manual_seed(seed)
-        env = DataCollector(make_maze_gym_env(maze, robot, episode_length), record_infos=False)
+        env = minari.DataCollector(make_maze_gym_env(maze, robot, episode_length), record_infos=False)
         env.action_space.seed(seed)
         steps, episode = 0, 0
         bar = tqdm(total=num_steps, desc=f"recording {dataset_id}", disable=not progress, mininterval=1)

@@ -13,7 +13,6 @@ import json
 import math
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDict
@@ -22,8 +21,14 @@ from torchrl.data import Bounded, TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
+from torchrl_sds._extras import missing_extra
 from torchrl_sds.tasks.gym_mazes import make_maze_gym_env
 from torchrl_sds.tasks.maze import MazeGeometry
+
+try:
+    import gymnasium as gym
+except ImportError as error:
+    raise missing_extra(__name__, "mazes", error) from error
 
 __all__ = [
     "GoalReaching",

@@ -14,7 +14,6 @@ import functools
 import itertools
 import math
 
-import gymnasium as gym
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -23,11 +22,17 @@ from torchrl.envs import CatTensors, Compose, DoubleToFloat, GymWrapper, StepCou
 from torchrl.envs.transforms import Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+from torchrl_sds._extras import missing_extra
 from torchrl_sds.actions import AugmentedActionSpace
 from torchrl_sds.env import AugmentedActionTransform, ContextTransform
 from torchrl_sds.tasks.controllers import waypoint_controller
 from torchrl_sds.tasks.gym_mazes import make_maze_gym_env
 from torchrl_sds.tasks.maze_tasks import MazeTask
+
+try:
+    import gymnasium as gym
+except ImportError as error:
+    raise missing_extra(__name__, "mazes", error) from error
 
 __all__ = [
     "Evaluator",

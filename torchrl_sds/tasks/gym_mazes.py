@@ -7,7 +7,13 @@ mazes here.
 
 from __future__ import annotations
 
-import gymnasium as gym
+from torchrl_sds._extras import missing_extra
+
+try:
+    import gymnasium as gym
+except ImportError as error:
+    raise missing_extra(__name__, "mazes", error) from error
+
 
 __all__ = ["default_episode_length", "env_id", "make_maze_gym_env"]
 
@@ -28,9 +34,7 @@ def default_episode_length(maze: str, robot: str) -> int:
         >>> default_episode_length("Medium", "point"), default_episode_length("Medium", "ant")
         (600, 1000)
     """
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
+    _register_mazes()
     return int(gym.spec(env_id(maze, robot)).max_episode_steps)
 
 
@@ -39,9 +43,7 @@ def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -
 
     The ant's observation leaves out contact forces, as D4RL's antmaze does (27 dims).
     """
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
+    _register_mazes()
     if robot == "ant":
         kwargs.setdefault("include_cfrc_ext_in_observation", False)
     return gym.make(
@@ -51,3 +53,12 @@ def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -
         max_episode_steps=max_episode_steps,
         **kwargs,
     )
+
+
+def _register_mazes() -> None:
+    """Registers gymnasium-robotics' envs with gymnasium."""
+    try:
+        import gymnasium_robotics
+    except ImportError as error:
+        raise missing_extra(__name__, "mazes", error) from error
+    gym.register_envs(gymnasium_robotics)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_sds._extras import missing_extra
 from torchrl_sds.checkpoint import save_figure_atomically
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.maze_tasks import MazeTask
@@ -27,8 +28,7 @@ def draw_maze(ax, task: MazeTask) -> None:
         >>> [text.get_text() for text in ax.texts]
         ['room 0', 'room 1', 'room 2', 'room 3']
     """
-    import matplotlib.patches as patches
-
+    patches = _matplotlib().patches
     maze = task.maze
     for r in range(maze.rows):
         for c in range(maze.cols):
@@ -140,10 +140,17 @@ def draw_value_maps(
     return _save(fig, path)
 
 
-def _pyplot():
-    import matplotlib
+def _matplotlib():
+    try:
+        import matplotlib
+        import matplotlib.patches
+    except ImportError as error:
+        raise missing_extra(__name__, "examples", error) from error
+    return matplotlib
 
-    matplotlib.use("Agg")  # files only, no display
+
+def _pyplot():
+    _matplotlib().use("Agg")  # files only, no display
     import matplotlib.pyplot as plt
 
     return plt
