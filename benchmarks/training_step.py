@@ -7,8 +7,8 @@ fused Adam; the actor's gradient norm clipped at 0.1; the soft target update) on
 synthetic data (29-float observations, 8-float actions, 4 integer contexts). Each step
 includes sampling. The ways of making it:
 
-- ``example``: the example's own pieces (``make_networks``, ``make_loss``, ``SDSLoss``,
-  ``make_optimizer``, ``make_update``), eager.
+- ``example``: the example's own pieces (``make_learner``: ``make_networks``, ``make_loss``, fused
+  Adam; ``SDSLoss``; ``make_update``), eager.
 - ``plain loss on B labelled rows``: the same networks, loss (unwrapped) and update on batches of
   ``B`` rows that hold their labels already: ``example`` against it is what SDS adds to a step.
 - ``example, loss compiled``: the same with ``torch.compile`` on the loss, as ``compile=true``
@@ -50,12 +50,11 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_sds import ContextEncoder, SDSLoss, SDSReplayBuffer, SDSTransform
-from torchrl_sds.backbones import LOSS_TERMS, make_loss
-from torchrl_sds.networks import make_networks
+from torchrl_sds.backbones import LOSS_TERMS
 from torchrl_sds.validation import positive_int
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
-from sds_maze import Config, make_optimizer, make_update  # noqa: E402  (the example's own pieces)
+from sds_maze import Config, make_learner, make_update  # noqa: E402  (the example's own pieces)
 
 NUM_CONTEXTS = 4
 MATMULS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default}
@@ -71,31 +70,15 @@ def make_buffer(batch_size: int, size: int, generator: torch.Generator) -> SDSRe
 
 
 def make_example(name: str, sds: SDSTransform, hidden: int, depth: int):
-    """The example's loss module (unwrapped) and its optimizer pieces."""
-    cfg = Config()
+    """The example's learner for the loss ``name``: ``(loss_module, optimizer, target_updater,
+    actor_parameters)``, the loss unwrapped."""
     conditioning = TensorDictModule(
         ContextEncoder(Categorical(NUM_CONTEXTS, dtype=torch.int64)), in_keys=["context"], out_keys=["context_features"]
     )
-    actor, qvalue, value = make_networks(
-        conditioning,
-        OBS_DIM,
-        sds.augmented_action_spec,
-        hidden=hidden,
-        depth=depth,
-        actor=cfg.actor,
-        action_space=sds.action_space,
+    cfg = Config(loss=name, hidden=hidden, depth=depth)
+    _, loss_module, target_updater, optimizer, actor_parameters = make_learner(
+        cfg, conditioning, OBS_DIM, sds.augmented_action_spec, sds.action_space
     )
-    loss_module, target_updater = make_loss(
-        name,
-        actor,
-        qvalue,
-        value if name == "iql" else None,
-        gamma=cfg.gamma,
-        tau=cfg.tau,
-        expectile=cfg.expectile,
-        temperature=cfg.temperature,
-    )
-    optimizer, actor_parameters = make_optimizer(loss_module, cfg.lr)
     return loss_module, optimizer, target_updater, actor_parameters
 
 

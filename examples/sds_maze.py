@@ -186,15 +186,39 @@ def play_data_sha256(cfg: Config) -> str:
     return manifest_digest(folder)
 
 
-def make_optimizer(loss_module, lr: float) -> tuple[torch.optim.Adam, list]:
-    """Adam over the loss's parameters, the actor's in the first parameter group (whose learning rate
-    the schedule sets), and the actor's parameters."""
+def make_learner(cfg: Config, conditioning, observation_dim: int, action_spec, action_space):
+    """The networks of ``cfg`` on ``cfg.device`` (the Q network reading actions as the env does, through
+    ``action_space``), its stock loss with the target updater, and Adam with the actor's parameters in
+    the first group (whose learning rate the schedule sets): ``(actor, loss_module, target_updater,
+    optimizer, actor_parameters)``."""
+    actor, qvalue, value = (
+        net.to(cfg.device)
+        for net in make_networks(
+            conditioning,
+            observation_dim,
+            action_spec,
+            hidden=cfg.hidden,
+            depth=cfg.depth,
+            actor=cfg.actor,
+            action_space=action_space,
+        )
+    )
+    loss_module, target_updater = make_loss(
+        cfg.loss,
+        actor,
+        qvalue,
+        value,
+        gamma=cfg.gamma,
+        tau=cfg.tau,
+        expectile=cfg.expectile,
+        temperature=cfg.temperature,
+    )
     actor_parameters = list(loss_module.actor_network_params.values(include_nested=True, leaves_only=True))
     in_actor = {id(p) for p in actor_parameters}
     critic_parameters = [p for p in loss_module.parameters() if id(p) not in in_actor]
     # fused: one kernel for all parameters (0.38 ms a step against 1.36 ms on one CPU thread, docs/performance.md)
-    optimizer = torch.optim.Adam([{"params": actor_parameters}, {"params": critic_parameters}], lr=lr, fused=True)
-    return optimizer, actor_parameters
+    optimizer = torch.optim.Adam([{"params": actor_parameters}, {"params": critic_parameters}], lr=cfg.lr, fused=True)
+    return actor, loss_module, target_updater, optimizer, actor_parameters
 
 
 def make_update(losses_of, terms, optimizer, target_updater, actor_parameters, actor_grad_clip: float):
@@ -276,33 +300,16 @@ def train(cfg: Config, dataset_sha256: str) -> dict:
     print(f"labels: {labelling.description}")
     augmented = labelling.action_space is not None
 
-    # 3. Networks on the observation and the context features, acting in the augmented action space.
-    actor, qvalue, value = (
-        net.to(cfg.device)
-        for net in make_networks(
-            labelling.conditioning,
-            play["observation"].shape[-1],
-            labelling.action_spec(loaded.action_spec),
-            hidden=cfg.hidden,
-            depth=cfg.depth,
-            actor=cfg.actor,
-            action_space=labelling.action_space,  # the critic reads actions as the env does
-        )
+    # 3. Networks on the observation and the context features, acting in the augmented action space,
+    # and a stock TorchRL loss on them; SDSLoss keeps its actor off a+.
+    actor, loss_module, target_updater, optimizer, actor_parameters = make_learner(
+        cfg,
+        labelling.conditioning,
+        play["observation"].shape[-1],
+        labelling.action_spec(loaded.action_spec),
+        labelling.action_space,
     )
     policy = actor if labelling.goal_module is None else TensorDictSequential(labelling.goal_module, actor)
-
-    # 4. A stock TorchRL loss; SDSLoss keeps its actor off a+.
-    loss_module, target_updater = make_loss(
-        cfg.loss,
-        actor,
-        qvalue,
-        value,
-        gamma=cfg.gamma,
-        tau=cfg.tau,
-        expectile=cfg.expectile,
-        temperature=cfg.temperature,
-    )
-    optimizer, actor_parameters = make_optimizer(loss_module, cfg.lr)
     losses_of = SDSLoss(loss_module) if augmented and cfg.actor_rows != "all" else loss_module
     # a fresh compile cache: in a process training run after run (a multirun's joblib worker) the old
     # runs' graphs would reach the recompile limit and fall back to eager
