@@ -60,6 +60,8 @@ CORE = (
     "torchrl_sds.loss",
     "torchrl_sds.transform",
     "torchrl_sds.validation",
+    "torchrl_sds.tasks",  # the tasks' geometry and contexts, and the gridworld: no simulator
+    "torchrl_sds.tasks.gridworld",
 )
 
 IMPORT_EVERY_MODULE = """

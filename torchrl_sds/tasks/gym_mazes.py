@@ -2,18 +2,18 @@
 
 The bottom of :mod:`torchrl_sds.tasks`: it imports nothing of the package, so the ant's task,
 the evaluation envs and the data recorder (:mod:`torchrl_sds.data.play`) all build their
-mazes here.
+mazes here. gymnasium is imported only when a maze is made, so that the tasks' geometry and the
+gridworld need none of the ``mazes`` extra.
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from torchrl_sds._extras import missing_extra
 
-try:
+if TYPE_CHECKING:
     import gymnasium as gym
-except ImportError as error:
-    raise missing_extra(__name__, "mazes", error) from error
-
 
 __all__ = ["default_episode_length", "env_id", "make_maze_gym_env"]
 
@@ -34,8 +34,7 @@ def default_episode_length(maze: str, robot: str) -> int:
         >>> default_episode_length("Medium", "point"), default_episode_length("Medium", "ant")
         (600, 1000)
     """
-    _register_mazes()
-    return int(gym.spec(env_id(maze, robot)).max_episode_steps)
+    return int(_registered_gymnasium().spec(env_id(maze, robot)).max_episode_steps)
 
 
 def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -> gym.Env:
@@ -43,10 +42,10 @@ def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -
 
     The ant's observation leaves out contact forces, as D4RL's antmaze does (27 dims).
     """
-    _register_mazes()
+    gymnasium = _registered_gymnasium()
     if robot == "ant":
         kwargs.setdefault("include_cfrc_ext_in_observation", False)
-    return gym.make(
+    return gymnasium.make(
         env_id(maze, robot),
         continuing_task=True,
         reset_target=False,
@@ -55,10 +54,12 @@ def make_maze_gym_env(maze: str, robot: str, max_episode_steps: int, **kwargs) -
     )
 
 
-def _register_mazes() -> None:
-    """Registers gymnasium-robotics' envs with gymnasium."""
+def _registered_gymnasium():
+    """gymnasium, with gymnasium-robotics' envs registered."""
     try:
+        import gymnasium
         import gymnasium_robotics
     except ImportError as error:
         raise missing_extra(__name__, "mazes", error) from error
-    gym.register_envs(gymnasium_robotics)
+    gymnasium.register_envs(gymnasium_robotics)
+    return gymnasium
