@@ -1,7 +1,7 @@
 """Matmul FLOPs of one update: SDS with the separate actor batch against the plain loss on B rows.
 
-The example's own pieces (``make_networks`` with the canonical action reading, ``make_loss``,
-``SDSLoss``) on AntMaze-sized batches: one forward and backward of the summed terms of
+The example's own pieces (its learner, ``make_learner``, as ``training_step.make_example`` builds it
+for four integer contexts, and ``SDSLoss``) on AntMaze-sized batches: one forward and backward of the summed terms of
 ``LOSS_TERMS``, counted by a dispatch mode with torch's own FLOP formulas (matmuls, as
 ``torch.utils.flop_counter`` counts them). ``sds`` samples ``2B`` rows from ``SDSTransform(...,
 separate_actor_batch=True)`` (the critic's ``B`` and the actor's ``B``); ``plain`` is the same
@@ -21,15 +21,14 @@ import statistics
 import time
 
 import torch
-from antmaze_sized import ACTION_SPEC, OBS_DIM, random_goal_data, random_transitions
-from tensordict.nn import TensorDictModule
+from antmaze_sized import ACTION_SPEC, random_goal_data, random_transitions
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import flop_registry
-from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from training_step import make_example
 
-from torchrl_sds import ContextEncoder, SDSLoss, SDSTransform
-from torchrl_sds.backbones import LOSS_TERMS, make_loss
-from torchrl_sds.networks import make_networks
+from torchrl_sds import SDSLoss, SDSTransform
+from torchrl_sds.backbones import LOSS_TERMS
 from torchrl_sds.validation import positive_int
 
 
@@ -84,9 +83,6 @@ def main(argv=None) -> None:
     buffer.extend(play)
     sample = buffer.sample(2 * args.batch_size)
     labelled = sample[: args.batch_size].exclude(sds.actor_batch_key)  # the critic's rows, labels and all
-    conditioning = TensorDictModule(
-        ContextEncoder(Categorical(4, dtype=torch.int64)), in_keys=["context"], out_keys=["context_features"]
-    )
     rate = matmul_rate(args.batch_size, args.hidden)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; torch.mm at {rate / 1e9:.1f} GFLOP/s")
     print(
@@ -94,15 +90,7 @@ def main(argv=None) -> None:
         "\n|---|---|---|---|---|"
     )
     for name, terms in LOSS_TERMS.items():
-        actor, qvalue, value = make_networks(
-            conditioning,
-            OBS_DIM,
-            sds.augmented_action_spec,
-            hidden=args.hidden,
-            depth=args.depth,
-            action_space=sds.action_space,
-        )
-        loss_module, _ = make_loss(name, actor, qvalue, value if name == "iql" else None)
+        loss_module, *_ = make_example(name, sds, args.hidden, args.depth)  # the example's learner
         plain = update_flops(loss_module, labelled, terms)
         wrapped = update_flops(SDSLoss(loss_module), sample, terms)
         print(f"| {name} | {wrapped / 1e6:.1f} | {plain / 1e6:.1f} | {wrapped / plain:.3f} | {rate / wrapped:.0f} |")
