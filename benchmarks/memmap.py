@@ -28,7 +28,7 @@ from torchrl.data import SliceSampler, TensorDictReplayBuffer, TensorStorage
 from tqdm import tqdm
 
 from torchrl_sds import SDSReplayBuffer, SDSTransform
-from torchrl_sds.checkpoint import load_memmap_safely, write_text_atomically
+from torchrl_sds.files import load_memmap_safely, write_text_atomically
 from torchrl_sds.validation import positive_int
 
 BYTES_PER_TRANSITION = 4 * (2 * OBS_DIM + ACTION_DIM + 1)  # the floats and an int32 episode id

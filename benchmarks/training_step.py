@@ -1,6 +1,6 @@
 """Training-step speed: the example's update against a hand-written one and the matmul floor.
 
-Every step is one gradient update of ``examples/sds_maze.py`` at its defaults (batch ``B``, the
+Every step is one gradient update of ``paper/sds_maze.py`` at its defaults (batch ``B``, the
 separate actor batch: a sample of ``2B`` rows from ``SDSReplayBuffer``, the critic's ``B`` and
 the actor's ``B``; 2 x 256 ReLU networks; the Gaussian actor; the canonical action reading;
 fused Adam; the actor's gradient norm clipped at 0.1; the soft target update) on AntMaze-sized
@@ -49,11 +49,11 @@ from torch import nn
 from torch.utils._python_dispatch import TorchDispatchMode
 from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 
+from sds_paper.backbones import LOSS_TERMS
 from torchrl_sds import ContextEncoder, SDSLoss, SDSReplayBuffer, SDSTransform
-from torchrl_sds.backbones import LOSS_TERMS
 from torchrl_sds.validation import positive_int
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "paper"))
 from sds_maze import Config, make_learner, make_update  # noqa: E402  (the example's own pieces)
 
 NUM_CONTEXTS = 4

@@ -27,8 +27,8 @@ from torch.utils.flop_counter import flop_registry
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from training_step import make_example
 
+from sds_paper.backbones import LOSS_TERMS
 from torchrl_sds import SDSLoss, SDSTransform
-from torchrl_sds.backbones import LOSS_TERMS
 from torchrl_sds.validation import positive_int
 
 

@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 import torchrl_sds
-from torchrl_sds.checkpoint import write_bytes_atomically
+from torchrl_sds.files import write_bytes_atomically
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE / "_ext"))
@@ -38,7 +38,7 @@ nb_merge_streams = True
 nb_output_stderr = "remove"  # import-time warnings of gymnasium's env registry are not the tutorial
 
 # -- the API: one page per public name (api_members.py writes the stubs), signatures with types
-api_packages = ["torchrl_sds"]
+api_packages = ["torchrl_sds", "sds_paper"]
 autosummary_generate = False  # api_members.py generates the stubs
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"

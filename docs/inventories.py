@@ -26,7 +26,7 @@ import re
 import zlib
 from pathlib import Path
 
-from torchrl_sds.checkpoint import write_bytes_atomically
+from torchrl_sds.files import write_bytes_atomically
 
 OUT = Path(__file__).parent / "_inventories"
 

@@ -31,13 +31,12 @@ from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor, QValueAc
 from torchrl.objectives import DiscreteCQLLoss, DiscreteIQLLoss, SoftUpdate
 from tqdm import tqdm
 
+from sds_paper.cli import check_settings, register, settings
 from torchrl_sds import REWARD_SCHEMES, CatContext, SDSLoss, SDSTransform
-from torchrl_sds.checkpoint import write_text_atomically
-from torchrl_sds.cli import register, settings
+from torchrl_sds.files import write_text_atomically
 from torchrl_sds.tasks.evaluation import evaluate
 from torchrl_sds.tasks.gridworld import GridFourRoomsTask, random_walks
 from torchrl_sds.tasks.pictures import _pyplot, _save
-from torchrl_sds.validation import check_settings
 
 
 @dataclass

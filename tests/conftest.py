@@ -62,7 +62,7 @@ def compose_config(relative_dir: str, overrides=(), with_hydra: bool = False):
 
 def help_meanings(help_text: str, config_class) -> dict[str, str]:
     """``{name: the meaning shown under it}`` for each field of ``config_class`` that a script's
-    ``--help`` lists as ``name=default`` (``torchrl_sds.cli.help_page``), rewrapped on one line."""
+    ``--help`` lists as ``name=default`` (``sds_paper.cli.help_page``), rewrapped on one line."""
     meanings = {}
     for f in dataclasses.fields(config_class):
         _, found, entry = help_text.partition(f"\n  {f.name}={f.default}  (")
@@ -74,7 +74,7 @@ def help_meanings(help_text: str, config_class) -> dict[str, str]:
 
 _HOLD_FOLDER = """
 import sys, time
-from torchrl_sds.checkpoint import sole_writer
+from torchrl_sds.files import sole_writer
 with sole_writer(sys.argv[1]):
     print("holding", flush=True)
     time.sleep(60)
@@ -83,7 +83,7 @@ with sole_writer(sys.argv[1]):
 
 @contextlib.contextmanager
 def folder_held_by_another_process(folder):
-    """Another process holds ``folder`` as its sole writer (``torchrl_sds.checkpoint.sole_writer``)
+    """Another process holds ``folder`` as its sole writer (``torchrl_sds.files.sole_writer``)
     for the block, as a worker a killed multirun left running would; yields its pid."""
     holder = subprocess.Popen([sys.executable, "-c", _HOLD_FOLDER, str(folder)], stdout=subprocess.PIPE, text=True)
     try:

@@ -1,4 +1,4 @@
-"""examples/ant_controller.py: it trains the ant's policy with SAC, resumes, and records how."""
+"""paper/ant_controller.py: it trains the ant's policy with SAC, resumes, and records how."""
 
 from __future__ import annotations
 
@@ -33,11 +33,11 @@ TINY = dict(
 
 @pytest.fixture(scope="module")
 def ant():
-    return load_script("examples/ant_controller.py")
+    return load_script("paper/ant_controller.py")
 
 
 def cli(*overrides, cwd=None):
-    return run_script("examples/ant_controller.py", *overrides, cwd=cwd)
+    return run_script("paper/ant_controller.py", *overrides, cwd=cwd)
 
 
 def test_training_resumes_from_its_checkpoint(ant, tmp_path):
@@ -77,8 +77,8 @@ def test_traversal_is_timed_by_the_steps_per_cell(ant):
 )
 def test_the_record_names_the_command_that_reproduces_the_run(ant, settings, overrides):
     command = ant.command_line(ant.Config(**settings))
-    assert command == "python examples/ant_controller.py" + overrides
-    assert OmegaConf.to_object(compose_config("examples/configs/ant_controller", shlex.split(command)[2:])) == (
+    assert command == "python paper/ant_controller.py" + overrides
+    assert OmegaConf.to_object(compose_config("paper/configs/ant_controller", shlex.split(command)[2:])) == (
         ant.Config(**settings)
     )
 

@@ -1,4 +1,4 @@
-"""Sweeps of examples/sds_maze.py (hydra multiruns) and benchmarks/results.py, which builds the
+"""Sweeps of paper/sds_maze.py (hydra multiruns) and paper/results.py, which builds the
 pages from the runs' records."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import pytest
 import torch
 from conftest import load_script
 
-from torchrl_sds.records import code_version, write_record
+from sds_paper.records import code_version, write_record
 
 ROOT = Path(__file__).parents[1]
 TINY = dict(
@@ -41,8 +41,8 @@ TINY = dict(
 
 @functools.cache
 def results_script():
-    """benchmarks/results.py, loaded once: the fixtures, lanes and :func:`record` share it."""
-    return load_script("benchmarks/results.py")
+    """paper/results.py, loaded once: the fixtures, lanes and :func:`record` share it."""
+    return load_script("paper/results.py")
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def results():
 @pytest.fixture(scope="module")
 def lanes():
     results_script()  # the module lanes imports
-    return load_script("benchmarks/lanes.py")
+    return load_script("paper/lanes.py")
 
 
 def multirun(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
@@ -65,7 +65,7 @@ def multirun(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
         f"record={tmp_path / 'records' / 'quick'}/${{hydra:job.override_dirname}}.json",
         "hydra.launcher.n_jobs=2",
     ]
-    command = [sys.executable, str(ROOT / "examples" / "sds_maze.py"), "-m", "sweep=quick", *settings, *where]
+    command = [sys.executable, str(ROOT / "paper" / "sds_maze.py"), "-m", "sweep=quick", *settings, *where]
     done = subprocess.run([*command, *overrides], capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     return done
@@ -79,14 +79,14 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
     assert len(records) == 4
     for path in records:
         record = json.loads(path.read_text())
-        assert record["code"] == code_version(ROOT / "examples" / "sds_maze.py", labelling=record["config"]["labels"])
-        assert record["command"].startswith("python examples/sds_maze.py -m ") and "sweep=quick" in record["command"]
+        assert record["code"] == code_version(ROOT / "paper" / "sds_maze.py", labelling=record["config"]["labels"])
+        assert record["command"].startswith("python paper/sds_maze.py -m ") and "sweep=quick" in record["command"]
         assert record["config"]["steps"] == 10 and 0.0 <= record["success"]["other_rooms"] <= 1.0
         # each job has its own folder, named by its overrides (how it runs and where are left out)
         run = tmp_path / "runs" / path.stem
         assert (run / "summary.json").exists() and (run / ".hydra" / "overrides.yaml").exists()
         assert "data_root" not in path.stem and f"seed={record['config']['seed']}" in path.stem
-        # named as benchmarks/lanes.py finds it: by the settings that change what is learned
+        # named as paper/lanes.py finds it: by the settings that change what is learned
         job = {key: str(record["config"][key]) for key in ("seed", "task", "labels", *TINY) if key != "compile"}
         assert lanes.record_path("quick", job, tmp_path / "records") == path and lanes.recorded(path)
     # a rerun, as after an interruption: every job finds its record and trains nothing
@@ -125,7 +125,7 @@ def results_row(text: str, cell: str) -> str:
     return next(line for line in text.splitlines() if line.startswith(f"| {cell} |"))
 
 
-#: What a run's record says of the libraries it ran with (``torchrl_sds.records.library_versions``).
+#: What a run's record says of the libraries it ran with (``sds_paper.records.library_versions``).
 LIBRARIES = {"torch": "2.6.0", "torchrl": "0.7.0", "numpy": "2.2.0"}
 CURRENT = "the current code"  # record()'s default code: the current version of the record's labelling
 
@@ -143,7 +143,7 @@ def record(
     dataset_sha256="d" * 64,
     **changed,
 ) -> Path:
-    """A run's record as examples/sds_maze.py writes it, for the job of the sweep named by ``folder`` (the
+    """A run's record as paper/sds_maze.py writes it, for the job of the sweep named by ``folder`` (the
     ablations sweep's by its ``ablation``), where the job writes it; its settings those the sweep plans but for
     ``changed``. ``code``: the version that made it (None: from before records carried one); ``libraries`` and
     ``dataset_sha256`` None: from before records carried them. Returns its path."""
@@ -172,7 +172,7 @@ def record(
             "goal_examples": 100,
             "config": config,
             **{name: value for name, value in entries.items() if value is not None},
-            "command": "python examples/sds_maze.py -m " + " ".join(f"{k}={v}" for k, v in job.items()),
+            "command": "python paper/sds_maze.py -m " + " ".join(f"{k}={v}" for k, v in job.items()),
             "overrides": [f"{k}={v}" for k, v in job.items()],
         },
     )
@@ -236,7 +236,7 @@ def test_a_grid_is_every_combination_of_its_swept_values(results, sweep, axes):
 
 
 def test_the_lanes_queue_is_the_grids_in_order_leaving_out_what_the_current_code_made(results, lanes, tmp_path):
-    script = ROOT / "examples" / "sds_maze.py"
+    script = ROOT / "paper" / "sds_maze.py"
     record(tmp_path / "quick", labels="sds", code=code_version(script, labelling="sds"))
     record(tmp_path / "quick", labels="oracle", code="older")  # stale: to be trained again
     planned = [(sweep, job) for sweep in ("quick", "ablations") for job in results.grid(sweep)]
@@ -300,7 +300,7 @@ def test_a_lane_counts_a_broken_or_unplanned_record_as_not_recorded(results, lan
 def test_two_lanes_claiming_at_once_never_take_the_same_job(results, lanes, tmp_path):
     # each claims five jobs, then holds them (stays running) until the test has read both
     claimer = (
-        f"import sys; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); from pathlib import Path; import json, lanes; "
+        f"import sys; sys.path.insert(0, {str(ROOT / 'paper')!r}); from pathlib import Path; import json, lanes; "
         f"queue, records = Path({str(tmp_path)!r}), Path({str(tmp_path / 'records')!r}); "
         "print(json.dumps([lanes.claim(['quick'], queue, records=records)[1] for _ in range(5)]), flush=True); "
         "sys.stdin.read()"
@@ -390,7 +390,7 @@ def test_a_stopped_lane_ends_its_jobs_workers_too(tmp_path):  # SIGINT goes to t
         [
             sys.executable,
             "-c",
-            f"import sys; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); from pathlib import Path; import lanes; "
+            f"import sys; sys.path.insert(0, {str(ROOT / 'paper')!r}); from pathlib import Path; import lanes; "
             f"lanes.run_job([sys.executable, '-c', {job!r}], Path({str(tmp_path / 'job.log')!r}), grace_seconds=600)",
         ]
     )
@@ -427,7 +427,7 @@ def test_the_quick_page_reads_the_ten_seed_runs_and_says_which_cells_have_them(r
 
 def test_the_page_keeps_the_grids_records_and_says_which_accepted_code_made_them(results, tmp_path):
     quick = tmp_path / "records" / "quick"
-    record(quick, seed=0, success=0.6, code=code_version(ROOT / "examples" / "sds_maze.py", labelling="sds"))
+    record(quick, seed=0, success=0.6, code=code_version(ROOT / "paper" / "sds_maze.py", labelling="sds"))
     record(quick, seed=1, success=0.4, code="older")
     record(quick, seed=2, success=0.5, code=None)
     record(quick, labels="oracle", seed=0, success=0.2, libraries=None, dataset_sha256=None)
@@ -481,7 +481,7 @@ def test_a_readme_without_its_table_lines_once_each_is_refused(results, tmp_path
 
 @pytest.mark.parametrize("made_by", ["oracle", "sds"])
 def test_each_record_is_checked_against_its_own_labellings_code_version(results, tmp_path, made_by):
-    script = ROOT / "examples" / "sds_maze.py"
+    script = ROOT / "paper" / "sds_maze.py"
     record(tmp_path / "records" / "quick", labels="sds", code=code_version(script, labelling="sds"))
     record(tmp_path / "records" / "quick", labels="oracle", code=code_version(script, labelling=made_by))
     if made_by == "oracle":
@@ -881,18 +881,18 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
 @pytest.mark.parametrize(
     "script, argv",
     [
-        ("sampling", ["--repeats", "0"]),
-        ("training_step", ["--batch-size", "0"]),
-        ("memory", ["--batches", "-1"]),
-        ("kill_resume", ["--trials", "0"]),
-        ("results", ["--reps", "0"]),
-        ("evaluation_speed", ["--episodes", "0"]),
-        ("play_data", ["--pairs", "0"]),
-        ("update_flops", ["--batch-size", "0"]),
+        ("benchmarks/sampling", ["--repeats", "0"]),
+        ("benchmarks/training_step", ["--batch-size", "0"]),
+        ("benchmarks/memory", ["--batches", "-1"]),
+        ("paper/kill_resume", ["--trials", "0"]),
+        ("paper/results", ["--reps", "0"]),
+        ("benchmarks/evaluation_speed", ["--episodes", "0"]),
+        ("benchmarks/play_data", ["--pairs", "0"]),
+        ("benchmarks/update_flops", ["--batch-size", "0"]),
     ],
 )
 def test_benchmark_scripts_refuse_counts_below_one(script, argv):
-    path = ROOT / "benchmarks" / f"{script}.py"
+    path = ROOT / f"{script}.py"
     done = subprocess.run([sys.executable, str(path), *argv], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "must be at least 1" in done.stderr
 

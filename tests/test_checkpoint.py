@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torchrl_sds.checkpoint import TrainingCheckpoint
+from sds_paper.resume import TrainingCheckpoint
 
 
 def make_run():

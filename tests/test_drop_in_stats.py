@@ -1,4 +1,4 @@
-"""benchmarks/drop_in.py: run records in, per-seed values out (the statistics are rliable's)."""
+"""paper/drop_in.py: run records in, per-seed values out (the statistics are rliable's)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from conftest import load_script
 
 @pytest.fixture(scope="module")
 def drop_in():
-    return load_script("benchmarks/drop_in.py")
+    return load_script("paper/drop_in.py")
 
 
 def test_an_example_run_and_a_logged_run_are_recorded_per_arm_and_seed(drop_in, tmp_path):
@@ -35,7 +35,7 @@ def test_an_example_run_and_a_logged_run_are_recorded_per_arm_and_seed(drop_in, 
     drop_in.record_log(log, "torchrl_iql_sds_loss", 1, "python iql_offline.py", records)
     assert drop_in.load(records) == {"separate": {3: 0.62}, "torchrl_iql_sds_loss": {1: 0.70}}
     recorded = json.loads((records / "separate" / "seed3.json").read_text())
-    assert recorded["command"] == "python examples/sds_maze.py actor_rows=separate seed=3"
+    assert recorded["command"] == "python paper/sds_maze.py actor_rows=separate seed=3"
 
 
 def test_an_unfinished_log_is_refused(drop_in, tmp_path):

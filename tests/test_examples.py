@@ -17,13 +17,13 @@ import torch
 from conftest import compose_config, folder_held_by_another_process, load_script
 from omegaconf import OmegaConf
 
-from torchrl_sds.backbones import LOSS_TERMS
-from torchrl_sds.checkpoint import save_atomically
+from sds_paper.backbones import LOSS_TERMS
+from torchrl_sds.files import save_atomically
 
 
 @pytest.fixture(scope="module")
 def example():
-    return load_script("examples/sds_maze.py")
+    return load_script("paper/sds_maze.py")
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ _KILLED_WRITER = """
 import io, os, signal, sys
 from pathlib import Path
 import torch
-from torchrl_sds.checkpoint import save_atomically
+from torchrl_sds.files import save_atomically
 
 def save_half_then_die(state, file):
     data = io.BytesIO()
@@ -323,11 +323,11 @@ def test_a_wrong_setting_is_refused_before_any_work(example, data_root, tmp_path
     assert not (tmp_path / "run").exists()
 
 
-SCRIPT = Path(__file__).parents[1] / "examples" / "sds_maze.py"
+SCRIPT = Path(__file__).parents[1] / "paper" / "sds_maze.py"
 
 
 def composed(overrides, with_hydra=False):
-    return compose_config("examples/configs/sds_maze", overrides, with_hydra)
+    return compose_config("paper/configs/sds_maze", overrides, with_hydra)
 
 
 @pytest.mark.parametrize(
@@ -359,8 +359,8 @@ def test_every_sweep_sweeps_settings_and_records_each_job_by_its_overrides(examp
     params = config.hydra.sweeper.params
     assert params and set(params) <= {f.name for f in dataclasses.fields(example.Config)} | {"ablation"}
     assert config.hydra.launcher._target_.endswith("JoblibLauncher")
-    folder = load_script("benchmarks/results.py").PAGES[sweep].get("records", sweep)  # where the pages look
-    assert OmegaConf.to_container(config)["record"] == f"docs/records/{folder}/${{hydra:job.override_dirname}}.json"
+    folder = load_script("paper/results.py").PAGES[sweep].get("records", sweep)  # where the pages look
+    assert OmegaConf.to_container(config)["record"] == f"paper/records/{folder}/${{hydra:job.override_dirname}}.json"
     assert config.output_dir == f"outputs/sweeps/{sweep}"
 
 

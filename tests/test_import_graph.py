@@ -1,5 +1,6 @@
-"""The package's modules import each other in a one-way order: no circle, not even through a
-function-level import."""
+"""The packages' modules import each other in a one-way order: no circle, not even through a
+function-level import, and no arrow from the method (``torchrl_sds``) into the paper's
+benchmark (``sds_paper``)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).parents[1] / "torchrl_sds"
+ROOT = Path(__file__).parents[1]
+PACKAGES = (ROOT / "torchrl_sds", ROOT / "paper" / "sds_paper")
 
 
-def module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+def module_name(path: Path, package: Path) -> str:
+    parts = path.relative_to(package.parent).with_suffix("").parts
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
@@ -21,7 +23,7 @@ def import_graph() -> dict[str, set[str]]:
     at module level or inside a function. ``from a import b`` names module ``a.b`` where there
     is one, else ``a``; a module's parent packages are not counted (Python runs them first,
     whatever the module imports)."""
-    modules = {module_name(path): path for path in PACKAGE.rglob("*.py")}
+    modules = {module_name(path, package): path for package in PACKAGES for path in package.rglob("*.py")}
     graph = {}
     for name, path in modules.items():
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
@@ -67,6 +69,19 @@ def test_the_package_imports_in_one_direction():
     assert "torchrl_sds.tasks.maze" in graph and graph["torchrl_sds.data.play"]  # the graph was read
     cycle = find_cycle(graph)
     assert cycle is None, "import circle: " + " -> ".join(cycle)
+
+
+def test_the_method_never_imports_the_benchmark():
+    graph = import_graph()
+    assert "torchrl_sds.transform" in graph["sds_paper.baselines.labelling"]  # the benchmark's arrows were read
+    into_benchmark = {
+        (module, imported)
+        for module, imports in graph.items()
+        if module.split(".")[0] == "torchrl_sds"
+        for imported in imports
+        if imported.split(".")[0] == "sds_paper"
+    }
+    assert not into_benchmark
 
 
 @pytest.mark.parametrize(

@@ -7,8 +7,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.data import Bounded, Categorical
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from sds_paper.networks import ACTORS, make_networks
 from torchrl_sds import ContextEncoder
-from torchrl_sds.networks import ACTORS, make_networks
 
 
 def _networks(actor, action_dim=3, seed=0):

@@ -8,10 +8,13 @@ import json
 import re
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
 from packaging.requirements import Requirement
+
+import torchrl_sds
 
 ROOT = Path(__file__).parents[1]
 PINNED = ("torch", "torchrl", "tensordict")
@@ -53,7 +56,7 @@ CORE = (
     "torchrl_sds",
     "torchrl_sds.actions",
     "torchrl_sds.buffer",
-    "torchrl_sds.checkpoint",
+    "torchrl_sds.files",
     "torchrl_sds.context",
     "torchrl_sds.env",
     "torchrl_sds.goals",
@@ -100,6 +103,13 @@ def test_a_fresh_venv_with_only_the_required_dependencies_imports_the_core_and_n
     named = {module: re.search(r"pip install 'torchrl-sds\[(\w+)\]'", message) for module, message in failed.items()}
     assert all(match is not None and match.group(1) in extras() for match in named.values()), failed
     assert failed, "the fresh venv has no optional stack, so the modules that need one must refuse"
+
+
+def test_the_wheel_holds_the_method_and_not_the_benchmark(fresh_venv):
+    (wheel,) = fresh_venv.parents[2].glob("torchrl_sds-*.whl")
+    with zipfile.ZipFile(wheel) as archive:
+        tops = {name.split("/")[0] for name in archive.namelist()}
+    assert tops == {"torchrl_sds", f"torchrl_sds-{torchrl_sds.__version__}.dist-info"}
 
 
 def test_the_fresh_venv_holds_no_optional_stack(fresh_venv):

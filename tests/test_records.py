@@ -1,11 +1,11 @@
-"""torchrl_sds.records: a run's record, reused only for the same settings and code."""
+"""sds_paper.records: a run's record, reused only for the same settings and code."""
 
 from __future__ import annotations
 
 import pytest
 
-from torchrl_sds import baselines, records
-from torchrl_sds.records import code_version, find_record, write_record
+from sds_paper import baselines, records
+from sds_paper.records import code_version, find_record, write_record
 
 SCRIPT = '''"""A script."""
 
@@ -72,19 +72,22 @@ LABELLINGS = list(baselines.LABELLINGS)
 @pytest.mark.parametrize(
     "module, stale",
     [
-        ("baselines/rp.py", {"rp"}),
-        ("baselines/reward_models.py", {"rp", "uds_rp", "pds"}),
-        ("baselines/hindsight.py", {"goal_prediction", "goal_prediction_state"}),  # imported by goal_prediction.py
-        ("baselines/goal_prediction.py", {"goal_prediction", "goal_prediction_state"}),  # one module, both
-        ("baselines/labelling.py", set(LABELLINGS)),
-        ("baselines/__init__.py", set(LABELLINGS)),  # make_labelling
-        ("transform.py", set(LABELLINGS)),
-        ("tasks/training_plots.py", set()),  # it only draws
+        ("sds_paper/baselines/rp.py", {"rp"}),
+        ("sds_paper/baselines/reward_models.py", {"rp", "uds_rp", "pds"}),
+        (
+            "sds_paper/baselines/hindsight.py",
+            {"goal_prediction", "goal_prediction_state"},
+        ),  # imported by goal_prediction.py
+        ("sds_paper/baselines/goal_prediction.py", {"goal_prediction", "goal_prediction_state"}),  # one module, both
+        ("sds_paper/baselines/labelling.py", set(LABELLINGS)),
+        ("sds_paper/baselines/__init__.py", set(LABELLINGS)),  # make_labelling
+        ("torchrl_sds/transform.py", set(LABELLINGS)),
+        ("sds_paper/training_plots.py", set()),  # it only draws
     ],
 )
 def test_a_labellings_version_covers_its_own_baselines_and_the_common_code(monkeypatch, module, stale):
     before = {name: records.code_version(labelling=name) for name in [*LABELLINGS, None]}
-    edited = records.PACKAGE / module
+    edited = package_file(module)
     assert edited.exists()
     edit = "def edited():\n    return 1\n"  # a function: what counts of __init__ is its functions
     monkeypatch.setattr(records, "_source", lambda path: path.read_text() + (edit if path == edited else ""))
@@ -93,8 +96,13 @@ def test_a_labellings_version_covers_its_own_baselines_and_the_common_code(monke
     assert (after[None] != before[None]) is (module not in records.DRAWING)  # the whole package's version
 
 
+def package_file(module: str):
+    """``module`` (``package/path.py``) in the package of :data:`records.PACKAGES` it names."""
+    return next(package.parent / module for package in records.PACKAGES if module.startswith(f"{package.name}/"))
+
+
 def test_every_module_that_only_draws_exists():
-    assert all((records.PACKAGE / module).exists() for module in records.DRAWING)
+    assert all(package_file(module).exists() for module in records.DRAWING)
 
 
 @pytest.mark.parametrize(
@@ -102,8 +110,8 @@ def test_every_module_that_only_draws_exists():
     [
         ("from .hindsight import GoalReachedReward", {"hindsight.py"}),
         ("from . import goal_generator", {"goal_generator.py"}),
-        ("import torchrl_sds.baselines.oracle as oracle", {"oracle.py"}),
-        ("from torchrl_sds.baselines import RewardModel", "every"),  # through __init__, which imports all
+        ("import sds_paper.baselines.oracle as oracle", {"oracle.py"}),
+        ("from sds_paper.baselines import RewardModel", "every"),  # through __init__, which imports all
         ("from ..transform import SDSTransform", set()),  # outside the baselines
     ],
 )

@@ -24,10 +24,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tensordict import NonTensorData, TensorDict
 
+from sds_paper.records import read_record
+from sds_paper.resume import TrainingCheckpoint, drop_logged_after
 from torchrl_sds import ContextGoalDataset
-from torchrl_sds.checkpoint import (
-    TrainingCheckpoint,
-    drop_logged_after,
+from torchrl_sds.files import (
     load_checkpoint,
     load_memmap_safely,
     save_atomically,
@@ -35,7 +35,6 @@ from torchrl_sds.checkpoint import (
     write_manifest,
     write_text_atomically,
 )
-from torchrl_sds.records import read_record
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,7 +78,7 @@ def test_a_checkpoint_that_needs_pickle_is_refused_unread(tmp_path, marker, wher
 
 
 def test_the_examples_resume_path_refuses_a_malicious_checkpoint_before_any_work(tmp_path, marker):
-    example = load_script("examples/sds_maze.py")
+    example = load_script("paper/sds_maze.py")
     cfg = example.Config(maze="UMaze", data_size="tiny", output_dir=str(tmp_path / "run"), data_root=str(tmp_path))
     (tmp_path / "run").mkdir()
     torch.save({"step": _RunsACommand(marker)}, tmp_path / "run" / "checkpoint.pt")
@@ -458,7 +457,7 @@ def _project_files() -> list[Path]:
 
 def test_no_code_of_the_project_loads_anything_unsafely():
     files = _project_files()
-    assert any(path.name == "checkpoint.py" for path in files)  # the scan sees the project
+    assert any(path.name == "files.py" for path in files)  # the scan sees the project
     found = {str(path.relative_to(ROOT)): unsafe_loads(path.read_text()) for path in files}
     assert {name: calls for name, calls in found.items() if calls} == {}
 
@@ -468,10 +467,10 @@ _WRITE_METHODS = {"write_text", "write_bytes", "savefig", "memmap", "memmap_like
 _WRITE_FUNCTIONS = {"torch.save", "json.dump", "np.save", "numpy.save", "pickle.dump", "shutil.copy", "shutil.copyfile"}
 _IN_PLACE_WRITES_ALLOWED = {
     # a lock file: its content is never read back, the kernel lock is the point
-    ("benchmarks/lanes.py", "open(path, 'w')"),
+    ("paper/lanes.py", "open(path, 'w')"),
     ("torchrl_sds/data/maze_data.py", "open(Path(root) / f\".recording-{name.replace('/', '_')}.lock\", 'w')"),
     # a job's output, streamed by its process as it runs
-    ("benchmarks/lanes.py", "open(log, 'w')"),
+    ("paper/lanes.py", "open(log, 'w')"),
     # the benchmark's scratch data, marked whole by a marker written after it (atomically)
     ("benchmarks/memmap.py", "transitions_with_episodes(1).expand(size).memmap_like(path)"),
     # into a folder of this writer alone, renamed into place once whole
@@ -493,7 +492,7 @@ def _writes_in_place(node: ast.Call) -> bool:
 
 
 def in_place_writes(source: str) -> list[str]:
-    """The calls of ``source`` that write a file in place (not through ``torchrl_sds.checkpoint``)."""
+    """The calls of ``source`` that write a file in place (not through ``torchrl_sds.files``)."""
     return [ast.unparse(node) for node in _calls(source) if _writes_in_place(node)]
 
 
@@ -519,7 +518,7 @@ def test_every_file_the_project_writes_goes_through_the_one_writer():
     writers = {}
     for path in _project_files():
         name = str(path.relative_to(ROOT))
-        if name.startswith("tests/") or name == "torchrl_sds/checkpoint.py":  # tests make damaged files on purpose
+        if name.startswith("tests/") or name == "torchrl_sds/files.py":  # tests make damaged files on purpose
             continue
         calls = [call for call in in_place_writes(path.read_text()) if (name, call) not in _IN_PLACE_WRITES_ALLOWED]
         if calls:

@@ -1,4 +1,4 @@
-"""benchmarks/seed_stats.py: the statistics over seeds that the benchmark pages report."""
+"""paper/seed_stats.py: the statistics over seeds that the benchmark pages report."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from rliable import metrics
 
 @pytest.fixture(scope="module")
 def seed_stats():
-    return load_script("benchmarks/seed_stats.py")
+    return load_script("paper/seed_stats.py")
 
 
 @pytest.mark.parametrize("runs_x, runs_y, tasks", [(1, 1, 1), (2, 5, 1), (5, 5, 4), (10, 3, 2)])

@@ -15,7 +15,7 @@ from torchrl.data import LazyTensorStorage, ListStorage, RandomSampler, RoundRob
 from torchrl.data.replay_buffers.storages.utils import _get_default_collate
 from torchrl.envs import Compose
 
-from torchrl_sds import checkpoint
+from torchrl_sds import files
 
 ROOT = Path(__file__).parents[1]
 # The buffer's own state that SDSReplayBuffer reads from its TorchRL base class.
@@ -90,7 +90,7 @@ def test_a_modules_forward_hooks_are_the_dict_register_forward_hook_fills():
 def test_tensordict_memmap_names_its_type_as_the_safe_reader_expects(tmp_path):
     TensorDict(x=torch.zeros(3), batch_size=[3]).memmap(tmp_path / "data")
     meta = json.loads((tmp_path / "data" / "meta.json").read_text())
-    assert meta["_type"] == checkpoint._TENSORDICT_TYPE
+    assert meta["_type"] == files._TENSORDICT_TYPE
 
 
 def test_new_unsafe_is_pinned_where_the_transform_uses_it():

@@ -10,7 +10,7 @@ from pathlib import Path
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 
-from torchrl_sds.checkpoint import (
+from torchrl_sds.files import (
     current_umask,
     load_memmap_safely,
     remove_dead_writers_leftovers,
@@ -188,7 +188,7 @@ class ContextGoalDataset:
         the folder was truncated or changed since (its ``manifest.json``).
 
         Goal data are what users download and share, so nothing in the folder can run code: it
-        is read as plain tensors only (:func:`~torchrl_sds.checkpoint.load_memmap_safely`), and a
+        is read as plain tensors only (:func:`~torchrl_sds.files.load_memmap_safely`), and a
         folder holding anything else (a pickled entry, a stray file) raises a ``ValueError``
         naming the file.
         """

@@ -15,8 +15,8 @@ from tensordict import NestedKey, NonTensorData, NonTensorStack, TensorDictBase,
 from torchrl.data import Composite, NonTensor, Unbounded
 
 from torchrl_sds._extras import missing_extra
-from torchrl_sds.checkpoint import load_checkpoint, save_atomically
 from torchrl_sds.env import ContextTransform
+from torchrl_sds.files import load_checkpoint, save_atomically
 from torchrl_sds.goals import ContextGoalDataset
 
 __all__ = ["SentenceEncoder", "InstructionTransform", "goal_data_from_instructions"]

@@ -4,7 +4,6 @@ bad rows) or the setting."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections.abc import Sequence
 
 import torch
@@ -13,7 +12,6 @@ from tensordict import NestedKey, unravel_key
 __all__ = [
     "check_keys",
     "check_rows",
-    "check_settings",
     "check_transitions",
     "non_finite_rows",
     "non_negative_int",
@@ -80,43 +78,6 @@ def check_keys(owner: str, keys: Sequence[tuple[str, NestedKey]]) -> None:
             )
             raise ValueError(f"{owner}: {problem}; the entries it reads and writes must be distinct.")
         seen.append((name, key, path))
-
-
-def check_settings(cfg, *, choices: dict | None = None, positive=(), non_negative=(), unit_interval=()) -> None:
-    """Raises ``ValueError`` naming the first setting of the dataclass ``cfg`` whose value has
-    another type than its default, is not one of its ``choices``, or is out of its range:
-    ``positive`` (> 0), ``non_negative`` (>= 0) or ``unit_interval`` ([0, 1]). The setting is
-    named as its field, the key of the scripts' ``key=value`` overrides.
-
-    Examples:
-        >>> from dataclasses import dataclass
-        >>> @dataclass
-        ... class Settings:
-        ...     steps: int = 10
-        ...     loss: str = "iql"
-        >>> check_settings(Settings(steps=0), positive=["steps"])
-        Traceback (most recent call last):
-        ...
-        ValueError: steps must be positive, got 0.
-        >>> check_settings(Settings(loss="ppo"), choices={"loss": ("iql", "cql")})
-        Traceback (most recent call last):
-        ...
-        ValueError: loss must be one of ['iql', 'cql'], got 'ppo'.
-    """
-    for f in dataclasses.fields(cfg):
-        value, name = getattr(cfg, f.name), f.name
-        kind = type(f.default)
-        accepted = (int, float) if kind is float else kind  # an int is a float setting's value too
-        if not isinstance(value, accepted) or (kind is not bool and isinstance(value, bool)):
-            raise ValueError(f"{name} must be a {kind.__name__}, got {value!r}.")
-        if choices and f.name in choices and value not in choices[f.name]:
-            raise ValueError(f"{name} must be one of {list(choices[f.name])}, got {value!r}.")
-        if f.name in positive and not value > 0:
-            raise ValueError(f"{name} must be positive, got {value!r}.")
-        if f.name in non_negative and not value >= 0:
-            raise ValueError(f"{name} must be non-negative, got {value!r}.")
-        if f.name in unit_interval and not 0.0 <= value <= 1.0:
-            raise ValueError(f"{name} must be in [0, 1], got {value!r}.")
 
 
 def _int_at_least(lowest: int):

@@ -8,8 +8,7 @@ from tensordict import TensorDict
 from torchrl.data import Categorical, HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import GymEnv, TransformedEnv
 
-from torchrl_sds import REWARD_SCHEMES, ContextEncoder, ContextGoalDataset
-from torchrl_sds.baselines import (
+from sds_paper.baselines import (
     GeometricHERReplayBuffer,
     GoalGenerator,
     GoalReachedReward,
@@ -20,6 +19,7 @@ from torchrl_sds.baselines import (
     fit_reward_model,
     hindsight_transitions,
 )
+from torchrl_sds import REWARD_SCHEMES, ContextEncoder, ContextGoalDataset
 
 NUM_ROWS = 64
 

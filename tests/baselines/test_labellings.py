@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_sds.baselines import LABELLINGS, make_labelling
+from sds_paper.baselines import LABELLINGS, make_labelling
 from torchrl_sds.suite import ACTION_SPECS, LoadedTask
 from torchrl_sds.tasks import OriginalTask, make_task
 

@@ -182,7 +182,7 @@ def test_saved_weights_load_into_the_same_policy(tmp_path):
     observation = TensorDict(observation=torch.randn(5, 29), batch_size=[5])
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         torch.testing.assert_close(loaded(observation.clone())["action"], actor(observation.clone())["action"])
-    with pytest.raises(FileNotFoundError, match="examples/ant_controller.py"):
+    with pytest.raises(FileNotFoundError, match="paper/ant_controller.py"):
         load_ant_controller(tmp_path / "missing.pt")
 
 
@@ -190,7 +190,7 @@ def test_the_package_ships_a_controller_and_how_it_was_made():
     actor = load_ant_controller()
     assert actor(TensorDict(observation=torch.zeros(2, 29), batch_size=[2]))["action"].shape == (2, 8)
     record = shipped_controller_record()
-    assert record["command"].startswith("python examples/ant_controller.py") and record["frames"] > 0
+    assert record["command"].startswith("python paper/ant_controller.py") and record["frames"] > 0
 
 
 @pytest.mark.parametrize(

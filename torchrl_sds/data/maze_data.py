@@ -16,9 +16,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
-from torchrl_sds.checkpoint import verify_manifest, write_manifest
 from torchrl_sds.data.minari_io import load_minari_transitions
 from torchrl_sds.data.play import record_maze_dataset
+from torchrl_sds.files import verify_manifest, write_manifest
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.ant import controller_tag
 from torchrl_sds.tasks.maze_tasks import MazeTask, UncoveredGoalError

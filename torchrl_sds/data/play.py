@@ -2,7 +2,7 @@
 
 The robot follows waypoints of the maze planner, with Gaussian action noise: the point mass
 with a PD controller (how D4RL's maze2d data were made), the ant with the goal-reaching policy
-trained by ``examples/ant_controller.py`` (how D4RL's antmaze data were made):
+trained by ``paper/ant_controller.py`` (how D4RL's antmaze data were made):
 
 - ``"diverse"``: each new target is a uniformly random free cell, episodes start anywhere;
 - ``"play"``: targets and starts are drawn from a fixed, hand-picked-like subset of the

@@ -1,6 +1,6 @@
 """The AntMaze ant's goal-reaching skill: its task, its policy network, and waypoint following.
 
-``examples/ant_controller.py`` trains the policy with SAC on :class:`GoalReaching`;
+``paper/ant_controller.py`` trains the policy with SAC on :class:`GoalReaching`;
 :class:`AntWaypointController` then drives it along the maze planner's waypoints, which is
 how D4RL made its antmaze play data and how
 :func:`~torchrl_sds.data.play.record_maze_dataset` records ours for the ant.
@@ -54,7 +54,7 @@ ANT_OBSERVATION_DIM = 27  # AntMaze's "observation" without contact forces (x, y
 TORSO_VELOCITY = slice(13, 15)  # the torso's (vx, vy) in those 27 entries
 ANT_ACTION_SPEC = Bounded(-1.0, 1.0, shape=(8,))  # the ant's joint torques
 #: The trained policy's weights, shipped with the package; ``ant_controller.json`` beside them
-#: says how they were made and how well they do. ``examples/ant_controller.py`` makes both.
+#: says how they were made and how well they do. ``paper/ant_controller.py`` makes both.
 CONTROLLER_WEIGHTS = Path(__file__).with_name("ant_controller.pt")
 
 
@@ -114,7 +114,7 @@ def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
     """The trained goal-reaching policy: :func:`make_ant_actor` with the weights at ``path``.
 
     Args:
-        path: a state dict saved by ``examples/ant_controller.py`` (its ``ant_controller.pt``).
+        path: a state dict saved by ``paper/ant_controller.py`` (its ``ant_controller.pt``).
             Defaults to the weights shipped with the package (:data:`CONTROLLER_WEIGHTS`).
 
     Examples:
@@ -124,9 +124,7 @@ def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
     """
     path = Path(path or CONTROLLER_WEIGHTS)
     if not path.exists():
-        raise FileNotFoundError(
-            f"No ant controller weights at {path}; `python examples/ant_controller.py` trains them."
-        )
+        raise FileNotFoundError(f"No ant controller weights at {path}; `python paper/ant_controller.py` trains them.")
     weights = torch.load(path, weights_only=True, map_location="cpu")
     hidden = weights["module.0.module.0.0.weight"].shape[0]
     actor = make_ant_actor(ANT_ACTION_SPEC, hidden)
@@ -266,7 +264,7 @@ class AntWaypointController:
 
     Args:
         maze (MazeGeometry): the maze (AntMaze scaling).
-        actor: a policy from :func:`make_ant_actor` (trained by ``examples/ant_controller.py``).
+        actor: a policy from :func:`make_ant_actor` (trained by ``paper/ant_controller.py``).
         noise (float, optional): action noise. Defaults to ``0``.
         lookahead (float, optional): metres from the ant's projection to its goal. Defaults
             to ``2.0``, the near end of the goal distances the policy was trained on.

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 
 from torchrl_sds._extras import missing_extra
-from torchrl_sds.checkpoint import save_figure_atomically
+from torchrl_sds.files import save_figure_atomically
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.tasks.maze_tasks import MazeTask
 

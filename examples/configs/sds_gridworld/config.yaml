@@ -20,4 +20,4 @@ hydra:
         exclude_keys: [output_dir]
   callbacks:
     check_settings:  # a wrong value is refused before hydra makes the run's folder
-      _target_: torchrl_sds.cli.CheckSettings
+      _target_: sds_paper.cli.CheckSettings
