@@ -82,7 +82,7 @@ def main(argv=None) -> None:
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(len(play)), transform=sds)
     buffer.extend(play)
     sample = buffer.sample(2 * args.batch_size)
-    labelled = sample[: args.batch_size].exclude(sds.actor_batch_key)  # the critic's rows, labels and all
+    labelled = sample[: args.batch_size].exclude(sds.tensor_keys.actor_batch)  # the critic's rows, labels and all
     rate = matmul_rate(args.batch_size, args.hidden)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; torch.mm at {rate / 1e9:.1f} GFLOP/s")
     print(

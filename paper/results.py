@@ -13,6 +13,10 @@ sweep plans (all of them, not only the swept ones), of code other than the curre
 ``--accept-code`` names its version), or of other library versions or play data than the
 page's other records.
 
+The statistics are ``seed_stats.py``'s, the tables ``result_tables.py``'s and the plots
+``result_plots.py``'s; the pages' prose is in ``paper/templates/`` (``page.md`` and the
+paragraphs it holds, ``intro/NAME.md`` for each page's intro), filled in by :func:`render`.
+
     python paper/results.py            # docs/results.md (and the README's table) from paper/records/quick
     python paper/results.py ablations  # docs/ablations.md
     python paper/results.py language   # docs/results_language.md (with the quick sweep's SDS runs)
@@ -30,31 +34,56 @@ import functools
 import importlib.util
 import itertools
 import json
-import math
 import re
+import string
 import sys
 from pathlib import Path
 
 import matplotlib
-import numpy as np
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
-from seed_stats import REPS, improvement, interval, mean_and_iqm
+from result_plots import plot_bars, plot_curves
+from result_tables import (
+    PAPER,
+    ablation_table,
+    counted,
+    improvement_table,
+    markdown_row,
+    markdown_table,
+    overall_table,
+    paper_table,
+    table_header,
+)
+from seed_stats import (
+    PLATEAU,
+    REPS,
+    cell_statistics,
+    drifts,
+    histories_of,
+    interval,
+    last_third,
+    late_success,
+    mean_and_iqm,
+    pairwise,
+    row_of,
+    seed_curves,
+    statistics,
+    table_rows,
+)
 
 from sds_paper.records import code_version, read_record
-from torchrl_sds.files import save_figure_atomically, write_bytes_atomically, write_text_atomically
+from torchrl_sds.files import write_bytes_atomically, write_text_atomically
 from torchrl_sds.validation import positive_int
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
-PAPER = Path(__file__).resolve().parent
-ROOT = PAPER.parent
-SCRIPT = PAPER / "sds_maze.py"
+BENCHMARK = Path(__file__).resolve().parent
+ROOT = BENCHMARK.parent
+SCRIPT = BENCHMARK / "sds_maze.py"
 DOCS = ROOT / "docs"
-RECORDS = PAPER / "records"
-CONFIGS = PAPER / "configs" / "sds_maze"
+RECORDS = BENCHMARK / "records"
+CONFIGS = BENCHMARK / "configs" / "sds_maze"
 SWEEPS = CONFIGS / "sweep"
 #: The version ``--accept-code`` gives the code of records made before records carried one.
 UNVERSIONED = "none"
@@ -62,25 +91,16 @@ METHODS = [
     *("sds", "oracle", "context_agnostic", "sds_blind", "rp", "uds_rp", "pds"),
     *("goal_prediction", "goal_prediction_state"),
 ]
-ANTMAZE_INTRO = (
-    "The paper's domain, but not its data: D4RL's antmaze datasets cannot be downloaded here, so the "
-    "play data are recorded here the way D4RL made them, by a goal-reaching ant policy (trained with "
-    "SAC, `paper/ant_controller.py`) following the maze planner's waypoints (docs/mazes.md). "
-    "They start anywhere rather than in one corner, and the evaluation starts at the maze's central "
-    "junction. The paper's own numbers on D4RL's data are in arXiv 2408.07753.\n\n"
-)
-# How each sweep's page reads; "with_runs" adds runs of another sweep: (its name, {setting: the values
-# its runs may have}, {setting: value} they stand for on this page); "readme": its table is the README's too
+#: Where the pages' prose is: ``page.md`` and the paragraphs it holds, ``intro/<name>.md`` for a page's intro.
+TEMPLATES = BENCHMARK / "templates"
+# How each sweep's page reads; "intro": its intro's template (intro/NAME.md); "with_runs" adds runs of
+# another sweep: (its name, {setting: the values its runs may have}, {setting: value} they stand for on
+# this page); "readme": its table is the README's too
 PAGES = {
     "quick": dict(
         page="results",
         title="SDS against the paper's baselines (quick sweep)",
-        intro="Every task gets the 60k steps at which the pilots' curves on `four_rooms` flattened "
-        "(results_pilot.md, results_pilot_long.md). On `original` neither 60k nor 120k flattens SDS's or the "
-        "oracle labels' curves (results_pilot_original.md), so it keeps the same budget and its cells are "
-        "read with the plateau table below. SDS, the oracle labels and goal_prediction_state (the strongest "
-        "baseline) have seeds 5-9 planned as well (`sweep=quick_ten_seeds`); a cell with other than 5 seeds "
-        "says how many.\n\n",
+        intro="quick",
         readme=True,
         with_runs=("quick_ten_seeds", {}, {}),
     ),
@@ -89,27 +109,22 @@ PAGES = {
     "language": dict(
         page="results_language",
         title="SDS with instructions for contexts (language sweep)",
-        intro="Each `*_language` task is the task below it with its contexts replaced by encoded "
-        "instructions (docs/language.md). The rows without `_language` are the quick sweep's SDS runs "
-        "(room ids, 2D points).\n\n",
+        intro="language",
         with_runs=("quick", {"labels": ("sds",)}, {}),
     ),
     "held_out": dict(
         page="results_held_out",
         title="SDS on an area held out of training (held_out sweep)",
-        intro="`random_cells_held_out` is our variant of `random_cells` (docs/mazes.md): no training context "
-        "and no goal example lies in the quarter of the free cells farthest from the start or next to it, and "
-        "`held_out` tests there; `same` tests the training distribution.\n\n",
+        intro="held_out",
     ),
-    "antmaze": dict(page="results_antmaze", title="SDS against the paper's baselines on AntMaze", intro=ANTMAZE_INTRO),
+    "antmaze": dict(page="results_antmaze", title="SDS against the paper's baselines on AntMaze", intro="antmaze"),
     "antmaze_full": dict(
-        page="results_antmaze_full", title="SDS against the paper's baselines on AntMaze (full)", intro=ANTMAZE_INTRO
+        page="results_antmaze_full", title="SDS against the paper's baselines on AntMaze (full)", intro="antmaze"
     ),
     "ablations": dict(
         page="ablations",
         title="Ablations: SDS + IQL on four_rooms, one setting changed per row",
-        intro="The `default` row is the quick sweep's SDS runs on `four_rooms`, seeds 0-2: the same settings, "
-        "trained once.\n\n",
+        intro="ablations",
         with_runs=(
             "quick",
             {"labels": ("sds",), "task": ("four_rooms",), "seed": ("0", "1", "2")},
@@ -121,22 +136,8 @@ PAGES = {
     "pilot_original": dict(
         page="results_pilot_original",
         title="Budget pilot on original: SDS and the oracle labels at 120k steps",
-        intro="At the quick sweep's 60k steps the `original` curves swing between evaluations (results.md's "
-        "plateau table). This pilot trains SDS and the oracle labels there for twice as long, evaluated as often: "
-        "if that flattened their curves, `original` would get the longer budget, for every method. It does not: "
-        "over the last third of training both mean curves still move by more than 0.05 (the plateau table below), "
-        "as at 60k, so `original` keeps the quick sweep's 60k steps. The longer budget does move the final "
-        "numbers (SDS up, the oracle labels down, against results.md's 60k cells), a reason to read `original`'s "
-        "cells there as a snapshot of curves that still swing.\n\n",
+        intro="pilot_original",
     ),
-}
-#: The paper's numbers, for reference only (arXiv 2408.07753, AntMaze on D4RL's data, success over
-#: its datasets and 5 seeds; ../shared/design/METHOD.md): another robot, other data, 2M steps.
-PAPER = {
-    ("original", "target"): {"sds": 0.708, "oracle": 0.666, "pds": 0.505, "goal_prediction": 0.312},
-    ("four_rooms", "other_rooms"): {"sds": 0.750, "oracle": 0.755, "pds": 0.306, "goal_prediction": 0.524},
-    ("random_cells", "same"): {"sds": 0.668, "oracle": 0.647, "pds": 0.555, "goal_prediction": 0.558},
-    ("random_cells", "shifted"): {"sds": 0.647, "oracle": 0.633, "pds": 0.499, "goal_prediction": 0.583},
 }
 #: Seeds each side needs before a claim is judged (the issue's minimum for the main table).
 MIN_SEEDS = 5
@@ -149,6 +150,13 @@ APPENDED = [
     ("## An area held out of training", "held_out"),
     ("## AntMaze", "antmaze"),
 ]
+
+
+def render(template: str, **fields) -> str:
+    """The text of ``paper/templates/TEMPLATE.md`` (its last newline aside) with ``fields`` put in its
+    ``${name}`` places; a field it names and is not given raises ``KeyError``."""
+    text = (TEMPLATES / f"{template}.md").read_text()
+    return string.Template(text.removesuffix("\n")).substitute(fields)
 
 
 def grid(sweep: str) -> list[dict]:
@@ -403,176 +411,6 @@ def training_time(records: dict) -> str:
     return f"{minutes:.0f} minutes (networks on " + ", ".join(f"`{d}`" for d in devices) + ")"
 
 
-def counted(count: int, noun: str) -> str:
-    return f"{count} {noun}" + ("s" if count != 1 else "")
-
-
-def row_of(job: tuple, record: dict, column: str) -> str:
-    """A run's row: the values of the swept settings other than the seed and the column, else its task."""
-    return " ".join(v for k, v in job if k not in ("seed", column)) or record["config"]["task"]
-
-
-def table_rows(records: dict, column: str, score=lambda record: record["success"]) -> dict:
-    """``{(row, test_set): {column value: {seed: success}}}``, success per test set as ``score`` reads it
-    from a record (by default its final evaluation)."""
-    cells = {}
-    for job, record in records.items():
-        for test_set, success in score(record).items():
-            by_seed = cells.setdefault((row_of(job, record, column), test_set), {}).setdefault(dict(job)[column], {})
-            by_seed[int(record["config"]["seed"])] = success
-    return cells
-
-
-def late_success(record: dict) -> dict:
-    """``{test_set: success}`` averaged over the run's evaluations in the last third of its steps."""
-    history = record["history"]
-    late = [by_test_set for (_, by_test_set), kept in zip(history, last_third([step for step, _ in history])) if kept]
-    return {test_set: float(np.mean([e[test_set] for e in late])) for test_set in late[-1]}
-
-
-def seed_scores(by_seed: dict) -> np.ndarray:
-    """A cell's ``{seed: success}`` as rliable's ``[seeds, 1]`` score array, in seed order."""
-    return np.array([[v] for _, v in sorted(by_seed.items())])
-
-
-def cell_statistics(cells: dict, columns: list[str], reps: int) -> dict:
-    """``{(row, test_set): {column: mean and IQM with intervals}}`` over each cell's seeds."""
-    return {
-        key: mean_and_iqm({c: seed_scores(by_column[c]) for c in columns if c in by_column}, reps=reps)
-        for key, by_column in cells.items()
-    }
-
-
-def statistics(cells: dict, columns: list[str], reps: int, rows: set | None = None) -> dict:
-    """Mean and IQM with intervals per cell, and over the cells that every column has (per column, the
-    seeds that all those cells have): while a grid fills, each aggregate covers the same cells. Over
-    two cells or more, also the probability that the first column beats each (``overall_better``).
-    ``rows``, if given, are the only rows the aggregate covers (a page's own tasks, not those it adds)."""
-    present = [c for c in columns if any(c in by_column for by_column in cells.values())]
-    shared = [
-        key
-        for key, by_column in cells.items()
-        if all(c in by_column for c in present) and (rows is None or key[0] in rows)
-    ]
-    overall = {}
-    for c in present:
-        per_cell = [cells[key][c] for key in shared]
-        seeds = sorted(set.intersection(*(set(s) for s in per_cell))) if per_cell else []
-        if seeds:
-            overall[c] = np.array([[by_seed[s] for by_seed in per_cell] for s in seeds])
-    return {
-        "cells": cell_statistics(cells, columns, reps),
-        "overall": mean_and_iqm(overall, reps=reps),
-        "overall_scores": overall,
-        "overall_cells": shared,
-        "overall_better": overall_improvement(overall, reps) if len(shared) > 1 and overall else {},
-    }
-
-
-def table_header(columns: list[str]) -> list[str]:
-    """The first two lines of a markdown table with a row per task / test set and a column per ``columns``."""
-    return ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
-
-
-def markdown_row(key: tuple, values: list[str]) -> str:
-    """The markdown line of task / test set ``key`` in a table that :func:`table_header` began."""
-    return f"| {' / '.join(key)} | " + " | ".join(values) + " |"
-
-
-def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
-    """One row per ablation: its seeds, each seed's success, the mean and the IQM [95% CI]."""
-    lines = [
-        "| ablation | task / test set | seeds | per seed | mean [95% CI] | IQM [95% CI] |",
-        "|---|---|---|---|---|---|",
-    ]
-    for c in columns:
-        for key, by_column in cells.items():
-            if c not in by_column:
-                continue
-            e, values = stats["cells"][key][c], [v for _, v in sorted(by_column[c].items())]
-            lines.append(
-                f"| {c} | {' / '.join(key)} | {len(values)} | {', '.join(f'{v:.2f}' for v in values)} | "
-                f"{interval(e['mean'], e['mean_ci'])} | {interval(e['iqm'], e['iqm_ci'])} |"
-            )
-    return "\n".join(lines)
-
-
-def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> str:
-    """Mean [95% CI] per column; a cell with other than ``seeds`` seeds says how many; the best in bold."""
-    lines = table_header(columns)
-    for key, by_column in cells.items():
-        estimates = stats["cells"][key]
-        best = max(e["mean"] for e in estimates.values())
-        row = []
-        for c in columns:
-            if c not in estimates:
-                row.append("-")
-                continue
-            e, n = estimates[c], len(by_column[c])
-            text = interval(e["mean"], e["mean_ci"]) + ("" if n == seeds else f" ({counted(n, 'seed')})")
-            # a row of zeros, or of one method, has no best
-            row.append(f"**{text}**" if e["mean"] == best > 0 and len(estimates) > 1 else text)
-        lines.append(markdown_row(key, row))
-    return "\n".join(lines)
-
-
-def overall_table(stats: dict, columns: list[str]) -> str:
-    """Per column over all task / test-set cells: its seeds there, IQM and mean [95% CI], and P(first
-    column > it) where there is another column; one seed has no interval."""
-    overall, better = stats["overall"], stats["overall_better"]
-    shown = [c for c in columns if c in overall]
-    compared = len(shown) > 1
-    lines = ["| | seeds | IQM [95% CI] | mean [95% CI] |" + (f" P({shown[0]} > it) [95% CI] |" if compared else "")]
-    lines.append("|---" * (4 + compared) + "|")
-    for c in shown:
-        e, seeds = overall[c], len(stats["overall_scores"][c])
-        p = f" {interval(*better[c]) if c in better else ''} |" if compared else ""
-        lines.append(f"| {c} | {seeds} | {interval(e['iqm'], e['iqm_ci'])} | {interval(e['mean'], e['mean_ci'])} |{p}")
-    return "\n".join(lines)
-
-
-def overall_improvement(scores: dict[str, np.ndarray], reps: int) -> dict:
-    """``{column: (P(first column > it), [low, high])}`` over the cells every method has, from each
-    column's ``[seeds, cells]`` scores (rliable's average over cells of the per-cell probability, which
-    compares any two seed counts, so a column a seed ahead of another is still compared with it)."""
-    first, *others = scores
-    return improvement({c: (scores[first], scores[c]) for c in others}, reps=reps)
-
-
-def pairwise(cells: dict, columns: list[str], reps: int, reference: str = "sds") -> dict:
-    """``{(row, test_set): {column: (P(reference > it), [low, high])}}`` over seeds, where both have two or more."""
-    out = {}
-    for key, by_column in cells.items():
-        if len(by_column.get(reference, {})) < 2:
-            continue
-        first = seed_scores(by_column[reference])
-        pairs = {
-            c: (first, seed_scores(by_column[c])) for c in columns if c != reference and len(by_column.get(c, {})) >= 2
-        }
-        out[key] = improvement(pairs, reps=reps)
-    return out
-
-
-def improvement_table(better: dict, columns: list[str]) -> str:
-    """P(sds > it) [95% CI] per cell and column; 0.5 is a tie."""
-    shown = [c for c in columns if c != "sds" and any(c in by_column for by_column in better.values())]
-    lines = table_header(shown)
-    for key, by_column in better.items():
-        row = [interval(*by_column[c]) if c in by_column else "-" for c in shown]
-        lines.append(markdown_row(key, row))
-    return "\n".join(lines)
-
-
-def paper_table(cells: dict, columns: list[str]) -> str:
-    """The paper's numbers for the page's cells that it reports, in the page's column order."""
-    keys = [key for key in cells if key in PAPER]
-    shown = [c for c in columns if any(c in PAPER[key] for key in keys)]
-    lines = table_header(shown)
-    for key in keys:
-        lines.append(markdown_row(key, [f"{PAPER[key][c]:.2f}" if c in PAPER[key] else "-" for c in shown]))
-    return "\n".join(lines)
-
-
 def improvement_text(c: str, better: dict, seeds: dict) -> str:
     """``P(sds > c)`` with its interval and the seeds on each side."""
     p, (low, high) = better[c]
@@ -630,13 +468,11 @@ def late_check(final: list[tuple[str, dict, dict]], late: list[tuple[str, dict, 
                 )
     if not judged:
         return ""
-    head = (
-        "\n\nThe claims' comparisons (SDS above, tied with or below each baseline and the oracle labels) judged "
-        "on these late averages instead: "
-    )
     if not moved:
-        return head + f"all {judged} stand as judged on the final evaluation."
-    return head + f"{len(moved)} of {judged} move:\n\n" + "\n".join(f"- {line}." for line in moved)
+        outcome = f"all {judged} stand as judged on the final evaluation."
+    else:
+        outcome = f"{len(moved)} of {judged} move:\n\n" + "\n".join(f"- {line}." for line in moved)
+    return "\n\n" + render("late_check", outcome=outcome)
 
 
 def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
@@ -670,81 +506,6 @@ def verdicts(judged_where: list[tuple[str, dict, dict]]) -> str:
     if unjudged:
         lines.append(f"- Not judged, fewer than {MIN_SEEDS} seeds on a side: " + "; ".join(unjudged) + ".")
     return "\n".join(lines)
-
-
-def panels(count: int, height: float):
-    """A figure with ``count`` panels, at most four per row, and its axes in reading order."""
-    columns = min(count, 4)
-    rows = math.ceil(count / columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, height * rows), squeeze=False)
-    for ax in axes.flat[count:]:
-        ax.set_visible(False)
-    return fig, axes.flat
-
-
-def column_style(k: int) -> dict:
-    """The k-th column's colour and line style in every plot: tab10's ten colours, then the same
-    ten dashed (and hatched on bars), since a colormap indexed past its end repeats its last colour."""
-    return {"color": plt.cm.tab10(k % 10), "ls": "-" if k < 10 else "--", "hatch": None if k < 10 else "//"}
-
-
-def bar_panel(ax, estimates: dict, columns: list[str], blind: float) -> None:
-    """One cell's bars: each column's mean over seeds with its interval, and the context-blind line.
-
-    The y axis runs past 1.0 so that the legend sits above bars and intervals that reach it.
-    """
-    names = [c for c in columns if c in estimates]
-    means = np.array([estimates[c]["mean"] for c in names])
-    cis = np.array([estimates[c]["mean_ci"] or [estimates[c]["mean"]] * 2 for c in names]).T
-    bars = ax.bar(range(len(names)), means, yerr=np.abs(cis - means), capsize=3)
-    for bar, name in zip(bars, names):
-        style = column_style(columns.index(name))
-        bar.set(facecolor=style["color"], edgecolor="white", hatch=style["hatch"])
-    ax.axhline(blind, color="grey", ls="--", lw=1, label="context-blind play behaviour")
-    ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
-    ax.set(ylim=(0, 1.2), yticks=np.linspace(0, 1, 6), ylabel="success rate")
-    ax.legend(fontsize=7, loc="upper right", borderaxespad=0.3)
-
-
-def plot_bars(cells: dict, stats: dict, columns: list[str], blind: dict, path: Path) -> None:
-    fig, axes = panels(len(cells), 3.8)
-    for ax, key in zip(axes, cells):
-        bar_panel(ax, stats["cells"][key], columns, blind[key])
-        ax.set_title(" / ".join(key), fontsize=9)
-    fig.tight_layout()
-    save_figure_atomically(fig, path, dpi=120)
-    plt.close(fig)
-
-
-def seed_curves(histories: list, test_set: str) -> tuple[list, np.ndarray]:
-    """The evaluation steps every seed's history has, and each seed's success there, ``[seeds, steps]``.
-
-    A run resumed with another ``eval_every`` has evaluations at steps the others lack.
-    """
-    by_step = [dict(history) for history in histories]
-    steps = sorted(set.intersection(*(set(h) for h in by_step)))
-    return steps, np.array([[h[step][test_set] for step in steps] for h in by_step])
-
-
-#: A mean curve has reached its plateau where it moves by less than this over the last third of training.
-PLATEAU = 0.05
-
-
-def histories_of(records: dict, column: str, value: str, row: str) -> list:
-    return [r["history"] for job, r in records.items() if dict(job)[column] == value and row_of(job, r, column) == row]
-
-
-def last_third(steps: list) -> np.ndarray:
-    """Which of the evaluation ``steps`` lie in the last third of training."""
-    steps = np.asarray(steps)
-    return steps >= steps[-1] * 2 / 3
-
-
-def drifts(steps: list, values: np.ndarray) -> np.ndarray:
-    """Per seed (a row of ``values``), the change over the last third of training of the least-squares
-    line through its evaluations there: where a curve is still heading, which its swing hides."""
-    late = last_third(steps)
-    return np.polyfit(np.asarray(steps)[late], values[:, late].T, 1)[0] * steps[-1] / 3
 
 
 def plateau_note(records: dict, cells: dict, column: str, columns: list[str], reps: int) -> str:
@@ -793,18 +554,18 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str], re
         curves = [f"{c} on {row} / {test_set} ({drift_of((row, test_set, c))})" for row, test_set, c in keys]
         return listed(curves) if curves else "none"
 
-    return (
-        "\n\nThe plateau: how far each mean curve (over seeds) moves over the last third of training (max - min "
-        f"of its evaluations there; at least {points} evaluations per curve; every evaluation of a run meets the "
-        "same episodes, so what moves is the policy, not the draw of episodes). "
-        f"{len(flat)} of {len(moves)} curves move by less than {PLATEAU}.\n\n"
-        + table(lambda key: f"{moves[key][0]:.2f}")
-        + "\n\nA curve can swing from one evaluation to the next around a level, or climb or fall steadily; "
-        "max - min does not tell them apart. The drift does: per seed, the change over the last third of training "
-        "of the least-squares line through that seed's evaluations there, then the mean over seeds [95% "
-        f"stratified-bootstrap interval]. A curve drifts where its interval lies off 0 and its drift is at least "
-        f"{PLATEAU} in size: {sum(map(len, drifting.values()))} of {len(drift)} do. Still rising: "
-        f"{named(drifting['above'])}; still falling: {named(drifting['below'])}.\n\n" + table(drift_of)
+    return "\n\n" + render(
+        "plateau",
+        points=points,
+        flat=len(flat),
+        curves=len(moves),
+        plateau=PLATEAU,
+        moves_table=table(lambda key: f"{moves[key][0]:.2f}"),
+        drifting=sum(map(len, drifting.values())),
+        drifts=len(drift),
+        rising=named(drifting["above"]),
+        falling=named(drifting["below"]),
+        drift_table=table(drift_of),
     )
 
 
@@ -814,34 +575,7 @@ def speed_note(records: dict) -> str:
     hours = sum(r["train_seconds"] for r in records.values()) / 3600
     if not rates:
         return ""
-    return (
-        f" The runs' loops made {rates[0]:.0f}-{rates[-1]:.0f} gradient steps per second, evaluations included "
-        f"({hours:.1f} hours of one core each in all)."
-    )
-
-
-def plot_curves(records: dict, cells: dict, column: str, columns: list[str], path: Path) -> None:
-    """Per cell, each column's mean curve over seeds, the band from its lowest to its highest seed,
-    and the last third of training shaded (where the plateau is measured)."""
-    fig, axes = panels(len(cells), 5.0)
-    for ax, (row, test_set) in zip(axes, cells):
-        last = 0
-        for k, c in enumerate(columns):
-            histories = histories_of(records, column, c, row)
-            if histories:
-                steps, values = seed_curves(histories, test_set)
-                style, last = column_style(k), max(last, steps[-1])
-                label = f"{c} ({counted(len(values), 'seed')})"
-                ax.plot(steps, values.mean(0), marker="o", ms=3, color=style["color"], ls=style["ls"], label=label)
-                ax.fill_between(steps, values.min(0), values.max(0), color=style["color"], alpha=0.12, lw=0)
-        ax.axvspan(last * 2 / 3, last, color="grey", alpha=0.1, lw=0)
-        ax.set(ylim=(0, 1.02), xlabel="gradient steps", ylabel="mean success")
-        ax.set_title(f"{row} / {test_set}", fontsize=9)
-        # below the panel: nine curves that reach 1.0 leave no free corner inside it
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, frameon=False)
-    fig.tight_layout()
-    save_figure_atomically(fig, path, dpi=120)
-    plt.close(fig)
+    return " " + render("speed", slowest=f"{rates[0]:.0f}", fastest=f"{rates[-1]:.0f}", hours=f"{hours:.1f}")
 
 
 def context_blind(records: dict, column: str) -> dict:
@@ -928,53 +662,51 @@ def build(
         )
 
     table = table_of(cells, stats)
-    text = (
-        f"# {page['title']}\n\n"
-        + page.get("intro", "")
-        + f"Trained by `{command}` (docs/sweeps.md), this page by `python paper/results.py {sweep}`: "
-        f"{done}, whose training and evaluation loops took {training_time(records)} in all. "
-        f"{code_note(records)} "
-        f"{cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}, "
-        f"{first['dataset_transitions']:,} {cfg['data_kind']} play transitions recorded here, "
-        f"{cfg['loss'].upper()} ({cfg.get('depth', 2)}x{cfg['hidden']} networks, batch {cfg['batch_size']}, "
-        f"{cfg['steps']:,} steps), {counted(seeds, 'seed')}, {cfg['eval_episodes']} evaluation episodes per seed "
-        "and test set. Seeds are the unit: each cell is the mean success over seeds [95% stratified-bootstrap "
-        "interval, rliable]"
-        + (", the best mean in bold" if len(columns) > 1 else "")
-        + "; a cell with another number of seeds says how many.\n\n"
-        + table
-        + (
-            "\n\nOver the task / test-set cells that every method has ("
-            + ", ".join(" / ".join(key) for key in stats["overall_cells"])
-            + "; per method, the seeds that all of them have"
-            + (
-                f"; not the rows added from the {page['with_runs'][0]} sweep, {listed(added_rows)}"
-                if added_rows
-                else ""
-            )
-            + "), the interquartile mean and the mean "
-            "[95% stratified-bootstrap intervals]"
-            + (f", and the probability that {columns[0]} beats each" if len(stats["overall"]) > 1 else "")
-            + ":\n\n"
-            + overall_table(stats, columns)
-            if column == "labels" and len(stats["overall_cells"]) > 1
-            else ""
+    overall = ""
+    if column == "labels" and len(stats["overall_cells"]) > 1:
+        added = (
+            f"; not the rows added from the {page['with_runs'][0]} sweep, {listed(added_rows)}" if added_rows else ""
         )
-        + (claims_section(cells, better, places, columns) if judging else "")
-        + (ratio_claim(cells, columns, reps) if column == "ablation" else "")
-        + "\n\nThe context-blind play behaviour (each context's policy ignoring it): "
-        + ", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items())
-        + "."
-        + speed_note(records)
-        + plateau_note(records, cells, column, columns, reps)
-        + "\n\nEach run's success averaged over its evaluations in the last third of training, then over seeds as "
-        "above: a check on the final evaluation, which on a curve that still swings is one draw of it (the claims "
-        "are judged on the final evaluation).\n\n"
-        + table_of(late, late_stats)
-        + (late_check(places, late_places) if judging else "")
-        + f"\n\n![success per method]({bars.name})\n\nLearning curves: the mean over seeds, a band from the lowest "
-        "to the highest seed, and in grey the last third of training, over which the plateau is measured."
-        f"\n\n![learning curves]({curves.name})\n" + value_maps(records, docs, name)
+        versus = f", and the probability that {columns[0]} beats each" if len(stats["overall"]) > 1 else ""
+        overall = "\n\n" + render(
+            "overall",
+            cells=", ".join(" / ".join(key) for key in stats["overall_cells"]),
+            added=added,
+            versus=versus,
+            table=overall_table(stats, columns),
+        )
+    text = render(
+        "page",
+        title=page["title"],
+        intro=render(f"intro/{page['intro']}") + "\n\n" if "intro" in page else "",
+        command=command,
+        sweep=sweep,
+        done=done,
+        training_time=training_time(records),
+        code_note=code_note(records),
+        setting=f"{cfg.get('robot', 'point').capitalize()}Maze_{cfg['maze']}",
+        transitions=f"{first['dataset_transitions']:,}",
+        data_kind=cfg["data_kind"],
+        loss=cfg["loss"].upper(),
+        depth=cfg.get("depth", 2),
+        hidden=cfg["hidden"],
+        batch_size=cfg["batch_size"],
+        steps=f"{cfg['steps']:,}",
+        seeds=counted(seeds, "seed"),
+        eval_episodes=cfg["eval_episodes"],
+        best=", the best mean in bold" if len(columns) > 1 else "",
+        table=table,
+        overall=overall,
+        claims=claims_section(cells, better, places, columns) if judging else "",
+        ratio=ratio_claim(cells, columns, reps) if column == "ablation" else "",
+        blind=", ".join(f"{' / '.join(key)} {value:.2f}" for key, value in blind.items()),
+        speed=speed_note(records),
+        plateau=plateau_note(records, cells, column, columns, reps),
+        late_table=table_of(late, late_stats),
+        late_check=late_check(places, late_places) if judging else "",
+        bars=bars.name,
+        curves=curves.name,
+        value_maps=value_maps(records, docs, name),
     )
     write_text_atomically(docs / f"{name}.md", text)
     append_sections(docs)
@@ -1032,13 +764,7 @@ def ratio_claim(cells: dict, columns: list[str], reps: int) -> str:
     if not lines:
         return ""
     paper = ", ".join(f"{ratio}: {value}" for ratio, value in PAPER_RATIOS.items())
-    return (
-        "\n\nThe paper's ratio ablation (success %, original AntMaze: "
-        + paper
-        + ") is flat from 0.1 to 0.5 and lower at 0.7 and 0.9; judged by the probability that a seed at the "
-        "default 0.5 scores above a seed at each ratio [95% stratified-bootstrap interval, rliable]:\n\n"
-        + "\n".join(lines)
-    )
+    return "\n\n" + render("ratio", paper=paper, lines="\n".join(lines))
 
 
 def claims_section(cells: dict, better: dict, judged_where: list[tuple[str, dict, dict]], columns: list[str]) -> str:
@@ -1046,21 +772,10 @@ def claims_section(cells: dict, better: dict, judged_where: list[tuple[str, dict
     claims judged by it at each of :func:`judged_places`, the paper's numbers."""
     text = ""
     if better:
-        text += (
-            "\n\nPer cell, the probability that a seed of SDS scores above a seed of each method "
-            "[95% stratified-bootstrap interval, rliable; 0.5 is a tie]:\n\n" + improvement_table(better, columns)
-        )
-        text += (
-            "\n\nThe paper's claims, judged by those intervals (a claim is supported where the interval lies "
-            "above 0.5, contradicted where it lies below, undecided where it holds 0.5):\n\n" + verdicts(judged_where)
-        )
+        text += "\n\n" + render("improvement", table=improvement_table(better, columns))
+        text += "\n\n" + render("claims", verdicts=verdicts(judged_where))
     if any(key in PAPER for key in cells):
-        text += (
-            "\n\nThe paper's numbers beside ours, for reference only: AntMaze on D4RL's data, the mean over its "
-            "datasets and 5 seeds, 2M steps (arXiv 2408.07753); RP and UDS+RP scored about 0.00-0.01 on its "
-            "medium and large original AntMaze, and it reports no context-agnostic number beside these.\n\n"
-            + paper_table(cells, columns)
-        )
+        text += "\n\n" + render("paper_numbers", table=paper_table(cells, columns))
     return text
 
 
@@ -1079,10 +794,7 @@ def value_maps(records: dict, docs: Path, name: str) -> str:
             lines += f"\n![SDS value maps, {task}]({picture.name})\n"
     if not lines:
         return ""
-    return (
-        "\nV(s, c) learned by SDS (seed 0) over the maze, one panel per context; the star is the start. "
-        "Value spreads out from each context's goal examples.\n" + lines
-    )
+    return "\n" + render("value_maps", lines=lines)
 
 
 def append_sections(docs: Path) -> None:

@@ -52,8 +52,8 @@ def run_script(relative_path: str, *arguments: str, cwd=None) -> subprocess.Comp
 
 
 def compose_config(relative_dir: str, overrides=(), with_hydra: bool = False):
-    """The config a script's ``@hydra.main`` composes from ``relative_dir`` (``examples/configs/...``)
-    with ``overrides``; the script must be loaded first (it registers its schema)."""
+    """The config a script's ``@hydra.main`` composes from ``relative_dir`` (``paper/configs/...``,
+    ``examples/sds_iql``) with ``overrides``; a script with a schema must be loaded first (it registers it)."""
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(str(Path(__file__).parents[1] / relative_dir), version_base=None):

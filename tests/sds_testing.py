@@ -188,21 +188,21 @@ def make_multi_agent_dynamics(n: int) -> TensorDict:
     )
 
 
-def make_multi_agent_transform(**kwargs) -> SDSTransform:
+def make_multi_agent_transform(**keys) -> SDSTransform:
     goals = TensorDict(
         agents=TensorDict(observation=torch.randn(NUM_GOALS, NUM_AGENTS, 3), batch_size=[NUM_GOALS, NUM_AGENTS]),
         batch_size=[NUM_GOALS],
     )
     return SDSTransform(
-        ContextGoalDataset(GOAL_CONTEXTS, goals),
-        action_spec=Bounded(-1.0, 1.0, shape=(NUM_AGENTS, 2)),
-        observation_keys=[("agents", "observation")],
-        action_key=("agents", "action"),
-        reward_key=("agents", "reward"),
-        done_key=("agents", "done"),
-        terminated_key=("agents", "terminated"),
-        truncated_key=("agents", "truncated"),
-        **kwargs,
+        ContextGoalDataset(GOAL_CONTEXTS, goals), action_spec=Bounded(-1.0, 1.0, shape=(NUM_AGENTS, 2))
+    ).set_keys(
+        observations=[("agents", "observation")],
+        action=("agents", "action"),
+        reward=("agents", "reward"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+        truncated=("agents", "truncated"),
+        **keys,
     )
 
 

@@ -4,6 +4,7 @@ pages from the runs' records."""
 from __future__ import annotations
 
 import functools
+import importlib
 import itertools
 import json
 import math
@@ -48,6 +49,24 @@ def results_script():
 @pytest.fixture(scope="module")
 def results():
     return results_script()
+
+
+@pytest.fixture(scope="module")
+def result_tables():
+    results_script()  # puts paper/ on the path
+    return importlib.import_module("result_tables")
+
+
+@pytest.fixture(scope="module")
+def result_plots():
+    results_script()
+    return importlib.import_module("result_plots")
+
+
+@pytest.fixture(scope="module")
+def seed_stats():
+    results_script()
+    return importlib.import_module("seed_stats")
 
 
 @pytest.fixture(scope="module")
@@ -199,23 +218,23 @@ def test_a_sweeps_grid_is_its_hydra_sweeper_params(results, sweep, jobs):
 
 
 @pytest.mark.parametrize("columns", [9, 11, 20])  # the quick page's labellings, the ablations' rows, a bound
-def test_every_column_of_a_plot_looks_different(results, columns):
-    looks = [results.column_style(k) for k in range(columns)]
+def test_every_column_of_a_plot_looks_different(results, columns, result_plots):
+    looks = [result_plots.column_style(k) for k in range(columns)]
     assert len({(tuple(look["color"]), look["ls"]) for look in looks}) == columns
     assert len({(tuple(look["color"]), look["hatch"]) for look in looks}) == columns
 
 
 @pytest.mark.parametrize("columns", [4, 9, 11])  # the held_out page's labellings, the quick page's, the ablations'
-def test_the_bar_legend_sits_above_bars_and_intervals_that_reach_one(results, columns):
+def test_the_bar_legend_sits_above_bars_and_intervals_that_reach_one(results, columns, result_plots):
     names = [f"column_{k}" for k in range(columns)]
     estimates = {name: {"mean": 0.95, "mean_ci": [0.9, 1.0]} for name in names}
-    fig, axes = results.panels(4, 3.8)  # a page's row of four cells
-    results.bar_panel(axes[0], estimates, names, blind=0.5)
+    fig, axes = result_plots.panels(4, 3.8)  # a page's row of four cells
+    result_plots.bar_panel(axes[0], estimates, names, blind=0.5)
     fig.tight_layout()
     fig.canvas.draw()
     legend = axes[0].get_legend().get_window_extent()
     legend_bottom = axes[0].transData.inverted().transform((legend.x0, legend.y0))[1]
-    results.plt.close(fig)
+    result_plots.plt.close(fig)
     assert legend_bottom > 1.0
 
 
@@ -783,7 +802,7 @@ def test_no_record_is_refused_naming_the_sweep(results, tmp_path, sweep):
 @pytest.mark.parametrize(
     "means, bold", [((0.4, 0.6), [False, True]), ((0.5, 0.5), [True, True]), ((0.0, 0.0), [False, False])]
 )
-def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold):
+def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold, result_tables):
     key = ("four_rooms", "other_rooms")
     cells = {key: {"sds": {0: 0.1, 1: 0.2, 2: 0.3}, "oracle": {0: 0.5}}}
     stats = {
@@ -794,7 +813,7 @@ def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold)
             }
         }
     }
-    row = results.markdown_table(cells, stats, ["sds", "oracle", "pds"], seeds=3).splitlines()[2]
+    row = result_tables.markdown_table(cells, stats, ["sds", "oracle", "pds"], seeds=3).splitlines()[2]
     sds, oracle, pds = [cell.strip() for cell in row.split("|")[2:-1]]
     assert [cell.startswith("**") for cell in (sds, oracle)] == bold
     assert f"{means[0]:.2f} [{means[0] - 0.1:.2f}, {means[0] + 0.1:.2f}]" in sds
@@ -809,51 +828,53 @@ def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold)
         ({0: 0.2}, [("four_rooms", "other_rooms"), ("random_cells", "same")], 0.5, 0.4),  # its seeds in both
     ],
 )
-def test_the_aggregate_covers_the_cells_every_method_has(results, oracle_random_cells, shared, sds_mean, oracle_mean):
+def test_the_aggregate_covers_the_cells_every_method_has(
+    results, oracle_random_cells, shared, sds_mean, oracle_mean, seed_stats
+):
     cells = {
         ("four_rooms", "other_rooms"): {"sds": {0: 1.0, 1: 0.8}, "oracle": {0: 0.6, 1: 0.4}},
         ("random_cells", "same"): {"sds": {0: 0.0, 1: 0.2}},
     }
     if oracle_random_cells is not None:
         cells["random_cells", "same"]["oracle"] = oracle_random_cells
-    stats = results.statistics(cells, ["sds", "oracle", "pds"], reps=100)  # pds: no record at all
+    stats = seed_stats.statistics(cells, ["sds", "oracle", "pds"], reps=100)  # pds: no record at all
     assert stats["overall_cells"] == shared and set(stats["overall"]) == {"sds", "oracle"}
     assert stats["overall"]["sds"]["mean"] == pytest.approx(sds_mean)
     assert stats["overall"]["oracle"]["mean"] == pytest.approx(oracle_mean)
 
 
 @pytest.mark.parametrize("seeds, intervals", [(1, 0), (2, 3)])
-def test_the_aggregate_has_intervals_only_over_two_seeds_or_more(results, seeds, intervals):
+def test_the_aggregate_has_intervals_only_over_two_seeds_or_more(results, seeds, intervals, result_tables, seed_stats):
     cells = {
         ("four_rooms", "other_rooms"): {"sds": {0: 1.0, 1: 0.9}, "oracle": {0: 0.6, 1: 0.5}},
         ("random_cells", "same"): {"sds": {0: 0.4, 1: 0.3}, "oracle": {0: 0.4, 1: 0.3}},
     }
     cells = {key: {c: dict(list(by_seed.items())[:seeds]) for c, by_seed in row.items()} for key, row in cells.items()}
-    stats = results.statistics(cells, ["sds", "oracle"], reps=100)
-    table = results.overall_table(stats, ["sds", "oracle"])
+    stats = seed_stats.statistics(cells, ["sds", "oracle"], reps=100)
+    table = result_tables.overall_table(stats, ["sds", "oracle"])
     (oracle,) = [line for line in table.splitlines() if line.startswith("| oracle |")]
     assert oracle.split(" | ")[1] == str(seeds)
     assert oracle.split(" | ")[4].startswith("0.75")  # a win in one cell and a tie in the other: (1 + 0.5) / 2
     assert oracle.count("[") == intervals  # IQM, mean and P(sds > it)
 
 
-def test_the_aggregate_compares_columns_a_seed_apart(results):
+def test_the_aggregate_compares_columns_a_seed_apart(results, seed_stats):
     cells = {
         ("four_rooms", "other_rooms"): {"sds": {0: 1.0, 1: 0.9, 2: 0.8}, "oracle": {0: 0.6, 1: 0.5}},
         ("random_cells", "same"): {"sds": {0: 0.4, 1: 0.3, 2: 0.2}, "oracle": {0: 0.4, 1: 0.3}},
     }
-    stats = results.statistics(cells, ["sds", "oracle"], reps=100)
+    stats = seed_stats.statistics(cells, ["sds", "oracle"], reps=100)
     p, (low, high) = stats["overall_better"]["oracle"]
     # a win in one cell; in the other, 2 of the 6 seed pairs (a tie counting half)
     assert p == pytest.approx((1 + 2 / 6) / 2) and low <= p <= high
 
 
-def test_seed_curves_keep_the_steps_every_seed_evaluated(results):
+def test_seed_curves_keep_the_steps_every_seed_evaluated(results, seed_stats):
     histories = [
         [(5, {"a": 0.0}), (10, {"a": 0.2}), (20, {"a": 0.4})],  # resumed with another eval_every
         [(10, {"a": 0.4}), (20, {"a": 0.8})],
     ]
-    steps, values = results.seed_curves(histories, "a")
+    steps, values = seed_stats.seed_curves(histories, "a")
     assert steps == [10, 20] and values.tolist() == [[0.2, 0.4], [0.4, 0.8]]
     assert values.mean(0) == pytest.approx([0.3, 0.6])
 
@@ -945,10 +966,10 @@ def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results
         ((0.5, 0.9, 0.1, 0.5), -0.24),  # level from first to last, the line falls
     ],
 )
-def test_the_drift_is_the_change_of_each_seeds_least_squares_line_over_the_last_third(results, late, drift):
+def test_the_drift_is_the_change_of_each_seeds_least_squares_line_over_the_last_third(results, late, drift, seed_stats):
     steps = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]  # the last third: steps 60 to 90
     values = np.array([[0.0, 0.1, 0.2, 0.3, 0.3, 0.3, *late], [0.0] * 6 + [0.5] * 4])
-    assert results.drifts(steps, values) == pytest.approx([drift, 0.0])
+    assert seed_stats.drifts(steps, values) == pytest.approx([drift, 0.0])
 
 
 @pytest.mark.parametrize(

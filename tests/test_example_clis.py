@@ -17,7 +17,7 @@ from sds_paper.cli import field_docs
     [
         ("paper/sds_maze", [f"labels=sds  (str: {' | '.join(LABELLINGS)})", "preset: paper, quick", "sweep: "]),
         ("paper/ant_controller", ["training_maze=open  (str: open | UMaze | Medium | Large)"]),
-        ("examples/sds_gridworld", ["loss=iql  (str: iql | cql)"]),
+        ("paper/sds_gridworld", ["loss=iql  (str: iql | cql)"]),
     ],
 )
 def test_help_lists_every_setting_with_its_default_and_meaning(script, shown):
@@ -38,10 +38,10 @@ REFUSALS = [
     ("paper/ant_controller", ["compile=maybe"], "Value 'maybe' is not a valid bool.*full_key: compile"),
     ("paper/ant_controller", ["traversal_maze=Huge"], "refused, before any work: traversal_maze must be one of"),
     ("paper/ant_controller", ["tau=2"], "refused, before any work: tau must be in \\[0, 1\\], got 2.0"),
-    ("examples/sds_gridworld", ["steps=many"], "Value 'many' of type 'str' could not be converted to Integer.*steps"),
-    ("examples/sds_gridworld", ["loss=dqn"], "refused, before any work: loss must be one of"),
+    ("paper/sds_gridworld", ["steps=many"], "Value 'many' of type 'str' could not be converted to Integer.*steps"),
+    ("paper/sds_gridworld", ["loss=dqn"], "refused, before any work: loss must be one of"),
     (
-        "examples/sds_gridworld",
+        "paper/sds_gridworld",
         ["fictitious_ratio=1.5"],
         "refused, before any work: fictitious_ratio must be in \\[0, 1\\]",
     ),

@@ -181,7 +181,7 @@ def test_discrete_cql_target_ignores_target_network(workaround):
     rb, spec = sds_buffer(ACTION_SPECS["discrete_cql"]())
     loss_module = make_loss("discrete_cql", spec)
     if workaround:
-        load_script("examples/sds_gridworld.py").read_target_network(loss_module)
+        load_script("paper/sds_gridworld.py").read_target_network(loss_module)
     batch = rb.sample()
     before = loss_module.value_loss(batch.clone())[1]["target_value"]
     loss_module.target_value_network_params.apply_(lambda p: p.data.add_(10.0))

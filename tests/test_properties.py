@@ -189,19 +189,18 @@ nested_keys = st.one_of(names, st.tuples(st.sampled_from(["agent", "obs"]), name
 def test_any_keys_are_written_where_asked(context_key, fictitious_key, action_key, batch_shape, ratio, separate):
     """Nested or plain keys of the user's choice: SDS writes there and nowhere else, or refuses clearly."""
     keys = {context_key, fictitious_key, action_key}
-    transform_kwargs = dict(
-        context_key=context_key,
-        fictitious_key=fictitious_key,
-        action_key=action_key,
-        fictitious_ratio=ratio,
-        separate_actor_batch=separate,
-    )
+    transform_keys = dict(context=context_key, fictitious=fictitious_key, action=action_key)
     numel = math.prod(batch_shape)
     data = dynamics(batch_shape, "bounded", torch.float32)
     action = data.pop("action")
     assume(len(keys) == 3)  # distinct keys (a collision is the user's error, tested elsewhere)
     data[action_key] = action
-    transform = SDSTransform(goal_data(torch.float32, False), action_spec=ACTION_SPECS["bounded"](), **transform_kwargs)
+    transform = SDSTransform(
+        goal_data(torch.float32, False),
+        action_spec=ACTION_SPECS["bounded"](),
+        fictitious_ratio=ratio,
+        separate_actor_batch=separate,
+    ).set_keys(**transform_keys)
     if separate and numel % 2:
         with pytest.raises(ValueError, match="must be even"):
             transform(data)

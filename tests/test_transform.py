@@ -194,7 +194,7 @@ def test_multi_agent_layout(batch_shape):
 
 
 def test_a_context_inside_a_per_agent_entry_is_refused():
-    transform = make_multi_agent_transform(context_key=("agents", "context"))
+    transform = make_multi_agent_transform(context=("agents", "context"))
     with pytest.raises(ValueError, match="\\('agents', 'context'\\) of shape \\(4,\\).*batch shape \\(4, 3\\)"):
         transform(make_multi_agent_dynamics(4))
 
@@ -261,13 +261,12 @@ def test_nested_observation_keys():
         pixels=torch.randint(0, 255, (3, 4, 4), dtype=torch.uint8),
         batch_size=[3],
     )
-    transform = SDSTransform(
-        ContextGoalDataset(torch.arange(3), goals),
-        action_spec=Bounded(0.0, 1.0, shape=(2,)),
-        observation_keys=[("agent", "obs"), "pixels"],
-        action_key="act",
-        context_key=("agent", "task"),
-        fictitious_key=("sds", "fictitious"),
+    transform = SDSTransform(ContextGoalDataset(torch.arange(3), goals), action_spec=Bounded(0.0, 1.0, shape=(2,)))
+    transform.set_keys(
+        observations=[("agent", "obs"), "pixels"],
+        action="act",
+        context=("agent", "task"),
+        fictitious=("sds", "fictitious"),
     )
     batch = transform(data)
     fict = batch["sds", "fictitious"]
@@ -336,7 +335,7 @@ class TestBadInput:
 
     def test_goal_data_lacks_observation_key(self):
         with pytest.raises(KeyError, match="lacks the observation key.*'pixels'"):
-            make_transform(observation_keys=["observation", "pixels"])
+            make_transform().set_keys(observations=["observation", "pixels"])
 
     def test_goal_data_type(self):
         with pytest.raises(TypeError, match="ContextGoalDataset"):
@@ -378,24 +377,32 @@ class TestBadInput:
             transform(make_dynamics(8, "bounded"))
 
     @pytest.mark.parametrize(
-        "kwargs, match",
+        "keys, match",
         [
-            ({"context_key": "observation"}, r"context_key and observation_keys\[0\] are both 'observation'"),
-            ({"context_key": "action"}, r"context_key and action_key are both 'action'"),
-            ({"fictitious_key": "context"}, r"context_key and fictitious_key are both 'context'"),
-            (
-                {"separate_actor_batch": True, "actor_batch_key": "is_fictitious"},
-                r"actor_batch_key and fictitious_key are both 'is_fictitious'",
-            ),
-            ({"done_key": "reward"}, r"done_key and reward_key are both 'reward'"),
-            ({"context_key": ("observation", "room")}, r"context_key=\('observation', 'room'\) lies inside "),
-            ({"fictitious_key": "next"}, r"fictitious_key='next' is or lies under 'next'"),
+            ({"context": "observation"}, r"observations\[0\] and context are both 'observation'"),
+            ({"context": "action"}, r"action and context are both 'action'"),
+            ({"fictitious": "context"}, r"fictitious and context are both 'context'"),
+            ({"actor_batch": "is_fictitious"}, r"actor_batch and fictitious are both 'is_fictitious'"),
+            ({"done": "reward"}, r"done and reward are both 'reward'"),
+            ({"context": ("observation", "room")}, r"context=\('observation', 'room'\) lies inside "),
+            ({"fictitious": "next"}, r"fictitious='next' is or lies under 'next'"),
         ],
         ids=["context_observation", "context_action", "mask_context", "two_masks", "done_reward", "nested", "next"],
     )
-    def test_keys_that_would_overwrite_one_another(self, kwargs, match):
+    def test_keys_that_would_overwrite_one_another(self, keys, match):
+        transform = make_transform(separate_actor_batch=True)
+        before = (transform.tensor_keys, transform.in_keys, transform.out_keys)
         with pytest.raises(ValueError, match=rf"SDSTransform: {match}.*must be distinct"):
-            make_transform(**kwargs)
+            transform.set_keys(**keys)
+        assert (transform.tensor_keys, transform.in_keys, transform.out_keys) == before  # refused whole
+
+    def test_an_unknown_key_name_is_refused_naming_the_accepted_ones(self):
+        with pytest.raises(ValueError, match=r"unknown name\(s\) \['context_key'\]; it accepts \['action', "):
+            make_transform().set_keys(context_key="c")
+
+    def test_the_actor_batch_mask_may_share_an_entry_when_there_is_no_actor_batch(self):
+        transform = make_transform().set_keys(actor_batch="is_fictitious")  # not written: no actor batch
+        assert transform.tensor_keys.actor_batch == "is_fictitious" and "is_actor_batch" not in transform.out_keys
 
 
 @pytest.mark.parametrize(

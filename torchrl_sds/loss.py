@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
-from tensordict import NestedKey, NonTensorData, TensorDict, TensorDictBase, unravel_key
+from tensordict import NestedKey, NonTensorData, TensorDict, TensorDictBase
 from torchrl.objectives import CQLLoss, DiscreteCQLLoss, DiscreteIQLLoss, IQLLoss, LossModule
 
 __all__ = ["ACTOR_TERMS", "PER_ROW_LOSSES", "SDSLoss"]
@@ -38,11 +40,11 @@ class SDSLoss(LossModule):
     Which rows those are comes from the batch:
 
     - by default (``SDSTransform(..., separate_actor_batch=False)``) the critic rows are the
-      whole batch and the actor rows its relabelled rows, ``~batch[fictitious_key]``;
+      whole batch and the actor rows its relabelled rows, ``~batch["is_fictitious"]``;
     - with ``SDSTransform(..., separate_actor_batch=True)``, as in the authors' code, a sample
       of ``2B`` elements holds the critic's batch of ``B`` (fictitious and relabelled rows) and
       a separate batch of ``B`` relabelled rows for the actor (the last ``B`` of the flattened
-      batch, marked at ``actor_batch_key``), so the actor sees as many rows per step as a
+      batch, marked at ``"is_actor_batch"``), so the actor sees as many rows per step as a
       baseline's actor does. Each term is then computed on its own batch alone (some terms,
       such as CQL's ``loss_cql``, mix the rows of the batch they are computed on), through the
       wrapped loss's own term methods, so that nothing is computed that is thrown away: the
@@ -74,11 +76,10 @@ class SDSLoss(LossModule):
             does; built on networks that act in
             :attr:`SDSTransform.augmented_action_spec <torchrl_sds.SDSTransform.augmented_action_spec>`.
 
-    Keyword Args:
-        fictitious_key (NestedKey, optional): the mask of fictitious rows. Defaults to
-            ``"is_fictitious"``, as :class:`~torchrl_sds.SDSTransform` writes it.
-        actor_batch_key (NestedKey, optional): the mask of the actor's separate batch, when
-            the batch has one. Defaults to ``"is_actor_batch"``.
+    The masks it reads are :class:`~torchrl_sds.SDSTransform`'s defaults; set others as
+    TorchRL's losses set their keys, ``sds_loss.set_keys(fictitious=..., actor_batch=...)``
+    (:class:`SDSLoss._AcceptedKeys`). The wrapped module's own keys are its own:
+    ``sds_loss.loss_module.set_keys(...)``.
 
     Raises:
         TypeError: at construction, if ``loss_module`` is not a ``LossModule``, is an
@@ -121,13 +122,22 @@ class SDSLoss(LossModule):
         >>> (losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_value"]).backward()
     """
 
-    def __init__(
-        self,
-        loss_module: LossModule,
-        *,
-        fictitious_key: NestedKey = "is_fictitious",
-        actor_batch_key: NestedKey = "is_actor_batch",
-    ):
+    @dataclass
+    class _AcceptedKeys:
+        """The entries SDSLoss reads; set them with ``set_keys``.
+
+        Attributes:
+            fictitious (NestedKey): the mask of fictitious rows. Defaults to ``"is_fictitious"``.
+            actor_batch (NestedKey): the mask of the actor's separate batch, when the batch has
+                one. Defaults to ``"is_actor_batch"``.
+        """
+
+        fictitious: NestedKey = "is_fictitious"
+        actor_batch: NestedKey = "is_actor_batch"
+
+    default_keys = _AcceptedKeys
+
+    def __init__(self, loss_module: LossModule):
         if not isinstance(loss_module, LossModule):
             raise TypeError(f"loss_module must be a torchrl LossModule, got {type(loss_module).__name__}.")
         if isinstance(loss_module, SDSLoss):
@@ -153,8 +163,6 @@ class SDSLoss(LossModule):
             )
         super().__init__()
         self.loss_module = loss_module
-        self.fictitious_key = unravel_key(fictitious_key)
-        self.actor_batch_key = unravel_key(actor_batch_key)
         self.reduction = reduction
         self._scalar_output_mode = getattr(loss_module, "scalar_output_mode", None)
         loss_module.reduction = "none"
@@ -169,15 +177,19 @@ class SDSLoss(LossModule):
                 raise
             return getattr(self._modules["loss_module"], name)
 
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass  # SDSLoss has no value estimator: the wrapped module's keys are set on it
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        fictitious = tensordict.get(self.fictitious_key, None)
+        keys = self.tensor_keys
+        fictitious = tensordict.get(keys.fictitious, None)
         if fictitious is None:
             raise KeyError(
-                f"SDSLoss: the batch has no mask of fictitious rows at {self.fictitious_key!r}; "
+                f"SDSLoss: the batch has no mask of fictitious rows at {keys.fictitious!r}; "
                 f"it holds {sorted(tensordict.keys(True, True), key=str)}. Sample it from a buffer "
                 "with an SDSTransform (or an SDSReplayBuffer)."
             )
-        if tensordict.get(self.actor_batch_key, None) is None:
+        if tensordict.get(keys.actor_batch, None) is None:
             terms, scalars = self._split(self.loss_module(tensordict), tensordict.batch_size)
             return self._output(terms, scalars, ~fictitious, None, tensordict.batch_size)
         # The wrapped module sees each batch alone: some terms (CQL's loss_cql) mix the rows of

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
@@ -77,26 +78,23 @@ class ReplayBufferTransform(Transform):
         goal_data (ContextGoalDataset): the positive context-goal examples; their contexts are
             the training contexts unless ``context_sampler`` draws them.
 
+    The entries it reads and writes are set as TorchRL's losses set theirs: the accepted names
+    and defaults are the fields of :class:`_AcceptedKeys` (a subclass extends it with those it
+    reads), the current ones are at :attr:`tensor_keys`, and :meth:`set_keys` changes them,
+    checked together: no two may be the same entry or lie one inside the other. The subclass
+    says which of them it reads (:meth:`_read_keys`); the context, reward and flags are written.
+
     Keyword Args:
-        in_keys (list of NestedKey): the entries the subclass reads.
-        out_keys (list of NestedKey, optional): the entries it writes besides the context,
-            reward and flags, which are added.
-        named_keys (list of (str, NestedKey), optional): the subclass's own entries, each with
-            the name of the argument that sets it, checked with the context, reward and flag
-            keys: no two may be the same entry or lie one inside the other.
         reward_scheme (str, optional): a key of :data:`REWARD_SCHEMES`. Defaults to ``"zero_one"``.
-        context_key (NestedKey, optional): where the context is written. Defaults to ``"context"``.
-        reward_key, done_key, terminated_key, truncated_key (NestedKey, optional): written
-            under ``"next"``. Default to TorchRL's ``"reward"``, ``"done"``, ``"terminated"``,
-            ``"truncated"``.
         context_sampler (callable, optional): ``context_sampler(n) -> Tensor[n, *context_shape]``
             draws training contexts, e.g. from a continuous distribution, of the dtype of
             ``goal_data.contexts``. Defaults to a uniform draw over the rows of ``goal_data``.
 
     Raises:
-        ValueError: at construction, if ``reward_scheme`` is unknown, or if two of the keys
-            name the same entry, one lies inside another, or one is or lies under ``"next"``
-            (:func:`~torchrl_sds.validation.check_keys`): writing one would overwrite the other.
+        ValueError: at construction, if ``reward_scheme`` is unknown; in :meth:`set_keys`, if a
+            name is not accepted, or if two of the keys name the same entry, one lies inside
+            another, or one is or lies under ``"next"`` (:func:`~torchrl_sds.validation.check_keys`):
+            writing one would overwrite the other.
         TypeError: at construction, if ``goal_data`` is not a
             :class:`~torchrl_sds.ContextGoalDataset`.
 
@@ -107,7 +105,9 @@ class ReplayBufferTransform(Transform):
         >>> from torchrl.envs import GymEnv, TransformedEnv
         >>> from torchrl_sds import ContextGoalDataset, SDSTransform
         >>> sds = SDSTransform(ContextGoalDataset(torch.arange(2), torch.randn(2, 3)),
-        ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,)), reward_key=("agents", "reward"))
+        ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,))).set_keys(reward=("agents", "reward"))
+        >>> sds.tensor_keys.reward, sds.tensor_keys.done
+        (('agents', 'reward'), 'done')
         >>> sample = TensorDict(next=TensorDict(agents=TensorDict(reward=torch.zeros(2, 4, 1), batch_size=[2, 4]),
         ...                                     batch_size=[2]), batch_size=[2])
         >>> labels = sds.reward_and_flags(sample, torch.tensor([True, False]))
@@ -121,51 +121,119 @@ class ReplayBufferTransform(Transform):
         RuntimeError: SDSTransform is a replay-buffer transform and cannot be used in an environment. Use ...
     """
 
+    @dataclasses.dataclass(frozen=True)
+    class _AcceptedKeys:
+        """The entries a labelling writes; set them with :meth:`ReplayBufferTransform.set_keys`.
+
+        Attributes:
+            context (NestedKey): the training context, at the root and under ``"next"``.
+                Defaults to ``"context"``.
+            reward (NestedKey): the reward, under ``"next"``. Defaults to ``"reward"``.
+            done (NestedKey): the done flag, under ``"next"``. Defaults to ``"done"``.
+            terminated (NestedKey): the terminated flag, under ``"next"``. Defaults to
+                ``"terminated"``.
+            truncated (NestedKey): the truncated flag, under ``"next"``. Defaults to
+                ``"truncated"``.
+        """
+
+        context: NestedKey = "context"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        truncated: NestedKey = "truncated"
+
     def __init__(
         self,
         goal_data: ContextGoalDataset,
         *,
-        in_keys: Sequence[NestedKey],
-        out_keys: Sequence[NestedKey] = (),
-        named_keys: Sequence[tuple[str, NestedKey]] = (),
         reward_scheme: str = "zero_one",
-        context_key: NestedKey = "context",
-        reward_key: NestedKey = "reward",
-        done_key: NestedKey = "done",
-        terminated_key: NestedKey = "terminated",
-        truncated_key: NestedKey = "truncated",
         context_sampler: Callable[[int], torch.Tensor] | None = None,
     ):
         if not isinstance(goal_data, ContextGoalDataset):
             raise TypeError(f"goal_data must be a ContextGoalDataset, got {type(goal_data).__name__}.")
         if reward_scheme not in REWARD_SCHEMES:
             raise ValueError(f"reward_scheme must be one of {sorted(REWARD_SCHEMES)}, got {reward_scheme!r}.")
-        self.context_key = unravel_key(context_key)
-        self.reward_key = unravel_key(reward_key)
-        self.end_keys = {
-            name: unravel_key(key)
-            for name, key in (("done", done_key), ("terminated", terminated_key), ("truncated", truncated_key))
-        }
-        check_keys(
-            type(self).__name__,
-            [
-                *named_keys,
-                ("context_key", self.context_key),
-                ("reward_key", self.reward_key),
-                *((f"{name}_key", key) for name, key in self.end_keys.items()),
-            ],
-        )
-        labels = [self.context_key, *map(_under_next, [self.context_key, self.reward_key, *self.end_keys.values()])]
-        super().__init__(in_keys=list(in_keys), out_keys=[*out_keys, *labels])
+        super().__init__(in_keys=[], out_keys=[])
         self.reward_scheme = reward_scheme
         self.context_sampler = context_sampler
         self._goal_data = goal_data
         self._goal_data_per_device = {}
+        self._use_keys(self._AcceptedKeys())
 
     @property
     def goal_data(self) -> ContextGoalDataset:
         """The positive examples, on the device they were given on."""
         return self._goal_data
+
+    def set_keys(self, **keys: NestedKey) -> ReplayBufferTransform:
+        """Sets the entries the transform reads and writes, by their names in :class:`_AcceptedKeys`;
+        returns the transform. The keys are checked together before any changes (see the class
+        docstring), and the transform's ``in_keys`` and ``out_keys`` follow them.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl.data import Bounded
+            >>> from torchrl_sds import ContextGoalDataset, SDSTransform
+            >>> sds = SDSTransform(ContextGoalDataset(torch.arange(2), torch.randn(2, 3)),
+            ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+            >>> sds.set_keys(context=("task", "room")).in_keys
+            ['observation', ('next', 'observation'), 'action']
+            >>> sds.out_keys[-4:]
+            [('next', 'reward'), ('next', 'done'), ('next', 'terminated'), ('next', 'truncated')]
+            >>> sds.set_keys(rewrd="r")
+            Traceback (most recent call last):
+            ...
+            ValueError: SDSTransform.set_keys: unknown name(s) ['rewrd']; it accepts ['action', 'actor_batch', ...
+        """
+        accepted = [field.name for field in dataclasses.fields(self._AcceptedKeys)]
+        unknown = sorted(set(keys) - set(accepted))
+        if unknown:
+            raise ValueError(
+                f"{type(self).__name__}.set_keys: unknown name(s) {unknown}; it accepts {sorted(accepted)}."
+            )
+        self._use_keys(dataclasses.replace(self.tensor_keys, **keys))
+        return self
+
+    #: The names of :class:`_AcceptedKeys` that hold a list of keys (a single key is a list of one).
+    _KEY_LISTS = ()
+
+    def _use_keys(self, tensor_keys) -> None:
+        """Checks ``tensor_keys`` and makes them the transform's, with its ``in_keys`` and ``out_keys``."""
+        values, named = {}, []
+        for field in dataclasses.fields(tensor_keys):
+            name, value = field.name, getattr(tensor_keys, field.name)
+            if name in self._KEY_LISTS:
+                value = tuple(map(unravel_key, [value] if isinstance(value, str) else value))
+                if not value:
+                    raise ValueError(f"{type(self).__name__}: {name} is empty.")
+                named += [(f"{name}[{i}]", key) for i, key in enumerate(value)] if self._uses(name) else []
+            else:
+                value = unravel_key(value)
+                named += [(name, value)] if self._uses(name) else []
+            values[name] = value
+        check_keys(type(self).__name__, named)
+        self.tensor_keys = tensor_keys = dataclasses.replace(tensor_keys, **values)
+        ends = [tensor_keys.context, tensor_keys.reward, *self._end_keys.values()]
+        self.in_keys = self._read_keys()
+        self.out_keys = [*self._written_keys(), tensor_keys.context, *map(_under_next, ends)]
+
+    def _uses(self, name: str) -> bool:
+        """Whether the transform reads or writes the entry of ``name`` (one of :class:`_AcceptedKeys`)."""
+        return True
+
+    def _read_keys(self) -> list:
+        """The entries the labelling reads (its ``in_keys``), from :attr:`tensor_keys`."""
+        return []
+
+    def _written_keys(self) -> list:
+        """The entries it writes besides the context, reward and flags (those it reads included)."""
+        return []
+
+    @property
+    def _end_keys(self) -> dict:
+        """The done flags' keys by name."""
+        keys = self.tensor_keys
+        return {"done": keys.done, "terminated": keys.terminated, "truncated": keys.truncated}
 
     @property
     def rewards(self) -> RewardScheme:
@@ -210,7 +278,7 @@ class ReplayBufferTransform(Transform):
         """
         num = reaches_goal.shape[0]
         next_sample = sample.get("next", None)
-        keys = {"reward": self.reward_key, **self.end_keys}
+        keys = {"reward": self.tensor_keys.reward, **self._end_keys}
         stored = {name: None if next_sample is None else next_sample.get(key, None) for name, key in keys.items()}
         held = [value.shape[1:] for value in stored.values() if value is not None]
         default_row_shape = held[0] if held else torch.Size([1])
@@ -231,9 +299,11 @@ class ReplayBufferTransform(Transform):
         shape = rows_like("reward")
         reward = torch.full(shape, self.rewards.step_reward, dtype=reward_dtype, device=reaches_goal.device)
         labels = {
-            _under_next(self.reward_key): reward.masked_fill_(broadcast(reaches_goal, shape), self.rewards.goal_reward)
+            _under_next(self.tensor_keys.reward): reward.masked_fill_(
+                broadcast(reaches_goal, shape), self.rewards.goal_reward
+            )
         }
-        for name, key in self.end_keys.items():
+        for name, key in self._end_keys.items():
             shape = rows_like(name)
             labels[_under_next(key)] = (
                 torch.zeros(shape, dtype=torch.bool, device=reaches_goal.device)
@@ -318,8 +388,9 @@ class SDSTransform(ReplayBufferTransform):
     sample's entries at their keys (``[B, 1]``, ``[B]``, a multi-agent ``[B, A, 1]``...),
     and ``[B, 1]`` where the sample has none (see :class:`ReplayBufferTransform`).
 
-    The context is written at ``context_key`` and ``("next", context_key)``, and a boolean
-    mask of the fictitious elements, of the batch's shape, at ``fictitious_key``. Actions are
+    The context is written at ``"context"`` and ``("next", "context")``, and a boolean mask
+    of the fictitious elements, of the batch's shape, at ``"is_fictitious"`` (the keys are
+    set with :meth:`~ReplayBufferTransform.set_keys`). Actions are
     mapped into the augmented action space (see :class:`~torchrl_sds.AugmentedActionSpace`);
     build networks from :attr:`augmented_action_spec`. Nested TensorDicts of the sample keep
     their batch dimensions beyond the first (a multi-agent ``"agents"`` entry stays
@@ -328,7 +399,7 @@ class SDSTransform(ReplayBufferTransform):
     With ``separate_actor_batch=True`` (the authors' layout), a sample of ``2B`` elements holds
     two batches of ``B``: the first ``B`` elements are the critic's batch, of which exactly
     ``round(fictitious_ratio * B)`` (the first ones) are fictitious; the last ``B`` are
-    relabelled rows for the actor only, marked ``True`` at ``actor_batch_key``.
+    relabelled rows for the actor only, marked ``True`` at ``"is_actor_batch"``.
 
     .. warning:: The actor must not train on the fictitious rows: there the data action is
         ``a+``. A stock update that averages the actor term over every row of the batch
@@ -351,17 +422,6 @@ class SDSTransform(ReplayBufferTransform):
             ``[0, 1]``. Defaults to ``0.5`` (the paper's choice).
         reward_scheme (str, optional): a key of :data:`REWARD_SCHEMES`: ``"zero_one"``
             (default) or ``"minus_one_zero"``.
-        context_key (NestedKey, optional): where the context is written. Defaults to
-            ``"context"``.
-        observation_keys (list of NestedKey, optional): the keys of the state that the goal
-            examples replace; ``goal_data.goals`` must hold each of them. Defaults to
-            ``("observation",)``.
-        action_key (NestedKey, optional): the action key. Defaults to ``"action"``.
-        reward_key, done_key, terminated_key, truncated_key (NestedKey, optional): written
-            under ``"next"``. Default to TorchRL's ``"reward"``, ``"done"``, ``"terminated"``,
-            ``"truncated"``.
-        fictitious_key (NestedKey, optional): where the mask of fictitious elements is
-            written. Defaults to ``"is_fictitious"``.
         context_sampler (callable, optional): ``context_sampler(n) -> Tensor[n, *context_shape]``
             draws training contexts for the relabelled elements, e.g. from a continuous
             distribution. It must return the dtype of ``goal_data.contexts``. Defaults to a
@@ -369,21 +429,26 @@ class SDSTransform(ReplayBufferTransform):
         separate_actor_batch (bool, optional): lay each sample out as a critic batch and a
             separate actor batch of relabelled rows (see above); the sample's number of
             elements must be even. Defaults to ``False``.
-        actor_batch_key (NestedKey, optional): where the mask of the actor's batch is written
-            when ``separate_actor_batch``. Defaults to ``"is_actor_batch"``.
+
+    The entries it reads and writes are TorchRL's defaults, and ``"is_fictitious"`` and
+    ``"is_actor_batch"`` for the masks; :meth:`~ReplayBufferTransform.set_keys` changes them by
+    their names in :class:`SDSTransform._AcceptedKeys`, e.g.
+    ``SDSTransform(...).set_keys(action="act", context=("agent", "task"))``.
 
     Raises:
-        ValueError: at construction, if ``fictitious_ratio`` is outside ``[0, 1]``,
-            ``reward_scheme`` is unknown, or two of the keys it reads and writes (observation,
-            action, context, masks, reward and flags) name the same entry, one lies inside
-            another, or one is or lies under ``"next"``; when data enter a buffer
+        ValueError: at construction, if ``fictitious_ratio`` is outside ``[0, 1]`` or
+            ``reward_scheme`` is unknown; in :meth:`~ReplayBufferTransform.set_keys`, if two of
+            the keys it reads and writes (observation, action, context, masks, reward and flags)
+            name the same entry, one lies inside another, or one is or lies under ``"next"``, or
+            ``goal_data.goals`` lacks an observation key; when data enter a buffer
             (:meth:`validate`), if they hold no transition or an invalid row; when sampled, if
             a sample's shapes or dtypes do not match the goal examples or the action spec, or
             its size is odd with ``separate_actor_batch``.
         TypeError: at construction, if ``goal_data`` is not a
             :class:`~torchrl_sds.ContextGoalDataset` or the action spec is unsupported; when
             sampled, if the actions' dtype does not fit the action spec.
-        KeyError: if the goal examples or a sample lack an entry the transform reads.
+        KeyError: if the goal examples (at construction or in ``set_keys``) or a sample lack an
+            entry the transform reads.
 
     .. warning:: A ``fictitious_ratio`` of 0 (no goal rows) or 1 (no relabelled rows in the
         critic's batch) is warned when set, and so is a sample too small for a ratio strictly
@@ -431,6 +496,32 @@ class SDSTransform(ReplayBufferTransform):
         tensor([ True,  True,  True,  True, False, False, False, False])
     """
 
+    @dataclasses.dataclass(frozen=True)
+    class _AcceptedKeys(ReplayBufferTransform._AcceptedKeys):
+        """The entries SDSTransform reads and writes; set them with
+        :meth:`~ReplayBufferTransform.set_keys`.
+
+        Attributes:
+            observations (NestedKey or list of NestedKey): the entries of the state that the goal
+                examples replace, at the root and under ``"next"``; ``goal_data.goals`` must
+                hold each. Defaults to ``("observation",)``.
+            action (NestedKey): the action, mapped into the augmented space. Defaults to
+                ``"action"``.
+            fictitious (NestedKey): the mask of fictitious elements. Defaults to
+                ``"is_fictitious"``.
+            actor_batch (NestedKey): the mask of the actor's batch, written with
+                ``separate_actor_batch``. Defaults to ``"is_actor_batch"``.
+            context, reward, done, terminated, truncated (NestedKey): as in
+                :class:`ReplayBufferTransform._AcceptedKeys`.
+        """
+
+        observations: NestedKey | tuple = ("observation",)
+        action: NestedKey = "action"
+        fictitious: NestedKey = "is_fictitious"
+        actor_batch: NestedKey = "is_actor_batch"
+
+    _KEY_LISTS = ("observations",)
+
     def __init__(
         self,
         goal_data: ContextGoalDataset,
@@ -439,59 +530,44 @@ class SDSTransform(ReplayBufferTransform):
         env: EnvBase | None = None,
         fictitious_ratio: float = 0.5,
         reward_scheme: str = "zero_one",
-        context_key: NestedKey = "context",
-        observation_keys: Sequence[NestedKey] = ("observation",),
-        action_key: NestedKey = "action",
-        reward_key: NestedKey = "reward",
-        done_key: NestedKey = "done",
-        terminated_key: NestedKey = "terminated",
-        truncated_key: NestedKey = "truncated",
-        fictitious_key: NestedKey = "is_fictitious",
         context_sampler: Callable[[int], torch.Tensor] | None = None,
         separate_actor_batch: bool = False,
-        actor_batch_key: NestedKey = "is_actor_batch",
     ):
         if (action_spec is None) == (env is None):
             raise TypeError("Pass exactly one of action_spec (the real action spec) and env.")
-        if env is not None:
-            action_spec = real_action_spec(env)
-        if isinstance(observation_keys, str):
-            observation_keys = [observation_keys]
-        observation_keys = [unravel_key(key) for key in observation_keys]
-        if not observation_keys:
-            raise ValueError("observation_keys is empty.")
-        self.action_space = AugmentedActionSpace(action_spec, action_key=action_key)
-        self.observation_keys = observation_keys
-        self.action_key = unravel_key(action_key)
-        self.fictitious_key = unravel_key(fictitious_key)
+        self._real_action_spec = real_action_spec(env) if env is not None else action_spec
         self.separate_actor_batch = bool(separate_actor_batch)
-        self.actor_batch_key = unravel_key(actor_batch_key)
-        in_keys = [*observation_keys, *map(_under_next, observation_keys), self.action_key]
-        super().__init__(
-            goal_data,
-            in_keys=in_keys,
-            out_keys=[*([self.actor_batch_key] if self.separate_actor_batch else []), *in_keys, self.fictitious_key],
-            named_keys=[
-                *((f"observation_keys[{i}]", key) for i, key in enumerate(observation_keys)),
-                ("action_key", self.action_key),
-                ("fictitious_key", self.fictitious_key),
-                *([("actor_batch_key", self.actor_batch_key)] if self.separate_actor_batch else []),
-            ],
-            reward_scheme=reward_scheme,
-            context_key=context_key,
-            reward_key=reward_key,
-            done_key=done_key,
-            terminated_key=terminated_key,
-            truncated_key=truncated_key,
-            context_sampler=context_sampler,
-        )
-        goal_keys = set(goal_data.goals.keys(True, True))
-        missing = [key for key in observation_keys if key not in goal_keys]
-        if missing:
-            raise KeyError(
-                f"goal_data.goals lacks the observation key(s) {missing}; it holds {sorted(goal_keys, key=str)}."
-            )
+        super().__init__(goal_data, reward_scheme=reward_scheme, context_sampler=context_sampler)
         self.fictitious_ratio = fictitious_ratio
+
+    def set_keys(self, **keys: NestedKey) -> SDSTransform:
+        super().set_keys(**keys)
+        self._check_goal_keys()
+        return self
+
+    def _use_keys(self, tensor_keys) -> None:
+        super()._use_keys(tensor_keys)
+        self.action_space = AugmentedActionSpace(self._real_action_spec, action_key=self.tensor_keys.action)
+        goal_keys = set(self.goal_data.goals.keys(True, True))
+        # checked when the keys are set and when data enter or are labelled, not at construction,
+        # where goal examples of other observation keys wait for set_keys
+        self._missing_goal_keys = [key for key in self.tensor_keys.observations if key not in goal_keys]
+
+    def _check_goal_keys(self) -> None:
+        if self._missing_goal_keys:
+            held = sorted(self.goal_data.goals.keys(True, True), key=str)
+            raise KeyError(f"goal_data.goals lacks the observation key(s) {self._missing_goal_keys}; it holds {held}.")
+
+    def _uses(self, name: str) -> bool:
+        return name != "actor_batch" or self.separate_actor_batch
+
+    def _read_keys(self) -> list:
+        observations = self.tensor_keys.observations
+        return [*observations, *map(_under_next, observations), self.tensor_keys.action]
+
+    def _written_keys(self) -> list:
+        keys = self.tensor_keys
+        return [*([keys.actor_batch] if self.separate_actor_batch else []), *self._read_keys(), keys.fictitious]
 
     @property
     def augmented_action_spec(self) -> TensorSpec:
@@ -596,8 +672,12 @@ class SDSTransform(ReplayBufferTransform):
         :meth:`inv`), so bad data are refused before anything trains on them; sampling does not
         repeat the checks.
         """
+        self._check_goal_keys()
         check_transitions(
-            dynamics, self.action_space, observation_keys=self.observation_keys, action_key=self.action_key
+            dynamics,
+            self.action_space,
+            observation_keys=self.tensor_keys.observations,
+            action_key=self.tensor_keys.action,
         )
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -620,6 +700,7 @@ class SDSTransform(ReplayBufferTransform):
                 them to be relabelled.
             num_fictitious (int): how many goal-example rows come first.
         """
+        self._check_goal_keys()
         return self._labelled_batch(
             relabelled,
             num_fictitious,
@@ -642,7 +723,7 @@ class SDSTransform(ReplayBufferTransform):
             index (torch.Tensor): 1-D indices of the rows to relabel.
             num_fictitious (int): how many goal-example rows come first.
         """
-        index = index.to(self._get(storage_rows, self.action_key).device)
+        index = index.to(self._get(storage_rows, self.tensor_keys.action).device)
         return self._labelled_batch(
             storage_rows,
             num_fictitious,
@@ -662,7 +743,7 @@ class SDSTransform(ReplayBufferTransform):
     ) -> TensorDictBase:
         """The batch of the two public builders: ``rows_of(value)`` gives the relabelled rows of
         an entry of ``source``, ``write_rows(value, out)`` writes them into ``out``."""
-        action = self._get(source, self.action_key)
+        action = self._get(source, self.tensor_keys.action)
         device = action.device
         num = num_fictitious + num_relabelled
         goal_data = self.goal_data_on(device)
@@ -674,7 +755,7 @@ class SDSTransform(ReplayBufferTransform):
             """Uninitialized rows for the whole batch, shaped and typed like ``value``'s rows."""
             return torch.empty((num, *value.shape[1:]), dtype=value.dtype, device=device)
 
-        for key in self.observation_keys:
+        for key in self.tensor_keys.observations:
             goal = goal_data.goals.get(key)
             for part, where in ((source, key), (next_source, _under_next(key))):
                 observation = self._get(part, key, where)
@@ -688,22 +769,22 @@ class SDSTransform(ReplayBufferTransform):
                 torch.index_select(goal, 0, goal_index, out=batch_observation[:num_fictitious])
                 write_rows(observation, batch_observation[num_fictitious:])
 
-        self.action_space.check(action, self.action_key)
-        batch_action = labelled[self.action_key] = torch.empty(
+        self.action_space.check(action, self.tensor_keys.action)
+        batch_action = labelled[self.tensor_keys.action] = torch.empty(
             (num, *self.action_space.spec.shape), dtype=self.action_space.spec.dtype, device=device
         )
         batch_action[:num_fictitious] = self.action_space.fictitious((), device)
         self.action_space.embed(rows_of(action), out=batch_action[num_fictitious:])
         training_contexts = self.draw_training_contexts(num_relabelled, device)
         context = torch.cat([goal_data.contexts.index_select(0, goal_index), training_contexts])
-        labelled[self.context_key] = labelled[_under_next(self.context_key)] = context
+        labelled[self.tensor_keys.context] = labelled[_under_next(self.tensor_keys.context)] = context
 
         is_fictitious = torch.arange(num, device=device) < num_fictitious
-        labelled[self.fictitious_key] = is_fictitious
+        labelled[self.tensor_keys.fictitious] = is_fictitious
         if self.separate_actor_batch:
-            labelled[self.actor_batch_key] = torch.arange(num, device=device) >= num // 2
+            labelled[self.tensor_keys.actor_batch] = torch.arange(num, device=device) >= num // 2
         labelled.update(self.reward_and_flags(source, is_fictitious))
-        for key in self.end_keys.values():
+        for key in self._end_keys.values():
             stale = source.get(key, None)  # only s+ is terminal: root flags are cleared
             if stale is not None:
                 labelled[key] = torch.zeros((num, *stale.shape[1:]), dtype=torch.bool, device=device)
@@ -750,5 +831,5 @@ class SDSTransform(ReplayBufferTransform):
             f"{type(self).__name__}(num_goal_examples={len(self.goal_data)}, "
             f"fictitious_ratio={self.fictitious_ratio}, reward_scheme={self.reward_scheme!r}, "
             f"separate_actor_batch={self.separate_actor_batch}, "
-            f"action_kind={self.action_space.kind!r}, context_key={self.context_key!r})"
+            f"action_kind={self.action_space.kind!r}, context={self.tensor_keys.context!r})"
         )

@@ -113,7 +113,7 @@ class TestRewardLabelTransform:
         with pytest.raises(TypeError, match="callable"):
             RewardLabelTransform(goal_data, "oracle")
         with pytest.raises(KeyError, match="'next', 'pixels'"):
-            RewardLabelTransform(goal_data, right_half, observation_key="pixels")(dynamics())
+            RewardLabelTransform(goal_data, right_half).set_keys(observation="pixels")(dynamics())
 
     def test_refuses_envs(self):
         labels = RewardLabelTransform(ContextGoalDataset(torch.tensor([0]), torch.randn(1, 3)), right_half)

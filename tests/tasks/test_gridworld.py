@@ -101,11 +101,11 @@ def test_oracle_path_succeeds_and_standing_still_fails():
 
 @pytest.fixture(scope="module")
 def example():
-    return load_script("examples/sds_gridworld.py")
+    return load_script("paper/sds_gridworld.py")
 
 
 def cli(*overrides, cwd=None):
-    return run_script("examples/sds_gridworld.py", *overrides, cwd=cwd)
+    return run_script("paper/sds_gridworld.py", *overrides, cwd=cwd)
 
 
 @pytest.mark.parametrize("multirun", [False, True], ids=["run", "multirun"])

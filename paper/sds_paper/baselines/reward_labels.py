@@ -6,10 +6,11 @@ goal test they hand to :class:`RewardLabelTransform`.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import torch
-from tensordict import NestedKey, TensorDictBase, unravel_key
+from tensordict import NestedKey, TensorDictBase
 
 from torchrl_sds.goals import ContextGoalDataset
 from torchrl_sds.transform import ReplayBufferTransform, _under_next
@@ -37,9 +38,10 @@ class RewardLabelTransform(ReplayBufferTransform):
     Keyword Args:
         reward_scheme (str, optional): as in :class:`~torchrl_sds.SDSTransform`. Defaults to
             ``"zero_one"``.
-        context_key, observation_key, reward_key, done_key, terminated_key, truncated_key
-            (NestedKey, optional): TorchRL's usual keys by default.
         context_sampler (callable, optional): as in :class:`~torchrl_sds.SDSTransform`.
+
+    Its entries are TorchRL's usual keys, changed with ``set_keys`` by their names in
+    :class:`RewardLabelTransform._AcceptedKeys`.
 
     Examples:
         >>> import torch
@@ -63,39 +65,37 @@ class RewardLabelTransform(ReplayBufferTransform):
         True
     """
 
+    @dataclasses.dataclass(frozen=True)
+    class _AcceptedKeys(ReplayBufferTransform._AcceptedKeys):
+        """The entries RewardLabelTransform reads and writes.
+
+        Attributes:
+            observation (NestedKey): the observation, read under ``"next"`` by the goal test.
+                Defaults to ``"observation"``.
+            context, reward, done, terminated, truncated (NestedKey): as in
+                :class:`~torchrl_sds.transform.ReplayBufferTransform._AcceptedKeys`.
+        """
+
+        observation: NestedKey = "observation"
+
     def __init__(
         self,
         goal_data: ContextGoalDataset,
         is_goal: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
         *,
         reward_scheme: str = "zero_one",
-        context_key: NestedKey = "context",
-        observation_key: NestedKey = "observation",
-        reward_key: NestedKey = "reward",
-        done_key: NestedKey = "done",
-        terminated_key: NestedKey = "terminated",
-        truncated_key: NestedKey = "truncated",
         context_sampler: Callable[[int], torch.Tensor] | None = None,
     ):
         if not callable(is_goal):
             raise TypeError("is_goal must be callable: is_goal(next_observation, context) -> BoolTensor.")
-        self.observation_key = unravel_key(observation_key)
-        super().__init__(
-            goal_data,
-            in_keys=[_under_next(self.observation_key)],
-            named_keys=[("observation_key", self.observation_key)],
-            reward_scheme=reward_scheme,
-            context_key=context_key,
-            reward_key=reward_key,
-            done_key=done_key,
-            terminated_key=terminated_key,
-            truncated_key=truncated_key,
-            context_sampler=context_sampler,
-        )
+        super().__init__(goal_data, reward_scheme=reward_scheme, context_sampler=context_sampler)
         self.is_goal = is_goal
 
+    def _read_keys(self) -> list:
+        return [_under_next(self.tensor_keys.observation)]
+
     def _label(self, flat: TensorDictBase) -> TensorDictBase:
-        next_observation = self._get(flat, _under_next(self.observation_key))
+        next_observation = self._get(flat, _under_next(self.tensor_keys.observation))
         device = next_observation.device
         num = flat.batch_size[0]
         context = self.draw_training_contexts(num, device)
@@ -106,8 +106,8 @@ class RewardLabelTransform(ReplayBufferTransform):
                 f"shape {tuple(reached.shape)}."
             )
         out = flat.clone(recurse=False)  # new TensorDicts, nested ones too; the tensors shared
-        out.set(self.context_key, context)
-        out.set(_under_next(self.context_key), context)
+        out.set(self.tensor_keys.context, context)
+        out.set(_under_next(self.tensor_keys.context), context)
         for key, label in self.reward_and_flags(flat, reached).items():
             out.set(key, label)
         return out
@@ -115,5 +115,5 @@ class RewardLabelTransform(ReplayBufferTransform):
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(is_goal={self.is_goal!r}, reward_scheme={self.reward_scheme!r}, "
-            f"context_key={self.context_key!r})"
+            f"context={self.tensor_keys.context!r})"
         )

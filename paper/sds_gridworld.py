@@ -6,10 +6,10 @@ entry, TorchRL's stock discrete losses train on its batches, and the greedy poli
 evaluated from the top-left room toward each of the other three, with the context in the
 observation. Its run time is in ``docs/examples.md``.
 
-    python examples/sds_gridworld.py              # SDS + DiscreteIQLLoss
-    python examples/sds_gridworld.py loss=cql     # SDS + DiscreteCQLLoss
-    python examples/sds_gridworld.py -m seed=0,1  # a multirun, one job after the other
-    python examples/sds_gridworld.py --help       # every setting
+    python paper/sds_gridworld.py              # SDS + DiscreteIQLLoss
+    python paper/sds_gridworld.py loss=cql     # SDS + DiscreteCQLLoss
+    python paper/sds_gridworld.py -m seed=0,1  # a multirun, one job after the other
+    python paper/sds_gridworld.py --help       # every setting
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from torchrl_sds.tasks.pictures import _pyplot, _save
 
 @dataclass
 class Config:
-    """The settings of one run; ``python examples/sds_gridworld.py --help`` lists them with these comments."""
+    """The settings of one run; ``python paper/sds_gridworld.py --help`` lists them with these comments."""
 
     loss: str = "iql"  # TorchRL's discrete offline-RL loss: DiscreteIQLLoss or DiscreteCQLLoss
     play_transitions: int = 20_000  # random-walk transitions of the play data

@@ -1,4 +1,4 @@
-# examples/sds_gridworld.py's configuration: the settings are its Config (typed and checked; `--help`
+# paper/sds_gridworld.py's configuration: the settings are its Config (typed and checked; `--help`
 # lists each with its meaning).
 defaults:
   - sds_gridworld  # Config, registered by the script
