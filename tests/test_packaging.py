@@ -8,6 +8,7 @@ import json
 import re
 import subprocess
 import sys
+import tarfile
 import zipfile
 from pathlib import Path
 
@@ -82,10 +83,10 @@ print(json.dumps(outcome))
 
 @pytest.fixture(scope="module")
 def fresh_venv(tmp_path_factory) -> Path:
-    """A venv holding the built wheel and only its required dependencies (the tested versions)."""
+    """A venv holding the wheel ``python -m build`` makes and only its required dependencies (the tested versions)."""
     folder = tmp_path_factory.mktemp("wheel")
-    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(folder), str(ROOT)], check=True)
+    build = [sys.executable, "-m", "build", "--no-isolation", "--outdir", str(folder), str(ROOT)]
+    subprocess.run(build, check=True, capture_output=True)  # the sdist and, from it, the wheel
     (wheel,) = folder.glob("torchrl_sds-*.whl")
     venv = folder / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
@@ -105,11 +106,15 @@ def test_a_fresh_venv_with_only_the_required_dependencies_imports_the_core_and_n
     assert failed, "the fresh venv has no optional stack, so the modules that need one must refuse"
 
 
-def test_the_wheel_holds_the_method_and_not_the_benchmark(fresh_venv):
+def test_the_wheel_and_the_sdist_hold_the_method_and_not_the_benchmark(fresh_venv):
     (wheel,) = fresh_venv.parents[2].glob("torchrl_sds-*.whl")
     with zipfile.ZipFile(wheel) as archive:
         tops = {name.split("/")[0] for name in archive.namelist()}
     assert tops == {"torchrl_sds", f"torchrl_sds-{torchrl_sds.__version__}.dist-info"}
+    (sdist,) = fresh_venv.parents[2].glob("torchrl_sds-*.tar.gz")
+    with tarfile.open(sdist) as archive:
+        names = {name.split("/", 2)[1] for name in archive.getnames() if name.count("/")}
+    assert "torchrl_sds" in names and not names & {"paper", "sds_paper", "examples", "benchmarks", "docs"}
 
 
 def test_the_fresh_venv_holds_no_optional_stack(fresh_venv):
