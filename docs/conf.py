@@ -83,7 +83,7 @@ html_title = "torchrl-sds"
 html_static_path = ["_static"]
 html_css_files = ["wide.css"]
 html_theme_options = {
-    "navbar_center": [],  # the page titles are long: the site's contents are in the sidebar
+    "navbar_center": ["doors.html"],  # the user's path; the whole site is in the sidebar
     "navigation_with_keys": False,
     "secondary_sidebar_items": ["page-toc"],
     "footer_start": ["copyright"],
