@@ -121,8 +121,11 @@ def load_task(
         robot (str): ``"point"`` (PointMaze) or ``"ant"`` (AntMaze).
 
     Keyword Args:
-        data_kind, data_size, data_root: the play dataset
-            (:func:`~torchrl_sds.data.load_or_record`).
+        data_kind (str, optional): how the play data move, ``"diverse"`` or ``"play"``
+            (:func:`~torchrl_sds.data.load_or_record`). Defaults to ``"diverse"``.
+        data_size (str, optional): ``"tiny"``, ``"quick"`` or ``"full"``. Defaults to ``"quick"``.
+        data_root (str, optional): where the local Minari datasets are kept (recorded there when
+            missing). Defaults to ``"data/minari"``.
         goal_source (str): ``"dataset"`` (goal examples are perturbed dataset states, as in the
             paper) or ``"oracle"`` (states outside the data).
         seed (int): seeds the recording and the goal examples.

@@ -511,8 +511,13 @@ class SDSTransform(ReplayBufferTransform):
                 ``"is_fictitious"``.
             actor_batch (NestedKey): the mask of the actor's batch, written with
                 ``separate_actor_batch``. Defaults to ``"is_actor_batch"``.
-            context, reward, done, terminated, truncated (NestedKey): as in
-                :class:`ReplayBufferTransform._AcceptedKeys`.
+            context (NestedKey): the training context. Defaults to ``"context"``.
+            reward (NestedKey): the reward, under ``"next"``. Defaults to ``"reward"``.
+            done (NestedKey): the done flag, under ``"next"``. Defaults to ``"done"``.
+            terminated (NestedKey): the terminated flag, under ``"next"``. Defaults to
+                ``"terminated"``.
+            truncated (NestedKey): the truncated flag, under ``"next"``. Defaults to
+                ``"truncated"``.
         """
 
         observations: NestedKey | tuple = ("observation",)

@@ -35,13 +35,15 @@ def make_loss(
         name (str): a key of :data:`LOSS_TERMS`: ``"iql"`` (``IQLLoss``, which needs
             ``value``) or ``"cql"`` (``CQLLoss`` with TorchRL's defaults; no state-value
             network).
-        actor, qvalue, value (nn.Module): the networks (:func:`~sds_paper.networks.make_networks`).
+        actor (nn.Module): the actor (:func:`~sds_paper.networks.make_networks`).
+        qvalue (nn.Module): the Q network.
+        value (nn.Module, optional): the state-value network (IQL's).
 
     Keyword Args:
         gamma (float, optional): the discount. Defaults to 0.99.
         tau (float, optional): the target networks' EMA rate. Defaults to 0.005.
-        expectile, temperature (float, optional): IQL's expectile and inverse temperature
-            ``beta``. Default to 0.9 and 10.
+        expectile (float, optional): IQL's expectile. Defaults to 0.9.
+        temperature (float, optional): IQL's inverse temperature ``beta``. Defaults to 10.
 
     Returns:
         ``(loss_module, target_updater)``: call ``target_updater.step()`` after each step.

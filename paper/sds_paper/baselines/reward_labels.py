@@ -72,8 +72,13 @@ class RewardLabelTransform(ReplayBufferTransform):
         Attributes:
             observation (NestedKey): the observation, read under ``"next"`` by the goal test.
                 Defaults to ``"observation"``.
-            context, reward, done, terminated, truncated (NestedKey): as in
-                :class:`~torchrl_sds.transform.ReplayBufferTransform._AcceptedKeys`.
+            context (NestedKey): the training context. Defaults to ``"context"``.
+            reward (NestedKey): the reward, under ``"next"``. Defaults to ``"reward"``.
+            done (NestedKey): the done flag, under ``"next"``. Defaults to ``"done"``.
+            terminated (NestedKey): the terminated flag, under ``"next"``. Defaults to
+                ``"terminated"``.
+            truncated (NestedKey): the truncated flag, under ``"next"``. Defaults to
+                ``"truncated"``.
         """
 
         observation: NestedKey = "observation"
