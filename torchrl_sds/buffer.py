@@ -91,10 +91,13 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         self.sds = sds
 
     def extend(self, data: TensorDictBase, *args, **kwargs):
+        """Adds the transitions of ``data`` to the storage, once :meth:`SDSTransform.validate
+        <torchrl_sds.SDSTransform.validate>` has accepted every row; returns their indices."""
         self.sds.validate(data)  # as a buffer with transform=sds does, through the transform's inv
         return super().extend(data, *args, **kwargs)
 
     def add(self, data: TensorDictBase):
+        """Adds one transition, validated as :meth:`extend` validates; returns its index."""
         self.sds.validate(data)
         return super().add(data)
 

@@ -181,6 +181,18 @@ class SDSLoss(LossModule):
         pass  # SDSLoss has no value estimator: the wrapped module's keys are set on it
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The wrapped module's output on an SDS batch, each term reduced over its own rows.
+
+        Args:
+            tensordict (TensorDictBase): a sample of a buffer with an
+                :class:`~torchrl_sds.SDSTransform` (or an :class:`~torchrl_sds.SDSReplayBuffer`),
+                with its mask of fictitious rows and, with a separate actor batch, its mask of
+                the actor's rows.
+
+        Returns:
+            A TensorDict with the wrapped module's entries: the actor's terms reduced over the
+            actor rows, the others over the critic rows, the scalar diagnostics as they are.
+        """
         keys = self.tensor_keys
         fictitious = tensordict.get(keys.fictitious, None)
         if fictitious is None:
