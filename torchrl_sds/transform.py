@@ -511,13 +511,9 @@ class SDSTransform(ReplayBufferTransform):
                 ``"is_fictitious"``.
             actor_batch (NestedKey): the mask of the actor's batch, written with
                 ``separate_actor_batch``. Defaults to ``"is_actor_batch"``.
-            context (NestedKey): the training context. Defaults to ``"context"``.
-            reward (NestedKey): the reward, under ``"next"``. Defaults to ``"reward"``.
-            done (NestedKey): the done flag, under ``"next"``. Defaults to ``"done"``.
-            terminated (NestedKey): the terminated flag, under ``"next"``. Defaults to
-                ``"terminated"``.
-            truncated (NestedKey): the truncated flag, under ``"next"``. Defaults to
-                ``"truncated"``.
+
+        It has the fields of :class:`ReplayBufferTransform._AcceptedKeys` too: the context,
+        the reward and the three done flags.
         """
 
         observations: NestedKey | tuple = ("observation",)

@@ -72,13 +72,9 @@ class RewardLabelTransform(ReplayBufferTransform):
         Attributes:
             observation (NestedKey): the observation, read under ``"next"`` by the goal test.
                 Defaults to ``"observation"``.
-            context (NestedKey): the training context. Defaults to ``"context"``.
-            reward (NestedKey): the reward, under ``"next"``. Defaults to ``"reward"``.
-            done (NestedKey): the done flag, under ``"next"``. Defaults to ``"done"``.
-            terminated (NestedKey): the terminated flag, under ``"next"``. Defaults to
-                ``"terminated"``.
-            truncated (NestedKey): the truncated flag, under ``"next"``. Defaults to
-                ``"truncated"``.
+
+        It has the fields of :class:`~torchrl_sds.transform.ReplayBufferTransform._AcceptedKeys`
+        too: the context, the reward and the three done flags.
         """
 
         observation: NestedKey = "observation"
