@@ -334,8 +334,10 @@ class TestBadInput:
             SDSTransform(make_goal_data(), action_spec=MultiCategorical([2, 2]))
 
     def test_goal_data_lacks_observation_key(self):
+        transform = make_transform()
         with pytest.raises(KeyError, match="lacks the observation key.*'pixels'"):
-            make_transform().set_keys(observations=["observation", "pixels"])
+            transform.set_keys(observations=["observation", "pixels"])
+        assert transform.tensor_keys.observations == ("observation",) and "pixels" not in transform.in_keys
 
     def test_goal_data_type(self):
         with pytest.raises(TypeError, match="ContextGoalDataset"):

@@ -542,8 +542,13 @@ class SDSTransform(ReplayBufferTransform):
         self.fictitious_ratio = fictitious_ratio
 
     def set_keys(self, **keys: NestedKey) -> SDSTransform:
+        before = self.tensor_keys
         super().set_keys(**keys)
-        self._check_goal_keys()
+        try:
+            self._check_goal_keys()
+        except KeyError:  # refused whole, as a collision is
+            self._use_keys(before)
+            raise
         return self
 
     def _use_keys(self, tensor_keys) -> None:
