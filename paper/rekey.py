@@ -95,6 +95,25 @@ def same_bits(a: tuple[dict, list], b: tuple[dict, list]) -> bool:
     return same_weights and history_a == history_b
 
 
+def rekey_records(records: Path, before: dict, after: dict, same: dict, write: bool = True) -> dict[str, int]:
+    """Gives each record under ``records`` that ``before``'s code made for a labelling whose bits
+    are the ``same`` the version ``after`` has for it (the old one kept at ``"rekeyed_from"``);
+    returns how many per labelling (counted, not written, unless ``write``). Other records, and
+    files that are not a run's record, are left as they are."""
+    rekeyed = dict.fromkeys(same, 0)
+    for path in sorted(records.rglob("*.json")):
+        try:
+            record = read_record(path)
+        except ValueError:  # not a run's record (a page's summary of runs): nothing to re-key
+            continue
+        label = record["config"].get("labels")
+        if same.get(label) and record.get("code") == before[label] != after[label]:
+            rekeyed[label] += 1
+            if write:
+                write_record(path, {**record, "code": after[label], "rekeyed_from": before[label]})
+    return rekeyed
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("revision", help="the git revision whose code made the records to re-key")
@@ -117,17 +136,7 @@ def main(argv=None) -> None:
             }
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=ROOT, check=True)
-    rekeyed = dict.fromkeys(args.labels, 0)
-    for path in sorted(args.records.rglob("*.json")):
-        try:
-            record = read_record(path)
-        except ValueError:  # not a run's record (a page's summary of runs): nothing to re-key
-            continue
-        label = record["config"].get("labels")
-        if same.get(label) and record.get("code") == before[label] != after[label]:
-            rekeyed[label] += 1
-            if not args.dry_run:
-                write_record(path, {**record, "code": after[label], "rekeyed_from": before[label]})
+    rekeyed = rekey_records(args.records, before, after, same, write=not args.dry_run)
     print(f"| labelling | {args.revision} | this tree | same bits | records re-keyed |\n|---|---|---|---|---|")
     for label in args.labels:
         print(f"| {label} | {before[label]} | {after[label]} | {'yes' if same[label] else 'NO'} | {rekeyed[label]} |")

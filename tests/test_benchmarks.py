@@ -70,6 +70,12 @@ def seed_stats():
 
 
 @pytest.fixture(scope="module")
+def rekey():
+    results_script()  # the module rekey imports
+    return load_script("paper/rekey.py")
+
+
+@pytest.fixture(scope="module")
 def lanes():
     results_script()  # the module lanes imports
     return load_script("paper/lanes.py")
@@ -1147,3 +1153,23 @@ def test_the_training_step_benchmark_times_every_way(capsys):
     ]
     assert all(float(row[2]) > 0 for row in rows)
     assert [row[3].strip() for row in rows if row[1].strip() == "example"] == ["1.00x", "1.00x"]
+
+
+@pytest.mark.parametrize("write", [True, False], ids=["written", "dry run"])
+def test_rekeying_moves_only_the_records_of_the_old_code_of_a_labelling_that_learns_the_same_bits(
+    rekey, tmp_path, write
+):
+    quick = tmp_path / "records" / "quick"
+    moved = record(quick, labels="sds", seed=0, code="old-sds")
+    other_code = record(quick, labels="sds", seed=1, code="older-sds")
+    other_bits = record(quick, labels="oracle", seed=0, code="old-oracle")
+    (quick / "summary.json").write_text('{"success": 0.5}')  # not a run's record: left alone
+    untouched = {path: path.read_text() for path in (other_code, other_bits, quick / "summary.json")}
+    before, after = {"sds": "old-sds", "oracle": "old-oracle"}, {"sds": "new-sds", "oracle": "new-oracle"}
+    counts = rekey.rekey_records(tmp_path / "records", before, after, {"sds": True, "oracle": False}, write=write)
+    assert counts == {"sds": 1, "oracle": 0}
+    assert {path: path.read_text() for path in untouched} == untouched
+    moved_record = json.loads(moved.read_text())
+    assert (moved_record["code"], moved_record.get("rekeyed_from")) == (
+        ("new-sds", "old-sds") if write else ("old-sds", None)
+    )
