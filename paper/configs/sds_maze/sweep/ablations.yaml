@@ -6,7 +6,7 @@ hydra:
   sweeper:
     params:
       seed: range(3)
-      ablation: fictitious_ratio_0.1,fictitious_ratio_0.3,fictitious_ratio_0.7,fictitious_ratio_0.9,reward_scheme_zero_one,actor_rows_relabelled,actor_rows_all,actor_tanh_normal,loss_cql,loss_cql_tanh_normal
+      ablation: fictitious_ratio_0.1,fictitious_ratio_0.3,fictitious_ratio_0.7,fictitious_ratio_0.9,reward_scheme_zero_one,actor_rows_relabelled,actor_rows_all,actor_tanh_normal,actor_rows_all_tanh_normal,loss_cql,loss_cql_tanh_normal
 task: four_rooms
 steps: 60000  # the quick sweep's budget (the pilots' plateau)
 eval_every: 6000
