@@ -11,7 +11,8 @@ def missing_extra(module: str, extra: str, error: ImportError) -> ImportError:
         ...     import not_a_module_anywhere
         ... except ImportError as error:
         ...     print(missing_extra("a_module", "mazes", error))
-        a_module needs not_a_module_anywhere, which the 'mazes' extra installs: pip install 'torchrl-sds[mazes]'
+        a_module needs not_a_module_anywhere, which the 'mazes' extra installs:
+        pip install 'torchrl-sds[mazes]'
     """
     return ImportError(
         f"{module} needs {error.name}, which the {extra!r} extra installs: pip install 'torchrl-sds[{extra}]'"

@@ -65,7 +65,9 @@ class AugmentedActionSpace:
         tensor([[ 0.3000, -0.2000,  0.0000]])
         >>> space.fictitious((1,))
         tensor([[0.0000, 0.0000, 0.5000]])
-        >>> real, is_fictitious = space.split(torch.tensor([[0.3, -0.2, 0.0], [0.9, 0.9, 0.5]]))
+        >>> real, is_fictitious = space.split(
+        ...     torch.tensor([[0.3, -0.2, 0.0], [0.9, 0.9, 0.5]])
+        ... )
         >>> real, is_fictitious
         (tensor([[ 0.3000, -0.2000],
                 [ 0.0000,  0.0000]]), tensor([False,  True]))
@@ -193,7 +195,9 @@ class AugmentedActionSpace:
         Examples:
             >>> from torchrl.data import Bounded
             >>> space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
-            >>> space.is_fictitious(torch.tensor([[0.3, 0.1, 0.0], [0.3, 0.1, 0.26], [0.0, 0.0, 0.25]]))
+            >>> space.is_fictitious(
+            ...     torch.tensor([[0.3, 0.1, 0.0], [0.3, 0.1, 0.26], [0.0, 0.0, 0.25]])
+            ... )
             tensor([False,  True, False])
         """
         if self.kind == "categorical":
@@ -215,7 +219,9 @@ class AugmentedActionSpace:
         Examples:
             >>> from torchrl.data import Bounded
             >>> space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
-            >>> space.canonical(torch.tensor([[0.3, 0.1, 0.2], [0.3, 0.1, 0.9], [0.3, 0.1, -0.7]]))
+            >>> space.canonical(
+            ...     torch.tensor([[0.3, 0.1, 0.2], [0.3, 0.1, 0.9], [0.3, 0.1, -0.7]])
+            ... )
             tensor([[0.3000, 0.1000, 0.0000],
                     [0.0000, 0.0000, 0.5000],
                     [0.3000, 0.1000, 0.0000]])
@@ -269,12 +275,20 @@ class CanonicalAction(TensorDictModuleBase):
         >>> from torchrl.modules import MLP, ValueOperator
         >>> space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
         >>> mlp = MLP(in_features=7, out_features=1, num_cells=[16])
-        >>> critic = ValueOperator(mlp, in_keys=["observation", "canonical_action"], out_keys=["state_action_value"])
+        >>> critic = ValueOperator(
+        ...     mlp,
+        ...     in_keys=["observation", "canonical_action"],
+        ...     out_keys=["state_action_value"],
+        ... )
         >>> qvalue = TensorDictSequential(CanonicalAction(space), critic)
         >>> qvalue.in_keys
         ['action', 'observation']
-        >>> actions = torch.tensor([[0.1, 0.2, 0.3], [0.0, 0.0, 0.5]])  # both read as a+
-        >>> q = qvalue(TensorDict(observation=torch.zeros(2, 4), action=actions, batch_size=[2]))["state_action_value"]
+        >>> # both read as a+
+        >>> actions = torch.tensor([[0.1, 0.2, 0.3], [0.0, 0.0, 0.5]])
+        >>> batch = TensorDict(
+        ...     observation=torch.zeros(2, 4), action=actions, batch_size=[2]
+        ... )
+        >>> q = qvalue(batch)["state_action_value"]
         >>> torch.equal(q[0], q[1])
         True
     """

@@ -64,12 +64,19 @@ class SDSReplayBuffer(TensorDictReplayBuffer):
         >>> from tensordict import TensorDict
         >>> from torchrl.data import Bounded, LazyTensorStorage
         >>> from torchrl_sds import ContextGoalDataset, SDSReplayBuffer, SDSTransform
-        >>> sds = SDSTransform(ContextGoalDataset(torch.arange(3), torch.randn(3, 4)),
-        ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+        >>> sds = SDSTransform(
+        ...     ContextGoalDataset(torch.arange(3), torch.randn(3, 4)),
+        ...     action_spec=Bounded(-1.0, 1.0, shape=(2,)),
+        ... )
         >>> rb = SDSReplayBuffer(sds, storage=LazyTensorStorage(100), batch_size=10)
-        >>> _ = rb.extend(TensorDict(observation=torch.randn(100, 4), action=torch.rand(100, 2),
-        ...                          next=TensorDict(observation=torch.randn(100, 4), batch_size=[100]),
-        ...                          batch_size=[100]))
+        >>> _ = rb.extend(
+        ...     TensorDict(
+        ...         observation=torch.randn(100, 4),
+        ...         action=torch.rand(100, 2),
+        ...         next=TensorDict(observation=torch.randn(100, 4), batch_size=[100]),
+        ...         batch_size=[100],
+        ...     )
+        ... )
         >>> batch = rb.sample()
         >>> batch.shape, int(batch["is_fictitious"].sum()), batch["action"].shape
         (torch.Size([10]), 5, torch.Size([10, 3]))

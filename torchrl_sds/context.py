@@ -41,7 +41,8 @@ class ContextEncoder(nn.Module):
         >>> encoder(torch.tensor([2, 0]))
         tensor([[0., 0., 1.],
                 [1., 0., 0.]])
-        >>> ContextEncoder(Categorical(3, dtype=torch.int64), blind=True)(torch.tensor([2])).sum()
+        >>> blind = ContextEncoder(Categorical(3, dtype=torch.int64), blind=True)
+        >>> blind(torch.tensor([2])).sum()
         tensor(0.)
     """
 
@@ -142,9 +143,16 @@ class CatContext(Transform):
         >>> from tensordict import TensorDict
         >>> from torchrl.data import Categorical
         >>> join = CatContext(Categorical(3, dtype=torch.int64))
-        >>> batch = TensorDict(observation=torch.zeros(2, 2), context=torch.tensor([2, 0]),
-        ...                    next=TensorDict(observation=torch.ones(2, 2), context=torch.tensor([2, 0]),
-        ...                                    batch_size=[2]), batch_size=[2])
+        >>> batch = TensorDict(
+        ...     observation=torch.zeros(2, 2),
+        ...     context=torch.tensor([2, 0]),
+        ...     next=TensorDict(
+        ...         observation=torch.ones(2, 2),
+        ...         context=torch.tensor([2, 0]),
+        ...         batch_size=[2],
+        ...     ),
+        ...     batch_size=[2],
+        ... )
         >>> join(batch)["observation_context"]
         tensor([[0., 0., 0., 0., 1.],
                 [0., 0., 1., 0., 0.]])

@@ -49,7 +49,9 @@ class ContextTransform(Transform):
         >>> import torch
         >>> from torchrl.envs import GymEnv, TransformedEnv
         >>> from torchrl_sds import ContextTransform
-        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), ContextTransform(torch.tensor([1.0, -1.0])))
+        >>> env = TransformedEnv(
+        ...     GymEnv("Pendulum-v1"), ContextTransform(torch.tensor([1.0, -1.0]))
+        ... )
         >>> env.reset()["context"]
         tensor([ 1., -1.])
         >>> env.rollout(3)["next", "context"].shape

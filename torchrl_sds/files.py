@@ -401,7 +401,11 @@ def load_memmap_safely(path: str | Path, *, memory_map: bool = False) -> TensorD
         >>> import tempfile, torch
         >>> from tensordict import TensorDict
         >>> folder = Path(tempfile.mkdtemp()) / "data"
-        >>> data = TensorDict(a=torch.arange(3), b=TensorDict(c=torch.ones(3, 2), batch_size=[3]), batch_size=[3])
+        >>> data = TensorDict(
+        ...     a=torch.arange(3),
+        ...     b=TensorDict(c=torch.ones(3, 2), batch_size=[3]),
+        ...     batch_size=[3],
+        ... )
         >>> _ = data.memmap(folder)
         >>> load_memmap_safely(folder)["b", "c"].shape
         torch.Size([3, 2])

@@ -44,7 +44,9 @@ class SentenceEncoder:
 
     Examples:
         >>> encoder = SentenceEncoder()
-        >>> vectors = encoder(["go to the north-east room", "head for the top right room"])
+        >>> vectors = encoder(
+        ...     ["go to the north-east room", "head for the top right room"]
+        ... )
         >>> vectors.shape, encoder.dim
         (torch.Size([2, 384]), 384)
         >>> bool(torch.allclose(encoder(["go to the north-east room"])[0], vectors[0]))
@@ -137,7 +139,9 @@ class SentenceEncoder:
         It shares this encoder's model and cache.
 
         Examples:
-            >>> encoder = SentenceEncoder().standardized(["go north", "go south", "go east"])
+            >>> encoder = SentenceEncoder().standardized(
+            ...     ["go north", "go south", "go east"]
+            ... )
             >>> vectors = encoder(["go north", "go south", "go east"])
             >>> bool(vectors.mean(0).abs().max() < 1e-5), round(vectors.std().item(), 3)
             (True, 1.0)
@@ -170,7 +174,10 @@ def goal_data_from_instructions(instructions: Sequence[str], goals, encoder: Sen
         >>> import torch
         >>> encoder = SentenceEncoder()
         >>> goal_data = goal_data_from_instructions(
-        ...     ["go to the kitchen", "go to the kitchen", "open the door"], torch.randn(3, 4), encoder)
+        ...     ["go to the kitchen", "go to the kitchen", "open the door"],
+        ...     torch.randn(3, 4),
+        ...     encoder,
+        ... )
         >>> goal_data.contexts.shape, len(encoder)
         (torch.Size([3, 384]), 2)
     """
@@ -205,7 +212,9 @@ class InstructionTransform(ContextTransform):
         >>> from tensordict import TensorDict
         >>> from torchrl.envs import GymEnv, TransformedEnv
         >>> encoder = SentenceEncoder()
-        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), InstructionTransform(encoder, "swing up"))
+        >>> env = TransformedEnv(
+        ...     GymEnv("Pendulum-v1"), InstructionTransform(encoder, "swing up")
+        ... )
         >>> td = env.reset()
         >>> td["instruction"], td["context"].shape
         ('swing up', torch.Size([384]))

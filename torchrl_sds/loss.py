@@ -94,32 +94,61 @@ class SDSLoss(LossModule):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+        >>> from tensordict.nn import (
+        ...     NormalParamExtractor,
+        ...     TensorDictModule,
+        ...     TensorDictSequential,
+        ... )
         >>> from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
-        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+        >>> from torchrl.modules import (
+        ...     MLP,
+        ...     ProbabilisticActor,
+        ...     TanhNormal,
+        ...     ValueOperator,
+        ... )
         >>> from torchrl.objectives import IQLLoss, SoftUpdate
         >>> from torchrl_sds import ContextGoalDataset, SDSLoss, SDSTransform
         >>> _ = torch.manual_seed(0)
-        >>> sds = SDSTransform(ContextGoalDataset(torch.randn(4, 1), torch.randn(4, 3)),
-        ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,)))
-        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), transform=sds, batch_size=32)
-        >>> _ = rb.extend(TensorDict(observation=torch.randn(100, 3), action=torch.rand(100, 2) * 2 - 1,
-        ...                          next=TensorDict(observation=torch.randn(100, 3), batch_size=[100]),
-        ...                          batch_size=[100]))
-        >>> spec, state = sds.augmented_action_spec, ["observation", "context"]  # 3 + 1 features
+        >>> sds = SDSTransform(
+        ...     ContextGoalDataset(torch.randn(4, 1), torch.randn(4, 3)),
+        ...     action_spec=Bounded(-1.0, 1.0, shape=(2,)),
+        ... )
+        >>> rb = TensorDictReplayBuffer(
+        ...     storage=LazyTensorStorage(100), transform=sds, batch_size=32
+        ... )
+        >>> _ = rb.extend(
+        ...     TensorDict(
+        ...         observation=torch.randn(100, 3),
+        ...         action=torch.rand(100, 2) * 2 - 1,
+        ...         next=TensorDict(observation=torch.randn(100, 3), batch_size=[100]),
+        ...         batch_size=[100],
+        ...     )
+        ... )
+        >>> spec = sds.augmented_action_spec
+        >>> state = ["observation", "context"]  # 3 + 1 features
         >>> actor = ProbabilisticActor(
-        ...     TensorDictSequential(TensorDictModule(MLP(4, 6, num_cells=[16]), state, ["params"]),
-        ...                          TensorDictModule(NormalParamExtractor(), ["params"], ["loc", "scale"])),
-        ...     in_keys=["loc", "scale"], spec=spec, distribution_class=TanhNormal,
-        ...     distribution_kwargs={"low": spec.space.low, "high": spec.space.high})
-        >>> qvalue = ValueOperator(MLP(7, 1, num_cells=[16]), in_keys=[*state, "action"])
+        ...     TensorDictSequential(
+        ...         TensorDictModule(MLP(4, 6, num_cells=[16]), state, ["params"]),
+        ...         TensorDictModule(
+        ...             NormalParamExtractor(), ["params"], ["loc", "scale"]
+        ...         ),
+        ...     ),
+        ...     in_keys=["loc", "scale"],
+        ...     spec=spec,
+        ...     distribution_class=TanhNormal,
+        ...     distribution_kwargs={"low": spec.space.low, "high": spec.space.high},
+        ... )
+        >>> qvalue = ValueOperator(
+        ...     MLP(7, 1, num_cells=[16]), in_keys=[*state, "action"]
+        ... )
         >>> value = ValueOperator(MLP(4, 1, num_cells=[16]), in_keys=state)
         >>> loss_module = SDSLoss(IQLLoss(actor, qvalue, value))
         >>> target_updater = SoftUpdate(loss_module.loss_module, tau=0.005)
         >>> losses = loss_module(rb.sample())
         >>> sorted(losses.keys())
         ['entropy', 'loss_actor', 'loss_qvalue', 'loss_value']
-        >>> (losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_value"]).backward()
+        >>> total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_value"]
+        >>> total.backward()
     """
 
     @dataclass

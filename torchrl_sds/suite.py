@@ -133,8 +133,12 @@ def load_task(
 
     Examples:
         >>> from torchrl_sds.suite import load_task
-        >>> loaded = load_task("four_rooms", data_size="tiny", data_root=getfixture("tmp_path"),
-        ...                    progress=False)
+        >>> loaded = load_task(
+        ...     "four_rooms",
+        ...     data_size="tiny",
+        ...     data_root=getfixture("tmp_path"),
+        ...     progress=False,
+        ... )
         >>> loaded.play.numel(), loaded.context_spec.space.n, loaded.action_spec.shape
         (2000, 4, torch.Size([2]))
         >>> env = loaded.make_env(2)

@@ -30,10 +30,12 @@ class RewardScheme(NamedTuple):
 
     Examples:
         >>> from torchrl_sds import REWARD_SCHEMES
-        >>> shifted, plain = REWARD_SCHEMES["minus_one_zero"], REWARD_SCHEMES["zero_one"]
+        >>> shifted = REWARD_SCHEMES["minus_one_zero"]
+        >>> plain = REWARD_SCHEMES["zero_one"]
         >>> shifted
         RewardScheme(goal_reward=0.0, step_reward=-1.0)
-        >>> shifted.goal_reward - plain.goal_reward == shifted.step_reward - plain.step_reward  # one shift for all
+        >>> shift = shifted.goal_reward - plain.goal_reward
+        >>> shift == shifted.step_reward - plain.step_reward  # one shift for all
         True
     """
 
@@ -104,21 +106,31 @@ class ReplayBufferTransform(Transform):
         >>> from torchrl.data import Bounded
         >>> from torchrl.envs import GymEnv, TransformedEnv
         >>> from torchrl_sds import ContextGoalDataset, SDSTransform
-        >>> sds = SDSTransform(ContextGoalDataset(torch.arange(2), torch.randn(2, 3)),
-        ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,))).set_keys(reward=("agents", "reward"))
+        >>> sds = SDSTransform(
+        ...     ContextGoalDataset(torch.arange(2), torch.randn(2, 3)),
+        ...     action_spec=Bounded(-1.0, 1.0, shape=(2,)),
+        ... ).set_keys(reward=("agents", "reward"))
         >>> sds.tensor_keys.reward, sds.tensor_keys.done
         (('agents', 'reward'), 'done')
-        >>> sample = TensorDict(next=TensorDict(agents=TensorDict(reward=torch.zeros(2, 4, 1), batch_size=[2, 4]),
-        ...                                     batch_size=[2]), batch_size=[2])
+        >>> sample = TensorDict(
+        ...     next=TensorDict(
+        ...         agents=TensorDict(reward=torch.zeros(2, 4, 1), batch_size=[2, 4]),
+        ...         batch_size=[2],
+        ...     ),
+        ...     batch_size=[2],
+        ... )
         >>> labels = sds.reward_and_flags(sample, torch.tensor([True, False]))
-        >>> labels["next", "agents", "reward"].shape, labels["next", "agents", "reward"][:, 0, 0]
+        >>> reward = labels["next", "agents", "reward"]
+        >>> reward.shape, reward[:, 0, 0]
         (torch.Size([2, 4, 1]), tensor([1., 0.]))
-        >>> labels["next", "done"].shape  # absent from the sample: the reward's per-row shape
+        >>> # "done", absent from the sample, gets the reward's per-row shape
+        >>> labels["next", "done"].shape
         torch.Size([2, 4, 1])
         >>> TransformedEnv(GymEnv("Pendulum-v1"), sds)
         Traceback (most recent call last):
             ...
-        RuntimeError: SDSTransform is a replay-buffer transform and cannot be used in an environment. Use ...
+        RuntimeError: SDSTransform is a replay-buffer transform and cannot be used in
+        an environment. Use ...
     """
 
     @dataclasses.dataclass(frozen=True)
@@ -174,16 +186,20 @@ class ReplayBufferTransform(Transform):
             >>> import torch
             >>> from torchrl.data import Bounded
             >>> from torchrl_sds import ContextGoalDataset, SDSTransform
-            >>> sds = SDSTransform(ContextGoalDataset(torch.arange(2), torch.randn(2, 3)),
-            ...                    action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+            >>> sds = SDSTransform(
+            ...     ContextGoalDataset(torch.arange(2), torch.randn(2, 3)),
+            ...     action_spec=Bounded(-1.0, 1.0, shape=(2,)),
+            ... )
             >>> sds.set_keys(context=("task", "room")).in_keys
             ['observation', ('next', 'observation'), 'action']
             >>> sds.out_keys[-4:]
-            [('next', 'reward'), ('next', 'done'), ('next', 'terminated'), ('next', 'truncated')]
+            [('next', 'reward'), ('next', 'done'),
+             ('next', 'terminated'), ('next', 'truncated')]
             >>> sds.set_keys(rewrd="r")
             Traceback (most recent call last):
             ...
-            ValueError: SDSTransform.set_keys: unknown name(s) ['rewrd']; it accepts ['action', 'actor_batch', ...
+            ValueError: SDSTransform.set_keys: unknown name(s) ['rewrd']; it accepts
+            ['action', 'actor_batch', ...
         """
         accepted = [field.name for field in dataclasses.fields(self._AcceptedKeys)]
         unknown = sorted(set(keys) - set(accepted))
@@ -484,8 +500,12 @@ class SDSTransform(ReplayBufferTransform):
         ...     batch_size=[100],
         ... )
         >>> goal_data = ContextGoalDataset(torch.tensor([0, 1, 1]), torch.randn(3, 3))
-        >>> transform = SDSTransform(goal_data, action_spec=Bounded(-1.0, 1.0, shape=(2,)))
-        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), transform=transform)
+        >>> transform = SDSTransform(
+        ...     goal_data, action_spec=Bounded(-1.0, 1.0, shape=(2,))
+        ... )
+        >>> rb = TensorDictReplayBuffer(
+        ...     storage=LazyTensorStorage(100), transform=transform
+        ... )
         >>> _ = rb.extend(dynamics)
         >>> batch = rb.sample(8)
         >>> batch["is_fictitious"]

@@ -46,15 +46,18 @@ def check_keys(owner: str, keys: Sequence[tuple[str, NestedKey]]) -> None:
     is or lies under ``"next"``, whose entries ``owner`` reads and writes through the same keys.
 
     Examples:
-        >>> check_keys("Join", [("in_key", "obs"), ("out_key", "joined")])  # valid: returns None
+        >>> # valid: returns None
+        >>> check_keys("Join", [("in_key", "obs"), ("out_key", "joined")])
         >>> check_keys("Join", [("in_key", "obs"), ("out_key", "obs")])
         Traceback (most recent call last):
         ...
-        ValueError: Join: out_key and in_key are both 'obs'; the entries it reads and writes must be distinct.
+        ValueError: Join: out_key and in_key are both 'obs'; the entries it reads and
+        writes must be distinct.
         >>> check_keys("Join", [("in_key", "obs"), ("out_key", ("obs", "joined"))])
         Traceback (most recent call last):
         ...
-        ValueError: Join: out_key=('obs', 'joined') lies inside in_key='obs'; the entries it reads and writes ...
+        ValueError: Join: out_key=('obs', 'joined') lies inside in_key='obs'; the
+        entries it reads and writes ...
     """
     seen = []
     for name, key in keys:
@@ -116,14 +119,19 @@ def check_transitions(dynamics, action_space, *, observation_keys=("observation"
         >>> from torchrl_sds import AugmentedActionSpace
         >>> space = AugmentedActionSpace(Bounded(-1.0, 1.0, shape=(2,)))
         >>> observation = torch.zeros(3, 4)
-        >>> dynamics = TensorDict(observation=observation, action=torch.zeros(3, 2), next={"observation": observation},
-        ...                       batch_size=[3])
+        >>> dynamics = TensorDict(
+        ...     observation=observation,
+        ...     action=torch.zeros(3, 2),
+        ...     next={"observation": observation},
+        ...     batch_size=[3],
+        ... )
         >>> check_transitions(dynamics, space)  # valid: returns None
         >>> dynamics["action"][1] = 2.0
         >>> check_transitions(dynamics, space)
         Traceback (most recent call last):
         ...
-        ValueError: 'action': 1 of 3 rows hold no real action of the spec (...); the first: [1].
+        ValueError: 'action': 1 of 3 rows hold no real action of the spec (...);
+        the first: [1].
     """
     if dynamics.batch_size.numel() == 0:  # TensorDict.numel() counts at least 1
         raise ValueError(

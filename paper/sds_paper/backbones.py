@@ -54,9 +54,14 @@ def make_loss(
         >>> from torchrl.data import Bounded, Categorical
         >>> from torchrl_sds import ContextEncoder
         >>> from sds_paper.networks import make_networks
-        >>> conditioning = TensorDictModule(ContextEncoder(Categorical(4, dtype=torch.int64)),
-        ...                                 in_keys=["context"], out_keys=["context_features"])
-        >>> networks = make_networks(conditioning, 4, Bounded(-1.0, 1.0, shape=(3,)), hidden=16)
+        >>> conditioning = TensorDictModule(
+        ...     ContextEncoder(Categorical(4, dtype=torch.int64)),
+        ...     in_keys=["context"],
+        ...     out_keys=["context_features"],
+        ... )
+        >>> networks = make_networks(
+        ...     conditioning, 4, Bounded(-1.0, 1.0, shape=(3,)), hidden=16
+        ... )
         >>> loss_module, target_updater = make_loss("iql", *networks)
         >>> type(loss_module).__name__, LOSS_TERMS["iql"]
         ('IQLLoss', ('loss_actor', 'loss_qvalue', 'loss_value'))

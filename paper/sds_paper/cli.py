@@ -47,7 +47,8 @@ def field_docs(cls, source: str | None = None) -> dict[str, str]:
         ... '''
         >>> exec(source)
         >>> field_docs(Settings, source)
-        {'steps': 'gradient steps; a resumed run goes on to them', 'lr': "Adam's step size"}
+        {'steps': 'gradient steps; a resumed run goes on to them',
+         'lr': "Adam's step size"}
     """
     source = textwrap.dedent(source or inspect.getsource(cls))
     comments = {}  # line -> (comment, whether it stands alone on its line)
@@ -84,7 +85,8 @@ def help_page(
         ...     loss: str = "iql"  # the offline-RL loss
         ... '''
         >>> exec(source)
-        >>> print(help_page(Settings, "Trains.", choices={"loss": ("iql", "cql")}, source=source))
+        >>> choices = {"loss": ("iql", "cql")}
+        >>> print(help_page(Settings, "Trains.", choices=choices, source=source))
         Trains.
         <BLANKLINE>
         == Settings (override as key=value) ==

@@ -80,10 +80,19 @@ def make_networks(
         >>> from tensordict import TensorDict
         >>> from torchrl.data import Bounded, Categorical
         >>> from torchrl_sds import ContextEncoder
-        >>> conditioning = TensorDictModule(ContextEncoder(Categorical(4, dtype=torch.int64)),
-        ...                                 in_keys=["context"], out_keys=["context_features"])
-        >>> actor, qvalue, value = make_networks(conditioning, 4, Bounded(-1.0, 1.0, shape=(3,)), hidden=16)
-        >>> batch = TensorDict(observation=torch.zeros(5, 4), context=torch.tensor([0, 1, 2, 3, 0]), batch_size=[5])
+        >>> conditioning = TensorDictModule(
+        ...     ContextEncoder(Categorical(4, dtype=torch.int64)),
+        ...     in_keys=["context"],
+        ...     out_keys=["context_features"],
+        ... )
+        >>> actor, qvalue, value = make_networks(
+        ...     conditioning, 4, Bounded(-1.0, 1.0, shape=(3,)), hidden=16
+        ... )
+        >>> batch = TensorDict(
+        ...     observation=torch.zeros(5, 4),
+        ...     context=torch.tensor([0, 1, 2, 3, 0]),
+        ...     batch_size=[5],
+        ... )
         >>> actor(batch)["action"].shape, value(batch)["state_value"].shape
         (torch.Size([5, 3]), torch.Size([5, 1]))
     """

@@ -74,7 +74,8 @@ def code_version(*scripts: str | Path, labelling: str | None = None) -> str:
         >>> version = code_version()
         >>> len(version), version == code_version()
         (12, True)
-        >>> code_version(labelling="sds") == code_version(labelling="sds"), code_version(labelling="sds") == version
+        >>> sds = code_version(labelling="sds")
+        >>> sds == code_version(labelling="sds"), sds == version
         (True, False)
     """
     digest = hashlib.sha256(f"torch {torch.__version__} torchrl {torchrl.__version__}".encode())
@@ -205,12 +206,17 @@ def read_record(path: str | Path) -> dict:
         >>> read_record(path)
         Traceback (most recent call last):
         ...
-        ValueError: ...seed0.json is truncated or corrupt (...); delete it to train the run again.
-        >>> _ = path.write_text('{"config": {"seed": 0}, "success": {"same": 7.5}, "history": [[10, {"same": 7.5}]]}')
+        ValueError: ...seed0.json is truncated or corrupt (...); delete it to train
+        the run again.
+        >>> _ = path.write_text(
+        ...     '{"config": {"seed": 0}, "success": {"same": 7.5}, '
+        ...     '"history": [[10, {"same": 7.5}]]}'
+        ... )
         >>> read_record(path)
         Traceback (most recent call last):
         ...
-        ValueError: ...seed0.json is not a run's record (its success is not a probability per test set ...
+        ValueError: ...seed0.json is not a run's record (its success is not a
+        probability per test set ...
     """
     path = Path(path)
     try:
@@ -233,11 +239,20 @@ def find_record(path: str | Path, config: dict, *, ignore=(), **entries) -> dict
     Examples:
         >>> import tempfile
         >>> path = Path(tempfile.mkdtemp()) / "run.json"
-        >>> write_record(path, {"config": {"seed": 0, "device": "cpu"}, "code": "abc", "success": {"test": 0.5},
-        ...                     "history": [[10, {"test": 0.5}]]})
-        >>> find_record(path, {"seed": 0, "device": "cuda"}, ignore={"device"}, code="abc")["success"]
+        >>> write_record(
+        ...     path,
+        ...     {
+        ...         "config": {"seed": 0, "device": "cpu"},
+        ...         "code": "abc",
+        ...         "success": {"test": 0.5},
+        ...         "history": [[10, {"test": 0.5}]],
+        ...     },
+        ... )
+        >>> on_gpu = {"seed": 0, "device": "cuda"}
+        >>> find_record(path, on_gpu, ignore={"device"}, code="abc")["success"]
         {'test': 0.5}
-        >>> find_record(path, {"seed": 0, "device": "cpu"}, code="def") is None  # made by other code
+        >>> # made by other code
+        >>> find_record(path, {"seed": 0, "device": "cpu"}, code="def") is None
         True
     """
     path = Path(path)

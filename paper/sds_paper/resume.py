@@ -19,7 +19,8 @@ def cuda_rng_state() -> list[torch.Tensor] | None:
     """Every GPU's random state (sampling on a GPU draws from it), or ``None`` without CUDA.
 
     Examples:
-        >>> set_cuda_rng_state(cuda_rng_state())  # a no-op round trip, with or without a GPU
+        >>> # a no-op round trip, with or without a GPU
+        >>> set_cuda_rng_state(cuda_rng_state())
     """
     return torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None
 
@@ -106,24 +107,35 @@ class TrainingCheckpoint:
         >>> net = torch.nn.Linear(2, 1)
         >>> optimizer = torch.optim.Adam(net.parameters())
         >>> path = Path(tempfile.mkdtemp()) / "checkpoint.pt"
-        >>> run = TrainingCheckpoint(path, {"lr": 1e-3, "steps": 10}, may_change={"steps"})
+        >>> run = TrainingCheckpoint(
+        ...     path, {"lr": 1e-3, "steps": 10}, may_change={"steps"}
+        ... )
         >>> run.load() is None  # nothing to resume yet
         True
         >>> run.save(10, net, optimizer, history=[(10, 0.5)])
-        >>> longer = TrainingCheckpoint(path, {"lr": 1e-3, "steps": 20}, may_change={"steps"})
+        >>> longer = TrainingCheckpoint(
+        ...     path, {"lr": 1e-3, "steps": 20}, may_change={"steps"}
+        ... )
         >>> state = longer.load()
         >>> longer.restore(state, net, optimizer), state["history"]
         (10, [(10, 0.5)])
-        >>> TrainingCheckpoint(path, {"lr": 1e-2, "steps": 20}, may_change={"steps"}).load()
+        >>> TrainingCheckpoint(
+        ...     path, {"lr": 1e-2, "steps": 20}, may_change={"steps"}
+        ... ).load()
         Traceback (most recent call last):
         ...
-        RuntimeError: ... comes from a run with another configuration (lr: 0.001, not 0.01); ...
+        RuntimeError: ... comes from a run with another configuration
+        (lr: 0.001, not 0.01); ...
         >>> import warnings
         >>> with warnings.catch_warnings(record=True) as caught:
         ...     warnings.simplefilter("always")
-        ...     TrainingCheckpoint(path, {"lr": 1e-3, "steps": 10}, version={"code": "new"}).load() is None
+        ...     TrainingCheckpoint(
+        ...         path, {"lr": 1e-3, "steps": 10}, version={"code": "new"}
+        ...     ).load() is None
         True
-        >>> str(caught[0].message).endswith("was saved by code 'unversioned', not 'new': the run starts over.")
+        >>> str(caught[0].message).endswith(
+        ...     "was saved by code 'unversioned', not 'new': the run starts over."
+        ... )
         True
     """
 

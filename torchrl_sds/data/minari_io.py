@@ -59,8 +59,8 @@ def load_minari_transitions(dataset: str | os.PathLike, *, root: str | os.PathLi
             truncated ``main_data.hdf5``); the message names the file.
 
     Examples:
-        Record two short random Pendulum episodes into a temporary Minari folder, then load
-        them by id:
+        Record two short random Pendulum episodes into a temporary Minari folder,
+        then load them by id:
 
         >>> import os, tempfile
         >>> from unittest import mock
@@ -73,13 +73,20 @@ def load_minari_transitions(dataset: str | os.PathLike, *, root: str | os.PathLi
         ...     actions = [env.action_space.sample() for _ in range(num_steps)]
         ...     steps = [env.step(action) for action in actions]
         ...     return EpisodeBuffer(
-        ...         observations=observations + [step[0] for step in steps], actions=actions,
-        ...         rewards=[step[1] for step in steps], terminations=[False] * num_steps,
-        ...         truncations=[False] * (num_steps - 1) + [True])
+        ...         observations=observations + [step[0] for step in steps],
+        ...         actions=actions,
+        ...         rewards=[step[1] for step in steps],
+        ...         terminations=[False] * num_steps,
+        ...         truncations=[False] * (num_steps - 1) + [True],
+        ...     )
         >>> root = tempfile.mkdtemp()
-        >>> with mock.patch.dict(os.environ, MINARI_DATASETS_PATH=root):  # where minari writes
+        >>> # MINARI_DATASETS_PATH: where minari writes
+        >>> with mock.patch.dict(os.environ, MINARI_DATASETS_PATH=root):
         ...     _ = minari.create_dataset_from_buffers(
-        ...         "sds/pendulum-random-v0", [random_episode(0), random_episode(1)], env=env)
+        ...         "sds/pendulum-random-v0",
+        ...         [random_episode(0), random_episode(1)],
+        ...         env=env,
+        ...     )
         >>> data = load_minari_transitions("sds/pendulum-random-v0", root=root)
         >>> data.batch_size, data["observation"].shape, data["action"].dtype
         (torch.Size([8]), torch.Size([8, 3]), torch.float32)
@@ -92,7 +99,8 @@ def load_minari_transitions(dataset: str | os.PathLike, *, root: str | os.PathLi
 
         A D4RL dataset copied into ``~/.minari/datasets`` loads the same way:
 
-        >>> maze = load_minari_transitions("D4RL/antmaze/medium-play-v1")  # doctest: +SKIP
+        >>> dataset = "D4RL/antmaze/medium-play-v1"
+        >>> maze = load_minari_transitions(dataset)  # doctest: +SKIP
         >>> sorted(maze["observation"].keys())  # doctest: +SKIP
         ['achieved_goal', 'desired_goal', 'observation']
     """
@@ -171,13 +179,23 @@ def minari_replay_buffer(
         >>> env = gym.make("Pendulum-v1")
         >>> _ = env.action_space.seed(0)
         >>> actions = [env.action_space.sample() for _ in range(6)]
-        >>> observations = [env.reset(seed=0)[0]] + [env.step(action)[0] for action in actions]
-        >>> episode = EpisodeBuffer(observations=observations, actions=actions, rewards=[0.0] * 6,
-        ...                         terminations=[False] * 6, truncations=[False] * 5 + [True])
+        >>> observations = [env.reset(seed=0)[0]]
+        >>> observations += [env.step(action)[0] for action in actions]
+        >>> episode = EpisodeBuffer(
+        ...     observations=observations,
+        ...     actions=actions,
+        ...     rewards=[0.0] * 6,
+        ...     terminations=[False] * 6,
+        ...     truncations=[False] * 5 + [True],
+        ... )
         >>> root = tempfile.mkdtemp()
         >>> with mock.patch.dict(os.environ, MINARI_DATASETS_PATH=root):
-        ...     _ = minari.create_dataset_from_buffers("sds/pendulum-random-v0", [episode], env=env)
-        >>> buffer = minari_replay_buffer("sds/pendulum-random-v0", root=root, batch_size=4)
+        ...     _ = minari.create_dataset_from_buffers(
+        ...         "sds/pendulum-random-v0", [episode], env=env
+        ...     )
+        >>> buffer = minari_replay_buffer(
+        ...     "sds/pendulum-random-v0", root=root, batch_size=4
+        ... )
         >>> len(buffer), buffer.sample()["next", "observation"].shape
         (6, torch.Size([4, 3]))
     """

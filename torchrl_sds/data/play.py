@@ -121,8 +121,14 @@ def record_maze_dataset(
     Examples:
         >>> import tempfile
         >>> root = tempfile.mkdtemp()
-        >>> data = record_maze_dataset("sds/pointmaze-umaze-diverse-v0", maze="UMaze", num_steps=300,
-        ...                            episode_length=100, root=root, progress=False)
+        >>> data = record_maze_dataset(
+        ...     "sds/pointmaze-umaze-diverse-v0",
+        ...     maze="UMaze",
+        ...     num_steps=300,
+        ...     episode_length=100,
+        ...     root=root,
+        ...     progress=False,
+        ... )
         >>> data.total_steps, data.total_episodes
         (300, 3)
     """

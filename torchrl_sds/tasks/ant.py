@@ -62,7 +62,8 @@ def goal_observation(ant_observation: torch.Tensor, xy: torch.Tensor, goal: torc
     """The policy's input: the ant's 27 entries, then ``goal - xy`` clipped to ``MAX_GOAL_OFFSET``.
 
     Examples:
-        >>> goal_observation(torch.zeros(27), torch.zeros(2), torch.tensor([6.0, 8.0]))[-2:]
+        >>> goal = torch.tensor([6.0, 8.0])
+        >>> goal_observation(torch.zeros(27), torch.zeros(2), goal)[-2:]
         tensor([3., 4.])
     """
     offset = goal - xy
@@ -98,12 +99,14 @@ def has_fallen(ant_observation, max_tilt: float = 90.0) -> bool:
     degrees (default 90: on its side or back) the ant counts as down.
 
     Examples:
-        >>> upright, on_its_back, tilted = torch.zeros(27), torch.zeros(27), torch.zeros(27)
+        >>> upright, on_its_back, tilted = torch.zeros(3, 27)
         >>> upright[:2] = torch.tensor([0.6, 1.0])  # quaternion (1, 0, 0, 0)
         >>> on_its_back[:3] = torch.tensor([0.3, 0.0, 1.0])  # half a turn about x
         >>> tilted[:3] = torch.tensor([0.6, 0.866, 0.5])  # 60 degrees about x
-        >>> has_fallen(upright), has_fallen(on_its_back), has_fallen(tilted), has_fallen(tilted, max_tilt=45.0)
-        (False, True, False, True)
+        >>> has_fallen(upright), has_fallen(on_its_back), has_fallen(tilted)
+        (False, True, False)
+        >>> has_fallen(tilted, max_tilt=45.0)
+        True
     """
     height, _, qx, qy, _ = (float(v) for v in ant_observation[:5])
     up_axis_z = 1.0 - 2.0 * (qx * qx + qy * qy)  # the torso's up axis, world z component
@@ -119,7 +122,8 @@ def load_ant_controller(path: str | Path | None = None) -> ProbabilisticActor:
 
     Examples:
         >>> actor = load_ant_controller()
-        >>> actor(TensorDict(observation=torch.zeros(3, 29), batch_size=[3]))["action"].shape
+        >>> batch = TensorDict(observation=torch.zeros(3, 29), batch_size=[3])
+        >>> actor(batch)["action"].shape
         torch.Size([3, 8])
     """
     path = Path(path or CONTROLLER_WEIGHTS)
@@ -166,7 +170,8 @@ class GoalReaching(gym.Wrapper):
     Examples:
         >>> env = GoalReaching(maze="UMaze")
         >>> observation, _ = env.reset(seed=0)
-        >>> observation.shape, bool(np.linalg.norm(env.goal - env.unwrapped.data.qpos[:2]) <= 4.0)
+        >>> distance = np.linalg.norm(env.goal - env.unwrapped.data.qpos[:2])
+        >>> observation.shape, bool(distance <= 4.0)
         ((29,), True)
     """
 
@@ -272,8 +277,10 @@ class AntWaypointController:
     Examples:
         >>> maze = MazeGeometry.named("UMaze", "ant")
         >>> controller = AntWaypointController(maze, make_ant_actor(ANT_ACTION_SPEC))
-        >>> start, target = maze.cell_to_xy(torch.tensor([1, 1])), maze.cell_to_xy(torch.tensor([3, 1]))
-        >>> controller.goal(start + torch.tensor([0.5, 0.3]), target)  # on the axis, 2.2 m on from the centre
+        >>> start = maze.cell_to_xy(torch.tensor([1, 1]))
+        >>> target = maze.cell_to_xy(torch.tensor([3, 1]))
+        >>> # on the axis, 2.2 m on from the centre
+        >>> controller.goal(start + torch.tensor([0.5, 0.3]), target)
         tensor([-1.8000,  4.0000])
         >>> controller(start, torch.zeros(27), target).shape
         torch.Size([8])

@@ -20,7 +20,8 @@ def waypoint_controller(maze: MazeGeometry, robot: str, noise: float = 0.0):
     and adds N(0, noise^2) to its actions.
 
     Examples:
-        >>> type(waypoint_controller(MazeGeometry.named("UMaze", "point"), "point")).__name__
+        >>> maze = MazeGeometry.named("UMaze", "point")
+        >>> type(waypoint_controller(maze, "point")).__name__
         'PDWaypointController'
     """
     if robot == "ant":

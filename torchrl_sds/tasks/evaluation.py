@@ -260,7 +260,8 @@ def draw_episodes(task: MazeTask, test_set: str, num_episodes: int, *, num_envs:
         >>> episodes = draw_episodes(task, "other_rooms", 5, num_envs=2, seed=0)
         >>> episodes["contexts"].tolist(), len(episodes["env_seeds"])
         ([3, 1, 3, 1, 2, 1], 3)
-        >>> torch.equal(draw_episodes(task, "other_rooms", 5, num_envs=2, seed=0)["contexts"], episodes["contexts"])
+        >>> again = draw_episodes(task, "other_rooms", 5, num_envs=2, seed=0)
+        >>> torch.equal(again["contexts"], episodes["contexts"])
         True
     """
     rounds = math.ceil(num_episodes / num_envs)
@@ -327,11 +328,26 @@ def evaluate(
     Examples:
         >>> from torchrl_sds.tasks.registry import make_task
         >>> task = make_task("four_rooms", "UMaze")
-        >>> oracle = evaluate(task, "UMaze", OraclePolicy(task), num_episodes=4, num_envs=4, augmented_actions=False)
+        >>> oracle = evaluate(
+        ...     task,
+        ...     "UMaze",
+        ...     OraclePolicy(task),
+        ...     num_episodes=4,
+        ...     num_envs=4,
+        ...     augmented_actions=False,
+        ... )
         >>> oracle["success"], oracle["success_per_context"]
         (1.0, {1: 1.0, 3: 1.0})
-        >>> blind = evaluate(task, "UMaze", WanderingPolicy(task), num_episodes=4, num_envs=4, augmented_actions=False)
-        >>> torch.equal(blind["episode_context"], oracle["episode_context"])  # the same episodes for every policy
+        >>> blind = evaluate(
+        ...     task,
+        ...     "UMaze",
+        ...     WanderingPolicy(task),
+        ...     num_episodes=4,
+        ...     num_envs=4,
+        ...     augmented_actions=False,
+        ... )
+        >>> # the same episodes for every policy
+        >>> torch.equal(blind["episode_context"], oracle["episode_context"])
         True
     """
     test_set = test_set or next(iter(task.test_sets))
@@ -406,11 +422,15 @@ class Evaluator:
     Examples:
         >>> from torchrl_sds.tasks.registry import make_task
         >>> task = make_task("four_rooms", "UMaze")
-        >>> with Evaluator(task, "UMaze", num_episodes=4, augmented_actions=False) as evaluator:
-        ...     first, again = evaluator(OraclePolicy(task)), evaluator(OraclePolicy(task))
-        >>> first["other_rooms"]["success"], torch.equal(first["other_rooms"]["episode_start_xy"],
-        ...     again["other_rooms"]["episode_start_xy"])
-        (1.0, True)
+        >>> with Evaluator(
+        ...     task, "UMaze", num_episodes=4, augmented_actions=False
+        ... ) as evaluator:
+        ...     first = evaluator(OraclePolicy(task))["other_rooms"]
+        ...     again = evaluator(OraclePolicy(task))["other_rooms"]
+        >>> first["success"]
+        1.0
+        >>> torch.equal(first["episode_start_xy"], again["episode_start_xy"])
+        True
     """
 
     def __init__(

@@ -31,7 +31,10 @@ def default_episode_length(maze: str, robot: str) -> int:
     """The maze's own episode length: ``max_episode_steps`` of its gymnasium-robotics registration.
 
     Examples:
-        >>> default_episode_length("Medium", "point"), default_episode_length("Medium", "ant")
+        >>> (
+        ...     default_episode_length("Medium", "point"),
+        ...     default_episode_length("Medium", "ant"),
+        ... )
         (600, 1000)
     """
     return int(_registered_gymnasium().spec(env_id(maze, robot)).max_episode_steps)

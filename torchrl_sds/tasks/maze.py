@@ -179,7 +179,11 @@ class PDWaypointController:
     Examples:
         >>> maze = MazeGeometry.named("UMaze", "point")
         >>> controller = PDWaypointController(maze)
-        >>> controller(torch.tensor([[-1.0, 1.0]]), torch.zeros(1, 2), torch.tensor([[-1.0, -1.0]]))
+        >>> controller(
+        ...     torch.tensor([[-1.0, 1.0]]),
+        ...     torch.zeros(1, 2),
+        ...     torch.tensor([[-1.0, -1.0]]),
+        ... )
         tensor([[1., 0.]])
     """
 

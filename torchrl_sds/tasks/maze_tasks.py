@@ -222,7 +222,9 @@ class OriginalTask(_BallTask):
         >>> task = OriginalTask(MazeGeometry.named("Medium", "point"))
         >>> task.target, task.radius, task.episode_length
         (tensor([ 2.6875, -2.6875]), 0.125, 600)
-        >>> task.success(torch.tensor([[2.7, -2.6], [2.5, -2.5]]), task.target.expand(2, 2))
+        >>> task.success(
+        ...     torch.tensor([[2.7, -2.6], [2.5, -2.5]]), task.target.expand(2, 2)
+        ... )
         tensor([ True, False])
     """
 
@@ -268,10 +270,12 @@ class FourRoomsTask(MazeTask):
 
     Examples:
         >>> task = FourRoomsTask(MazeGeometry.named("Medium", "point"))
-        >>> task.rooms[1]  # (x, y) lower and upper corners: 1.5 by 1.5 cells in the top right
+        >>> # (x, y) lower and upper corners: 1.5 by 1.5 cells in the top right
+        >>> task.rooms[1]
         tensor([[1.0000, 1.0000],
                 [2.5000, 2.5000]])
-        >>> task.room(torch.tensor([[2.0, 2.0], [-0.5, 0.5], [2.0, -2.0]]))  # the corridors are in no room
+        >>> # the corridors are in no room
+        >>> task.room(torch.tensor([[2.0, 2.0], [-0.5, 0.5], [2.0, -2.0]]))
         tensor([ 1, -1,  3])
         >>> task.start_room, task.test_rooms, task.episode_length
         (0, tensor([1, 2, 3]), 600)
@@ -370,7 +374,9 @@ class FourQuartersTask(MazeTask):
 
     Examples:
         >>> task = FourQuartersTask(MazeGeometry.named("Medium", "point"))
-        >>> task.room(torch.tensor([[-1.0, 1.0], [1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]]))
+        >>> task.room(
+        ...     torch.tensor([[-1.0, 1.0], [1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+        ... )
         tensor([0, 1, 2, 3])
         >>> task.start_cell, task.start_room, task.test_rooms, task.max_time_limit()
         (tensor([3, 3]), 0, tensor([1, 2, 3]), 210)
@@ -551,8 +557,10 @@ class RandomCellsHeldOutTask(RandomCellsTask):
     Examples:
         >>> task = RandomCellsHeldOutTask(MazeGeometry.named("Medium", "point"))
         >>> g = torch.Generator().manual_seed(0)
-        >>> train, held_out = task.sample_train_contexts(500, g), task.test_sets["held_out"](500, g)
-        >>> bool(task.in_held_out_area(train).any()), bool(task.in_held_out_area(held_out).all())
+        >>> train = task.sample_train_contexts(500, g)
+        >>> held_out = task.test_sets["held_out"](500, g)
+        >>> inside = task.in_held_out_area
+        >>> bool(inside(train).any()), bool(inside(held_out).all())
         (False, True)
     """
 

@@ -32,16 +32,27 @@ Examples:
     >>> from torchrl_sds.tasks import make_task
     >>> task = make_task("four_rooms", "UMaze")
     >>> xy = task.maze.sample_free_xy(400, torch.Generator().manual_seed(0))
-    >>> play = TensorDict(observation=torch.cat([xy, torch.zeros(400, 2)], -1), action=torch.zeros(400, 2),
-    ...                   episode=torch.arange(400) // 100, step=torch.arange(400) % 100,
-    ...                   next=TensorDict(observation=torch.cat([xy, torch.zeros(400, 2)], -1), batch_size=[400]),
-    ...                   batch_size=[400])
-    >>> loaded = LoadedTask(task, "UMaze", play, task.goal_examples(play["observation"]))
+    >>> play = TensorDict(
+    ...     observation=torch.cat([xy, torch.zeros(400, 2)], -1),
+    ...     action=torch.zeros(400, 2),
+    ...     episode=torch.arange(400) // 100,
+    ...     step=torch.arange(400) % 100,
+    ...     next=TensorDict(
+    ...         observation=torch.cat([xy, torch.zeros(400, 2)], -1),
+    ...         batch_size=[400],
+    ...     ),
+    ...     batch_size=[400],
+    ... )
+    >>> loaded = LoadedTask(
+    ...     task, "UMaze", play, task.goal_examples(play["observation"])
+    ... )
     >>> labelling = make_labelling("sds", loaded, batch_size=8)
     >>> batch = labelling.conditioning(labelling.buffer.sample())
-    >>> batch["action"].shape, batch["context_features"].shape  # the actor's 8 rows after the critic's 8
+    >>> # the actor's 8 rows after the critic's 8
+    >>> batch["action"].shape, batch["context_features"].shape
     (torch.Size([16, 3]), torch.Size([16, 4]))
-    >>> make_labelling("oracle", loaded, batch_size=8).buffer.sample()["action"].shape  # real actions
+    >>> oracle = make_labelling("oracle", loaded, batch_size=8)
+    >>> oracle.buffer.sample()["action"].shape  # real actions
     torch.Size([8, 2])
 """
 

@@ -25,8 +25,11 @@ class GoalGenerator(nn.Module):
         >>> from torchrl.data import Categorical
         >>> _ = torch.manual_seed(0)
         >>> contexts = torch.arange(2).repeat(200)
-        >>> goals = torch.stack([contexts * 4.0, torch.zeros(400)], -1) + 0.1 * torch.randn(400, 2)
-        >>> generator = GoalGenerator(ContextEncoder(Categorical(2, dtype=torch.int64)), goal_dim=2, hidden=32)
+        >>> centres = torch.stack([contexts * 4.0, torch.zeros(400)], -1)
+        >>> goals = centres + 0.1 * torch.randn(400, 2)
+        >>> generator = GoalGenerator(
+        ...     ContextEncoder(Categorical(2, dtype=torch.int64)), goal_dim=2, hidden=32
+        ... )
         >>> generator = fit_goal_generator(generator, contexts, goals, steps=300)
         >>> goal = generator(torch.tensor([0, 1]))
         >>> torch.allclose(goal, torch.tensor([[0.0, 0.0], [4.0, 0.0]]), atol=0.3)

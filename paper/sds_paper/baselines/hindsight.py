@@ -36,9 +36,14 @@ def hindsight_transitions(
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> play = TensorDict(observation=torch.arange(5.0).unsqueeze(-1), episode=torch.tensor([0, 0, 0, 1, 1]),
-        ...                   next=TensorDict(observation=torch.arange(1.0, 6.0).unsqueeze(-1), batch_size=[5]),
-        ...                   batch_size=[5])
+        >>> play = TensorDict(
+        ...     observation=torch.arange(5.0).unsqueeze(-1),
+        ...     episode=torch.tensor([0, 0, 0, 1, 1]),
+        ...     next=TensorDict(
+        ...         observation=torch.arange(1.0, 6.0).unsqueeze(-1), batch_size=[5]
+        ...     ),
+        ...     batch_size=[5],
+        ... )
         >>> her = hindsight_transitions(play, lambda observation: 2 * observation)
         >>> her["next", "done"].squeeze(-1)
         tensor([False, False,  True, False,  True])
@@ -77,9 +82,14 @@ class GoalReachedReward:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> reward = GoalReachedReward(0.5, reward_scheme="minus_one_zero")
-        >>> batch = TensorDict(desired_goal=torch.zeros(3, 2),
-        ...                    next=TensorDict(achieved_goal=torch.tensor([[0.3, 0.4], [0.0, 0.6], [0.1, 0.0]]),
-        ...                                    batch_size=[3]), batch_size=[3])
+        >>> batch = TensorDict(
+        ...     desired_goal=torch.zeros(3, 2),
+        ...     next=TensorDict(
+        ...         achieved_goal=torch.tensor([[0.3, 0.4], [0.0, 0.6], [0.1, 0.0]]),
+        ...         batch_size=[3],
+        ...     ),
+        ...     batch_size=[3],
+        ... )
         >>> reward(batch).squeeze(-1)  # distances 0.5, 0.6 and 0.1 to the goal
         tensor([ 0., -1.,  0.])
     """
@@ -146,17 +156,31 @@ class GeometricHERReplayBuffer(HERReplayBuffer):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage
-        >>> steps = torch.arange(40.0).unsqueeze(-1)  # two episodes of 20 steps; a state is its row number
-        >>> play = TensorDict(observation=steps, episode=torch.arange(40) // 20, action=torch.zeros(40, 1),
-        ...                   next=TensorDict(observation=steps + 1, batch_size=[40]), batch_size=[40])
-        >>> buffer = GeometricHERReplayBuffer(GoalReachedReward(0.0), discount=0.9, storage=LazyTensorStorage(40),
-        ...                                   batch_size=8)
-        >>> _ = buffer.extend(hindsight_transitions(play, lambda observation: observation))
+        >>> # two episodes of 20 steps; a state is its row number
+        >>> steps = torch.arange(40.0).unsqueeze(-1)
+        >>> play = TensorDict(
+        ...     observation=steps,
+        ...     episode=torch.arange(40) // 20,
+        ...     action=torch.zeros(40, 1),
+        ...     next=TensorDict(observation=steps + 1, batch_size=[40]),
+        ...     batch_size=[40],
+        ... )
+        >>> buffer = GeometricHERReplayBuffer(
+        ...     GoalReachedReward(0.0),
+        ...     discount=0.9,
+        ...     storage=LazyTensorStorage(40),
+        ...     batch_size=8,
+        ... )
+        >>> _ = buffer.extend(
+        ...     hindsight_transitions(play, lambda observation: observation)
+        ... )
         >>> _ = torch.manual_seed(0)
         >>> batch = buffer.sample()
-        >>> torch.equal(batch["next", "terminated"], batch["next", "reward"] == 1)  # reached: rewarded and ended
+        >>> # reached: rewarded and ended
+        >>> torch.equal(batch["next", "terminated"], batch["next", "reward"] == 1)
         True
-        >>> bool(torch.isin(batch["desired_goal"], steps + 1).all())  # every goal is a next state of the data
+        >>> # every goal is a next state of the data
+        >>> bool(torch.isin(batch["desired_goal"], steps + 1).all())
         True
     """
 

@@ -50,15 +50,21 @@ class RewardLabelTransform(ReplayBufferTransform):
         >>> from torchrl_sds import ContextGoalDataset
         >>> _ = torch.manual_seed(0)
         >>> dynamics = TensorDict(
-        ...     observation=torch.randn(100, 2), action=torch.zeros(100, 2),
-        ...     next=TensorDict(observation=torch.randn(100, 2), batch_size=[100]), batch_size=[100])
+        ...     observation=torch.randn(100, 2),
+        ...     action=torch.zeros(100, 2),
+        ...     next=TensorDict(observation=torch.randn(100, 2), batch_size=[100]),
+        ...     batch_size=[100],
+        ... )
         >>> goal_data = ContextGoalDataset(torch.tensor([0, 1]), torch.randn(2, 2))
-        >>> right_half = lambda observation, context: (observation[:, 0] > 0) == context.bool()
+        >>> right_half = lambda obs, context: (obs[:, 0] > 0) == context.bool()
         >>> labels = RewardLabelTransform(goal_data, right_half)
-        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), transform=labels, batch_size=6)
+        >>> rb = TensorDictReplayBuffer(
+        ...     storage=LazyTensorStorage(100), transform=labels, batch_size=6
+        ... )
         >>> _ = rb.extend(dynamics)
         >>> batch = rb.sample()
-        >>> reached = (batch["next", "observation"][:, 0] > 0) == batch["context"].bool()
+        >>> x = batch["next", "observation"][:, 0]
+        >>> reached = (x > 0) == batch["context"].bool()
         >>> bool((batch["next", "reward"].squeeze(-1) == reached.float()).all())
         True
         >>> bool((batch["next", "terminated"].squeeze(-1) == reached).all())

@@ -36,11 +36,17 @@ class RewardModel(nn.Module):
         >>> from torchrl.data import Categorical
         >>> from torchrl_sds.context import ContextEncoder
         >>> _ = torch.manual_seed(0)
-        >>> model = RewardModel(4, ContextEncoder(Categorical(3, dtype=torch.int64)), ensemble_size=10, hidden=32)
+        >>> model = RewardModel(
+        ...     4,
+        ...     ContextEncoder(Categorical(3, dtype=torch.int64)),
+        ...     ensemble_size=10,
+        ...     hidden=32,
+        ... )
         >>> observation, context = torch.zeros(5, 4), torch.tensor([0, 1, 2, 0, 1])
         >>> model.logits(observation, context).shape  # one logit per member and row
         torch.Size([10, 5])
-        >>> bool((model.score(observation, context, pessimism=1.0) <= model.score(observation, context)).all())
+        >>> pessimistic = model.score(observation, context, pessimism=1.0)
+        >>> bool((pessimistic <= model.score(observation, context)).all())
         True
     """
 
@@ -104,12 +110,21 @@ def fit_reward_model(
         >>> from torchrl.data import Categorical
         >>> from torchrl_sds import ContextGoalDataset
         >>> _ = torch.manual_seed(0)
-        >>> goals = torch.rand(200, 2) + torch.tensor([[2.0, 0.0]])   # context 0's goals: x in [2, 3]
+        >>> # context 0's goals: x in [2, 3]
+        >>> goals = torch.rand(200, 2) + torch.tensor([[2.0, 0.0]])
         >>> goal_data = ContextGoalDataset(torch.zeros(200, dtype=torch.int64), goals)
         >>> encoder = ContextEncoder(Categorical(1, dtype=torch.int64))
-        >>> model = fit_reward_model(RewardModel(2, encoder, hidden=32), goal_data,
-        ...                          negatives=torch.rand(200, 2) * 3, steps=300, batch_size=64)
-        >>> scores = model.score(torch.tensor([[2.5, 0.5], [0.5, 0.5]]), torch.zeros(2, dtype=torch.int64))
+        >>> model = fit_reward_model(
+        ...     RewardModel(2, encoder, hidden=32),
+        ...     goal_data,
+        ...     negatives=torch.rand(200, 2) * 3,
+        ...     steps=300,
+        ...     batch_size=64,
+        ... )
+        >>> scores = model.score(
+        ...     torch.tensor([[2.5, 0.5], [0.5, 0.5]]),
+        ...     torch.zeros(2, dtype=torch.int64),
+        ... )
         >>> bool(scores[0] > 0 > scores[1])  # logits
         True
     """
@@ -156,10 +171,20 @@ class PredictedGoalSet:
         >>> from torchrl_sds import ContextGoalDataset
         >>> _ = torch.manual_seed(0)
         >>> contexts = torch.arange(2).repeat(100)
-        >>> goals = torch.stack([2.0 * contexts - 1, torch.zeros(200)], -1) + 0.1 * torch.randn(200, 2)
-        >>> goal_data = ContextGoalDataset(contexts, goals)  # context 0's goals near (-1, 0), context 1's near (1, 0)
-        >>> model = RewardModel(2, ContextEncoder(Categorical(2, dtype=torch.int64)), hidden=32)
-        >>> model = fit_reward_model(model, goal_data, negatives=torch.rand(400, 2) * 4 - 2, steps=300, batch_size=64)
+        >>> centres = torch.stack([2.0 * contexts - 1, torch.zeros(200)], -1)
+        >>> goals = centres + 0.1 * torch.randn(200, 2)
+        >>> # context 0's goals near (-1, 0), context 1's near (1, 0)
+        >>> goal_data = ContextGoalDataset(contexts, goals)
+        >>> model = RewardModel(
+        ...     2, ContextEncoder(Categorical(2, dtype=torch.int64)), hidden=32
+        ... )
+        >>> model = fit_reward_model(
+        ...     model,
+        ...     goal_data,
+        ...     negatives=torch.rand(400, 2) * 4 - 2,
+        ...     steps=300,
+        ...     batch_size=64,
+        ... )
         >>> is_goal = PredictedGoalSet(model, goal_data, percentile=5.0)
         >>> is_goal(torch.tensor([[-1.0, 0.0], [1.0, 0.0]]), torch.tensor([0, 0]))
         tensor([ True, False])
