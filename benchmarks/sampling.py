@@ -53,11 +53,10 @@ def main():
     action_spec = ACTION_SPEC.to(device)
 
     print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}")
-    print(
-        "| transitions | batch | plain (us) | identity transform (us) | SDSTransform (us) | SDSReplayBuffer (us) "
-        "| identity / plain | SDSTransform / plain | SDSReplayBuffer / plain |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|")
+    # two tables, the times as they are measured and then their ratios, each narrow enough for the docs' column
+    print("| transitions | batch | plain (us) | identity (us) | SDSTransform (us) | SDSReplayBuffer (us) |")
+    print("|---|---|---|---|---|---|")
+    ratio_rows = []
     for size in args.sizes:
         storage = make_storage(size, device)
         buffers = {
@@ -79,8 +78,11 @@ def main():
                 for name in ("identity", "sds", "sds_buffer")
             }
             times = " | ".join(f"{median[name] * 1e6:.0f}" for name in buffers)
-            ratios = " | ".join(f"{ratio[name]:.2f}x" for name in ratio)
-            print(f"| {size:,} | {batch_size} | {times} | {ratios} |", flush=True)
+            print(f"| {size:,} | {batch_size} | {times} |", flush=True)
+            ratio_rows.append(f"| {size:,} | {batch_size} | " + " | ".join(f"{r:.2f}x" for r in ratio.values()) + " |")
+    print("\n| transitions | batch | identity / plain | SDSTransform / plain | SDSReplayBuffer / plain |")
+    print("|---|---|---|---|---|")
+    print("\n".join(ratio_rows))
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ extensions = [
 exclude_patterns = ["_build", "build", "_inventories"]
 templates_path = ["_templates"]
 myst_heading_anchors = 3
+myst_enable_extensions = ["dollarmath"]  # $G_c$ is math, rendered by MathJax
 # The Markdown pages also read well on GitHub, where they link to source files outside docs/
 # (examples/, benchmarks/); Sphinx cannot resolve those, and they are not errors of the site.
 suppress_warnings = ["myst.xref_missing"]

@@ -1,129 +1,96 @@
-"""Seed statistics of the drop-in runs (docs/drop_in.md): which rows SDS's actor should train on.
+"""The table of docs/drop_in.md: does SDS's actor need ``SDSLoss``, and does the actor's distribution matter?
 
-Reads the run records under ``paper/records/drop_in/<arm>/seed<k>.json`` (each holds the run's
-final success on ``four_rooms``) and prints, per arm, the per-seed values, the mean and the
-interquartile mean (IQM) with 95% stratified-bootstrap intervals over seeds, and the
-probability of improvement of each arm over the first one (``seed_stats``: rliable). Seeds
-are the unit: evaluation episodes are never pooled across seeds.
+Each arm is a run of ``paper/sds_maze.py`` on ``four_rooms`` at the quick sweep's settings (60,000 steps),
+one thing changed: the update (``SDSLoss``, the actor's terms over the relabelled rows of a separate batch,
+or the stock update, the actor over every row of the critic's batch, ``a+`` included) and the actor (the
+IQL authors' Gaussian or TorchRL's TanhNormal). The runs are the quick and ablations sweeps' (their records
+under ``paper/records/``); ``COMMANDS`` trains them. Per arm this prints the per-seed final success, the
+mean and the interquartile mean (IQM) over seeds with 95% stratified-bootstrap intervals, the same mean over
+the last third of training (where a curve that has flattened agrees with its final value), and the
+probability that a seed of the arm beats a seed of the first (rliable, ``seed_stats``). Seeds are the unit:
+episodes are never pooled across seeds.
 
-The records come from ``record`` (example runs, their ``summary.json``) or ``record-log`` (the
-last ``success X over N episodes`` line another script printed, with the command that ran it);
-each holds at least ``{"success": float, "command": str}``.
-
-    python paper/drop_in.py                      # the table of docs/drop_in.md
-    python paper/drop_in.py record RUN_DIR ARM   # copy a finished example run's record in
-    python paper/drop_in.py record-log LOG ARM SEED --command "..."
+    python paper/drop_in.py
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import re
 from pathlib import Path
 
 import numpy as np
-from seed_stats import REPS, improvement, interval, mean_and_iqm
+from seed_stats import REPS, improvement, interval, late_success, mean_and_iqm
 
-from torchrl_sds.files import write_text_atomically
+from sds_paper.records import read_record
 
-RECORDS = Path(__file__).resolve().parent / "records" / "drop_in"
-# the arms in the order the table shows them; improvements are measured over the first
-ARMS = ["relabelled", "separate", "all", "torchrl_iql_sds_loss", "torchrl_iql_stock", "torchrl_cql_sds_loss"]
+RECORDS = Path(__file__).resolve().parent / "records"
 TEST_SET = "other_rooms"
+SEEDS = (0, 1, 2)
+#: arm: (its sweep, its record's name for a seed); improvements are measured over the first arm
+ARMS = {
+    "SDSLoss, Gaussian": ("quick", "labels=sds,seed={seed},task=four_rooms"),
+    "SDSLoss, Gaussian, shared batch": ("ablations", "ablation=actor_rows_relabelled,seed={seed}"),
+    "stock, Gaussian": ("ablations", "ablation=actor_rows_all,seed={seed}"),
+    "SDSLoss, TanhNormal": ("ablations", "ablation=actor_tanh_normal,seed={seed}"),
+    "stock, TanhNormal": ("ablations", "ablation=actor_rows_all_tanh_normal,seed={seed}"),
+}
+#: what trains the arms' runs (docs/sweeps.md), one process per core
+COMMANDS = (
+    "python paper/sds_maze.py -m sweep=quick labels=sds task=four_rooms seed=0,1,2",
+    "python paper/sds_maze.py -m sweep=ablations "
+    "ablation=actor_rows_relabelled,actor_rows_all,actor_tanh_normal,actor_rows_all_tanh_normal",
+)
+#: the settings an arm may change; every other setting is the first arm's
+ARM_SETTINGS = {"actor_rows", "actor", "output_dir", "record"}
 
 
-def load(records: Path = RECORDS) -> dict[str, dict[int, float]]:
-    """``{arm: {seed: success}}`` of every record there."""
-    runs = {}
-    for path in sorted(records.glob("*/seed*.json")):
-        seed = int(path.stem.removeprefix("seed"))
-        runs.setdefault(path.parent.name, {})[seed] = json.loads(path.read_text())["success"]
-    return dict(sorted(runs.items(), key=lambda item: ARMS.index(item[0]) if item[0] in ARMS else len(ARMS)))
+def load(records: Path = RECORDS) -> dict[str, list[dict]]:
+    """``{arm: [record of each seed]}``; a missing run is named with the commands that train it, and an arm
+    whose settings differ from the first arm's in more than :data:`ARM_SETTINGS` is refused."""
+    runs, missing = {}, []
+    for arm, (sweep, name) in ARMS.items():
+        paths = [records / sweep / f"{name.format(seed=seed)}.json" for seed in SEEDS]
+        missing += [str(path) for path in paths if not path.exists()]
+        runs[arm] = [read_record(path) for path in paths if path.exists()]
+    if missing:
+        raise SystemExit("no record of " + ", ".join(missing) + "; train them with:\n" + "\n".join(COMMANDS))
+    reference = runs[next(iter(ARMS))][0]["config"]
+    for arm, arm_records in runs.items():
+        for record in arm_records:
+            changed = {key for key in reference.keys() | record["config"].keys() if key not in ("seed", *ARM_SETTINGS)}
+            changed = {key for key in changed if reference.get(key) != record["config"].get(key)}
+            if changed:
+                raise ValueError(f"{arm}'s seed {record['config']['seed']} differs in {sorted(changed)} too")
+    return runs
 
 
-def record(run_dir: Path, arm: str, records: Path = RECORDS) -> Path:
-    """Writes a finished example run's record: its final success, curve, settings and time."""
-    summary = json.loads((run_dir / "summary.json").read_text())
-    config = summary["config"]
-    out = records / arm / f"seed{config['seed']}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomically(
-        out,
-        json.dumps(
-            {
-                "success": summary["success"][TEST_SET],
-                "success_per_context": summary["success_per_context"][TEST_SET],
-                "history": summary["history"],
-                "context_blind_success": summary["context_blind_success"][TEST_SET],
-                "train_seconds": summary["train_seconds"],
-                "command": f"python paper/sds_maze.py actor_rows={config['actor_rows']} seed={config['seed']}",
-                "config": config,
-            },
-            indent=2,
-        ),
-    )
-    return out
-
-
-def record_log(log: Path, arm: str, seed: int, command: str, records: Path = RECORDS) -> Path:
-    """Writes the record of a run of another script from the success line it printed last."""
-    found = re.findall(r"^success ([0-9.]+) over (\d+) episodes$", log.read_text(), flags=re.MULTILINE)
-    if not found:
-        raise ValueError(f"{log} has no line 'success X over N episodes': the run did not finish.")
-    success, episodes = found[-1]
-    out = records / arm / f"seed{seed}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomically(
-        out, json.dumps({"success": float(success), "num_episodes": int(episodes), "command": command}, indent=2)
-    )
-    return out
-
-
-def table(runs: dict[str, dict[int, float]], reps: int = REPS, seed: int = 0) -> str:
-    """A markdown table: per-seed values, mean and IQM [95% stratified-bootstrap CI]."""
-    scores = {arm: np.array([[value] for _, value in sorted(by_seed.items())]) for arm, by_seed in runs.items()}
-    estimates = mean_and_iqm(scores, reps=reps, seed=seed)
-    first = next(iter(scores))
-    better = improvement({arm: (scores[arm], scores[first]) for arm in scores if arm != first}, reps=reps, seed=None)
+def table(runs: dict[str, list[dict]], reps: int = REPS, seed: int = 0) -> str:
+    """A markdown table, a row per arm (the module's docstring says what each column holds)."""
+    final = {arm: np.array([[r["success"][TEST_SET]] for r in records]) for arm, records in runs.items()}
+    late = {arm: np.array([[late_success(r)[TEST_SET]] for r in records]) for arm, records in runs.items()}
+    estimates, late_estimates = mean_and_iqm(final, reps=reps, seed=seed), mean_and_iqm(late, reps=reps, seed=seed)
+    first = next(iter(final))
+    better = improvement({arm: (final[arm], final[first]) for arm in final if arm != first}, reps=reps, seed=seed)
     lines = [
-        f"| arm | seeds | per seed | mean [95% CI] | IQM [95% CI] | P(arm > {first}) [95% CI] |",
+        f"| update, actor | per seed | mean [95% CI] | IQM [95% CI] | last third, mean | P(> {first}) |",
         "|---|---|---|---|---|---|",
     ]
-    for arm, by_seed in runs.items():
-        e = estimates[arm]
-        per_seed = ", ".join(f"{value:.2f}" for _, value in sorted(by_seed.items()))
+    for arm, scores in final.items():
+        e, late_e = estimates[arm], late_estimates[arm]
+        per_seed = ", ".join(f"{value:.2f}" for value in scores[:, 0])
         p = "" if arm == first else interval(*better[arm])
         lines.append(
-            f"| {arm} | {len(by_seed)} | {per_seed} | {interval(e['mean'], e['mean_ci'])} | "
-            f"{interval(e['iqm'], e['iqm_ci'])} | {p} |"
+            f"| {arm} | {per_seed} | {interval(e['mean'], e['mean_ci'])} | {interval(e['iqm'], e['iqm_ci'])} | "
+            f"{interval(late_e['mean'], late_e['mean_ci'])} | {p} |"
         )
     return "\n".join(lines)
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command")
-    add = sub.add_parser("record", help="copy a finished example run's record in")
-    add.add_argument("run_dir", type=Path)
-    add.add_argument("arm")
-    from_log = sub.add_parser("record-log", help="record a run of another script from its log")
-    from_log.add_argument("log", type=Path)
-    from_log.add_argument("arm")
-    from_log.add_argument("seed", type=int)
-    from_log.add_argument("--command", dest="command_line", required=True, help="the command that made the log")
-    parser.add_argument("--records", type=Path, default=RECORDS)
+    parser.add_argument("--records", type=Path, default=RECORDS, help="where the sweeps' records are")
     args = parser.parse_args(argv)
-    if args.command == "record":
-        print(record(args.run_dir, args.arm, args.records))
-        return
-    if args.command == "record-log":
-        print(record_log(args.log, args.arm, args.seed, args.command_line, args.records))
-        return
-    runs = load(args.records)
-    if not runs:
-        raise SystemExit(f"no records under {args.records}")
-    print(table(runs))
+    print(table(load(args.records)))
 
 
 if __name__ == "__main__":

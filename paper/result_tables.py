@@ -18,14 +18,18 @@ def counted(count: int, noun: str) -> str:
     return f"{count} {noun}" + ("s" if count != 1 else "")
 
 
-def table_header(columns: list[str]) -> list[str]:
-    """The first two lines of a markdown table with a row per task / test set and a column per ``columns``."""
-    return ["| task / test set | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
-
-
-def markdown_row(key: tuple, values: list[str]) -> str:
-    """The markdown line of task / test set ``key`` in a table that :func:`table_header` began."""
-    return f"| {' / '.join(key)} | " + " | ".join(values) + " |"
+def method_table(keys: list[tuple], methods: list[str], value) -> str:
+    """A markdown table of ``value(key, method)`` for each task / test set of ``keys`` and each method. The
+    longer list runs down the page, so that the table stays within the docs' column: a row per method and a
+    column per cell, or, where there are more cells than methods, a row per cell."""
+    names = [" / ".join(key) for key in keys]
+    if len(keys) > len(methods):
+        lines = ["| task / test set | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+        lines += [f"| {name} | " + " | ".join(value(key, m) for m in methods) + " |" for key, name in zip(keys, names)]
+    else:
+        lines = ["| method | " + " | ".join(names) + " |", "|---|" + "---|" * len(keys)]
+        lines += [f"| {m} | " + " | ".join(value(key, m) for key in keys) + " |" for m in methods]
+    return "\n".join(lines)
 
 
 def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
@@ -47,22 +51,20 @@ def ablation_table(cells: dict, stats: dict, columns: list[str]) -> str:
 
 
 def markdown_table(cells: dict, stats: dict, columns: list[str], seeds: int) -> str:
-    """Mean [95% CI] per column; a cell with other than ``seeds`` seeds says how many; the best in bold."""
-    lines = table_header(columns)
-    for key, by_column in cells.items():
+    """Mean [95% CI] per method and cell; one with other than ``seeds`` seeds says how many; each cell's best
+    in bold."""
+
+    def value(key: tuple, c: str) -> str:
         estimates = stats["cells"][key]
-        best = max(e["mean"] for e in estimates.values())
-        row = []
-        for c in columns:
-            if c not in estimates:
-                row.append("-")
-                continue
-            e, n = estimates[c], len(by_column[c])
-            text = interval(e["mean"], e["mean_ci"]) + ("" if n == seeds else f" ({counted(n, 'seed')})")
-            # a row of zeros, or of one method, has no best
-            row.append(f"**{text}**" if e["mean"] == best > 0 and len(estimates) > 1 else text)
-        lines.append(markdown_row(key, row))
-    return "\n".join(lines)
+        if c not in estimates:
+            return "-"
+        e, n = estimates[c], len(cells[key][c])
+        text = interval(e["mean"], e["mean_ci"]) + ("" if n == seeds else f" ({counted(n, 'seed')})")
+        # a cell of zeros, or of one method, has no best
+        best = max(other["mean"] for other in estimates.values())
+        return f"**{text}**" if e["mean"] == best > 0 and len(estimates) > 1 else text
+
+    return method_table(list(cells), columns, value)
 
 
 def overall_table(stats: dict, columns: list[str]) -> str:
@@ -81,20 +83,13 @@ def overall_table(stats: dict, columns: list[str]) -> str:
 
 
 def improvement_table(better: dict, columns: list[str]) -> str:
-    """P(sds > it) [95% CI] per cell and column; 0.5 is a tie."""
+    """P(sds > it) [95% CI] per method and cell; 0.5 is a tie."""
     shown = [c for c in columns if c != "sds" and any(c in by_column for by_column in better.values())]
-    lines = table_header(shown)
-    for key, by_column in better.items():
-        row = [interval(*by_column[c]) if c in by_column else "-" for c in shown]
-        lines.append(markdown_row(key, row))
-    return "\n".join(lines)
+    return method_table(list(better), shown, lambda key, c: interval(*better[key][c]) if c in better[key] else "-")
 
 
 def paper_table(cells: dict, columns: list[str]) -> str:
     """The paper's numbers for the page's cells that it reports, in the page's column order."""
     keys = [key for key in cells if key in PAPER]
     shown = [c for c in columns if any(c in PAPER[key] for key in keys)]
-    lines = table_header(shown)
-    for key in keys:
-        lines.append(markdown_row(key, [f"{PAPER[key][c]:.2f}" if c in PAPER[key] else "-" for c in shown]))
-    return "\n".join(lines)
+    return method_table(keys, shown, lambda key, c: f"{PAPER[key][c]:.2f}" if c in PAPER[key] else "-")

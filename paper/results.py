@@ -49,11 +49,10 @@ from result_tables import (
     ablation_table,
     counted,
     improvement_table,
-    markdown_row,
     markdown_table,
+    method_table,
     overall_table,
     paper_table,
-    table_header,
 )
 from seed_stats import (
     PLATEAU,
@@ -95,7 +94,8 @@ METHODS = [
 TEMPLATES = BENCHMARK / "templates"
 # How each sweep's page reads; "intro": its intro's template (intro/NAME.md); "with_runs" adds runs of
 # another sweep: (its name, {setting: the values its runs may have}, {setting: value} they stand for on
-# this page); "readme": its table is the README's too
+# this page); "readme": its table is the README's too; "archived": a pilot's page, which the docs list in their
+# Archive (its front matter says so)
 PAGES = {
     "quick": dict(
         page="results",
@@ -131,12 +131,17 @@ PAGES = {
             {"ablation": "default"},
         ),
     ),
-    "pilot": dict(page="results_pilot", title="Budget pilot: SDS and the oracle labels on four_rooms at 30k steps"),
-    "pilot_long": dict(page="results_pilot_long", title="Budget pilot, longer: the oracle labels at 60k steps"),
+    "pilot": dict(
+        page="results_pilot", archived=True, title="Budget pilot: SDS and the oracle labels on four_rooms at 30k steps"
+    ),
+    "pilot_long": dict(
+        page="results_pilot_long", archived=True, title="Budget pilot, longer: the oracle labels at 60k steps"
+    ),
     "pilot_original": dict(
         page="results_pilot_original",
         title="Budget pilot on original: SDS and the oracle labels at 120k steps",
         intro="pilot_original",
+        archived=True,
     ),
 }
 #: Seeds each side needs before a claim is judged (the issue's minimum for the main table).
@@ -545,10 +550,7 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str], re
         return interval(printed(mean), ci and [printed(bound) for bound in ci])
 
     def table(value_of) -> str:
-        lines = table_header(columns)
-        for key in cells:
-            lines.append(markdown_row(key, [value_of((*key, c)) if (*key, c) in moves else "-" for c in columns]))
-        return "\n".join(lines)
+        return method_table(list(cells), columns, lambda key, c: value_of((*key, c)) if (*key, c) in moves else "-")
 
     def named(keys: list) -> str:
         curves = [f"{c} on {row} / {test_set} ({drift_of((row, test_set, c))})" for row, test_set, c in keys]
@@ -677,6 +679,7 @@ def build(
         )
     text = render(
         "page",
+        front_matter="---\narchived: true\n---\n\n" if page.get("archived") else "",
         title=page["title"],
         intro=render(f"intro/{page['intro']}") + "\n\n" if "intro" in page else "",
         command=command,

@@ -806,6 +806,25 @@ def test_no_record_is_refused_naming_the_sweep(results, tmp_path, sweep):
 
 
 @pytest.mark.parametrize(
+    "methods, cells, rows",
+    [
+        (["sds", "oracle", "pds"], 2, ["sds", "oracle", "pds"]),  # a row per method
+        (["sds"], 3, ["a / 0", "a / 1", "a / 2"]),  # more cells than methods: a row per cell
+        (["sds", "oracle"], 2, ["sds", "oracle"]),
+    ],
+)
+def test_the_longer_list_of_a_table_runs_down_the_page(result_tables, methods, cells, rows):
+    keys = [("a", str(i)) for i in range(cells)]
+    header, rule, *lines = result_tables.method_table(keys, methods, lambda key, m: f"{m}@{key[1]}").splitlines()
+    assert [line.split(" | ")[0].removeprefix("| ") for line in lines] == rows
+    columns = header.strip("|").split(" | ")[1:]
+    assert len(columns) == rule.count("---") - 1 == (cells if rows == methods else len(methods))
+    # each value sits at its method and cell, whichever way round
+    first = lines[0].strip(" |").split(" | ")[1:]
+    assert first == ([f"{methods[0]}@{i}" for i in range(cells)] if rows == methods else [f"{m}@0" for m in methods])
+
+
+@pytest.mark.parametrize(
     "means, bold", [((0.4, 0.6), [False, True]), ((0.5, 0.5), [True, True]), ((0.0, 0.0), [False, False])]
 )
 def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold, result_tables):
@@ -819,8 +838,10 @@ def test_table_bolds_the_best_mean_and_names_missing_seeds(results, means, bold,
             }
         }
     }
-    row = result_tables.markdown_table(cells, stats, ["sds", "oracle", "pds"], seeds=3).splitlines()[2]
-    sds, oracle, pds = [cell.strip() for cell in row.split("|")[2:-1]]
+    header, _, *rows = result_tables.markdown_table(cells, stats, ["sds", "oracle", "pds"], seeds=3).splitlines()
+    assert header == "| method | four_rooms / other_rooms |"  # a row per method, a column per cell
+    assert [row.split(" | ")[0] for row in rows] == ["| sds", "| oracle", "| pds"]
+    sds, oracle, pds = [row.split("|")[2].strip() for row in rows]
     assert [cell.startswith("**") for cell in (sds, oracle)] == bold
     assert f"{means[0]:.2f} [{means[0] - 0.1:.2f}, {means[0] + 0.1:.2f}]" in sds
     assert oracle.strip("*") == f"{means[1]:.2f} (1 seed)" and pds == "-"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -111,3 +112,95 @@ def test_every_test_a_page_names_exists():
             if text is None or any(not re.search(rf"(def|class) {name}\b", text) for name in names.split("::")[1:]):
                 missing.append(f"{page.name}: {path}{names}")
     assert not missing, "pages cite tests that do not exist:\n" + "\n".join(missing)
+
+
+# What overflows the article's column at a window width: a table or code block wider than its box, a clipped
+# title. The column is the article's; tables scroll inside their container, code blocks inside themselves.
+OVERFLOWS = """() => {
+    const article = document.querySelector("article.bd-article");
+    if (!article) return [];
+    const column = article.getBoundingClientRect().width;
+    const found = [];
+    const check = (selector, kind, box) => {
+        for (const element of article.querySelectorAll(selector)) {
+            const text = element.innerText.slice(0, 40).replace(/\\s+/g, " ");
+            if (element.scrollWidth > box(element) + 1) found.push(`${kind} ${element.scrollWidth} px: ${text}`);
+        }
+    };
+    check("table", "table", () => column);
+    check("pre", "code", (element) => element.clientWidth);
+    check("h1", "title", (element) => element.clientWidth);
+    return found.map((text) => `${column.toFixed(0)} px column, ${text}`);
+}"""
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Headless Chromium (Debian's ``chromium``; scripts/test.sh installs it as root), driven by playwright."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    executable = shutil.which("chromium")
+    if executable is None:
+        pytest.skip("no chromium on PATH (Debian: apt-get install chromium)")
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=executable, args=["--no-sandbox"])
+        yield browser
+        browser.close()
+
+
+def overflows(browser, pages: list[Path], width: int) -> list[str]:
+    """What overflows on each page at ``width`` px (:data:`OVERFLOWS`), as ``page: what`` lines."""
+    tab = browser.new_page(viewport={"width": width, "height": 900})
+    found = []
+    for page in pages:
+        tab.goto(page.as_uri())
+        found += [f"{page.name}: {what}" for what in tab.evaluate(OVERFLOWS)]
+    tab.close()
+    return found
+
+
+@pytest.mark.parametrize("too_wide", [False, True])
+def test_the_overflow_check_sees_a_wide_table_a_wide_code_block_and_a_clipped_title(browser, tmp_path, too_wide):
+    text = "x" * (400 if too_wide else 20)
+    html = (
+        "<html><body style='width: 600px'><article class='bd-article'>"
+        f"<h1 style='overflow: hidden'>{text}</h1><table><tr><td>{text}</td></tr></table>"
+        f"<pre style='overflow: auto'>{text}</pre></article></body></html>"
+    )
+    (tmp_path / "page.html").write_text(html)
+    found = overflows(browser, [tmp_path / "page.html"], 1280)
+    assert [line.split(", ", 1)[1].split(" ")[0] for line in found] == (["table", "code", "title"] if too_wide else [])
+
+
+def test_no_table_code_block_or_title_overflows_at_1280_px(site, browser):
+    pages = sorted(site.glob("*.html")) + sorted((site / "generated").glob("*.html"))
+    found = overflows(browser, pages, 1280)
+    assert not found, f"{len(found)} overflow the column at 1280 px:\n" + "\n".join(found)
+
+
+def _toctrees() -> dict[str, list[str]]:
+    """The front page's toctrees: caption -> the pages it lists."""
+    index = (DOCS / "index.md").read_text()
+    trees = {}
+    for body in re.findall(r"```\{toctree\}\n(.*?)```", index, flags=re.S):
+        caption = re.search(r"^:caption: (.+)$", body, flags=re.M).group(1)
+        trees[caption] = [line.strip() for line in body.splitlines() if line.strip() and not line.startswith(":")]
+    return trees
+
+
+def archived(page: str) -> bool:
+    """A page of superseded, pilot or never-run material says so in its front matter (``archived: true``)."""
+    return re.match(r"---\n(?:.*\n)*?archived: true\n(?:.*\n)*?---\n", (DOCS / f"{page}.md").read_text()) is not None
+
+
+def test_archived_pages_are_listed_in_the_archive_only():
+    trees = _toctrees()
+    assert "Archive" in trees and trees["Archive"]
+    misplaced = [
+        f"{page} ({caption})"
+        for caption, pages in trees.items()
+        for page in pages
+        if archived(page) != (caption == "Archive")
+    ]
+    assert not misplaced, "archived pages outside the Archive, or current pages inside it: " + ", ".join(misplaced)
+    every_archived = {path.stem for path in DOCS.glob("*.md") if archived(path.stem)}
+    assert every_archived <= set(trees["Archive"])

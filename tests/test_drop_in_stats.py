@@ -1,4 +1,4 @@
-"""paper/drop_in.py: run records in, per-seed values out (the statistics are rliable's)."""
+"""paper/drop_in.py: the sweeps' records of each arm in, per-seed and late values out (the statistics are rliable's)."""
 
 from __future__ import annotations
 
@@ -13,33 +13,42 @@ def drop_in():
     return load_script("paper/drop_in.py")
 
 
-def test_an_example_run_and_a_logged_run_are_recorded_per_arm_and_seed(drop_in, tmp_path):
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "summary.json").write_text(
-        json.dumps(
-            {
-                "success": {"other_rooms": 0.62},
-                "success_per_context": {"other_rooms": {"1": 1.0}},
-                "history": [[5000, {"other_rooms": 0.62}]],
-                "context_blind_success": {"other_rooms": 0.38},
-                "train_seconds": 12.0,
-                "config": {"seed": 3, "actor_rows": "separate"},
+def write_runs(drop_in, records, finals, **config):
+    """A record per arm and seed: success ``finals[arm index] + seed / 100`` at the end, 0 before the last third."""
+    for index, (arm, (sweep, name)) in enumerate(drop_in.ARMS.items()):
+        for seed in drop_in.SEEDS:
+            final = finals[index] + seed / 100
+            history = [[step, {"other_rooms": final if step >= 40 else 0.0}] for step in (20, 40, 60)]
+            record = {
+                "success": {"other_rooms": final},
+                "history": history,
+                "config": {"seed": seed, "steps": 60, "actor_rows": arm, "record": name} | config.get(arm, {}),
             }
-        )
-    )
-    records = tmp_path / "records"
-    drop_in.record(run, "separate", records)
-    log = tmp_path / "run.log"
-    log.write_text("success 0.10 over 100 episodes\nsuccess 0.70 over 100 episodes\n")
-    drop_in.record_log(log, "torchrl_iql_sds_loss", 1, "python iql_offline.py", records)
-    assert drop_in.load(records) == {"separate": {3: 0.62}, "torchrl_iql_sds_loss": {1: 0.70}}
-    recorded = json.loads((records / "separate" / "seed3.json").read_text())
-    assert recorded["command"] == "python paper/sds_maze.py actor_rows=separate seed=3"
+            path = records / sweep / f"{name.format(seed=seed)}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(record))
 
 
-def test_an_unfinished_log_is_refused(drop_in, tmp_path):
-    log = tmp_path / "run.log"
-    log.write_text("step 100\n")
-    with pytest.raises(ValueError, match="did not finish"):
-        drop_in.record_log(log, "arm", 0, "cmd", tmp_path)
+def test_each_arm_is_a_row_of_its_seeds_final_and_late_success(drop_in, tmp_path):
+    write_runs(drop_in, tmp_path, [0.9, 0.8, 0.5, 0.7, 0.1])
+    header, _, *rows = drop_in.table(drop_in.load(tmp_path), reps=200).splitlines()
+    assert header.startswith("| update, actor | per seed |") and len(rows) == len(drop_in.ARMS)
+    cells = [[cell.strip() for cell in row.strip("|").split("|")] for row in rows]
+    assert [row[0] for row in cells] == list(drop_in.ARMS)
+    assert cells[2][1] == "0.50, 0.51, 0.52" and cells[2][2].startswith("0.51 [")
+    assert cells[2][4].startswith("0.51 [")  # the last third: the evaluations at steps 40 and 60, both final
+    assert cells[0][5] == "" and cells[4][5].startswith("0.00 [")  # every seed of the first beats every one here
+
+
+def test_a_missing_run_is_named_with_the_commands_that_train_it(drop_in, tmp_path):
+    write_runs(drop_in, tmp_path, [0.9] * len(drop_in.ARMS))
+    missing = tmp_path / "ablations" / "ablation=actor_rows_all_tanh_normal,seed=1.json"
+    missing.unlink()
+    with pytest.raises(SystemExit, match=f"{missing}.*\n.*sweep=quick.*\n.*sweep=ablations"):
+        drop_in.load(tmp_path)
+
+
+def test_an_arm_that_changes_another_setting_is_refused(drop_in, tmp_path):
+    write_runs(drop_in, tmp_path, [0.9] * len(drop_in.ARMS), **{"stock, Gaussian": {"steps": 30}})
+    with pytest.raises(ValueError, match=r"stock, Gaussian's seed 0 differs in \['steps'\]"):
+        drop_in.load(tmp_path)

@@ -35,7 +35,7 @@ def test_the_readmes_results_table_is_the_results_pages():
     start, end = "<!-- the quick sweep's table", "<!-- end of the quick sweep's table -->"
     shown = README.split(start)[1].split("\n", 1)[1].split(end)[0].strip("\n")
     page = (ROOT / "docs" / "results.md").read_text()
-    assert shown.startswith("| task / test set |") and f"\n\n{shown}\n\n" in page
+    assert shown.startswith("| method |") and f"\n\n{shown}\n\n" in page
 
 
 def test_the_readme_opens_with_the_two_commands():

@@ -94,7 +94,9 @@ class ContextGoalDataset:
             >>> import torch
             >>> from tensordict import TensorDict
             >>> td = TensorDict(
-            ...     context=torch.zeros(5, 2), observation=torch.ones(5, 3), batch_size=[5]
+            ...     context=torch.zeros(5, 2),
+            ...     observation=torch.ones(5, 3),
+            ...     batch_size=[5],
             ... )
             >>> ContextGoalDataset.from_tensordict(td).goals["observation"].shape
             torch.Size([5, 3])
