@@ -21,11 +21,12 @@ extensions = [
     "sphinx.ext.napoleon",
     "sphinx.ext.intersphinx",
     "api_members",
+    "sphinx-mathjax-offline",  # MathJax ships with the site: its math renders offline too
 ]
 exclude_patterns = ["_build", "build", "_inventories"]
 templates_path = ["_templates"]
 myst_heading_anchors = 3
-myst_enable_extensions = ["dollarmath"]  # $G_c$ is math, rendered by MathJax
+myst_enable_extensions = ["dollarmath"]  # $G_c$ is math
 # The Markdown pages also read well on GitHub, where they link to source files outside docs/
 # (examples/, benchmarks/); Sphinx cannot resolve those, and they are not errors of the site.
 suppress_warnings = ["myst.xref_missing"]

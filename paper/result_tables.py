@@ -18,16 +18,17 @@ def counted(count: int, noun: str) -> str:
     return f"{count} {noun}" + ("s" if count != 1 else "")
 
 
-def method_table(keys: list[tuple], methods: list[str], value) -> str:
-    """A markdown table of ``value(key, method)`` for each task / test set of ``keys`` and each method. The
-    longer list runs down the page, so that the table stays within the docs' column: a row per method and a
-    column per cell, or, where there are more cells than methods, a row per cell."""
+def method_table(keys: list[tuple], methods: list[str], value, kind: str = "method") -> str:
+    """A markdown table of ``value(key, method)`` for each task / test set of ``keys`` and each method (or
+    what ``kind`` names: an ablation). The longer list runs down the page, so that the table stays within
+    the docs' column: a row per method and a column per cell, or, where there are more cells than methods,
+    a row per cell."""
     names = [" / ".join(key) for key in keys]
     if len(keys) > len(methods):
         lines = ["| task / test set | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
         lines += [f"| {name} | " + " | ".join(value(key, m) for m in methods) + " |" for key, name in zip(keys, names)]
     else:
-        lines = ["| method | " + " | ".join(names) + " |", "|---|" + "---|" * len(keys)]
+        lines = [f"| {kind} | " + " | ".join(names) + " |", "|---|" + "---|" * len(keys)]
         lines += [f"| {m} | " + " | ".join(value(key, m) for key in keys) + " |" for m in methods]
     return "\n".join(lines)
 

@@ -550,7 +550,10 @@ def plateau_note(records: dict, cells: dict, column: str, columns: list[str], re
         return interval(printed(mean), ci and [printed(bound) for bound in ci])
 
     def table(value_of) -> str:
-        return method_table(list(cells), columns, lambda key, c: value_of((*key, c)) if (*key, c) in moves else "-")
+        kind = "ablation" if column == "ablation" else "method"
+        return method_table(
+            list(cells), columns, lambda key, c: value_of((*key, c)) if (*key, c) in moves else "-", kind
+        )
 
     def named(keys: list) -> str:
         curves = [f"{c} on {row} / {test_set} ({drift_of((row, test_set, c))})" for row, test_set, c in keys]

@@ -133,7 +133,7 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
     with pytest.raises(ValueError, match="that no job of the quick and quick_ten_seeds sweeps writes"):
         results.build("quick", tmp_path / "records", tmp_path)  # named by other settings: not the quick grid's
     results.main(["quick", "--records", str(tmp_path / "page_records"), "--docs", str(tmp_path), "--reps", "200"])
-    text = (tmp_path / "results.md").read_text()
+    text = by_cell((tmp_path / "results.md").read_text())
     assert "4 runs of 180 planned" in text and "All made by the current code" in text  # quick's 135, with 45 seeds more
     row = results_row(text, "four_rooms / other_rooms")
     cells = [cell.strip() for cell in row.split("|")[2:-1]]
@@ -143,6 +143,27 @@ def test_a_multirun_records_each_job_returns_at_once_when_rerun_and_its_page_is_
     assert sorted(page["four_rooms / other_rooms"]["sds"]["per_seed"]) == ["0", "1"]
     for picture in ("results.png", "results_curves.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
+
+
+def by_cell(text: str) -> str:
+    """A page with each of its tables of a row per method (or ablation) written as a row per task / test
+    set, the way these tests read a cell's values: ``| cell | first method's | second's | ... |``."""
+    lines, out = text.splitlines(), []
+    i = 0
+    while i < len(lines):
+        header = [cell.strip() for cell in lines[i].strip("|").split("|")]
+        if header[0] in ("method", "ablation") and len(header) > 1 and all(" / " in cell for cell in header[1:]):
+            j = i + 2
+            while j < len(lines) and lines[j].startswith("|"):
+                j += 1
+            rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in lines[i + 2 : j]]
+            out += ["| task / test set | " + " | ".join(row[0] for row in rows) + " |", "|---|" + "---|" * len(rows)]
+            out += [f"| {cell} | " + " | ".join(row[k] for row in rows) + " |" for k, cell in enumerate(header[1:], 1)]
+            i = j
+            continue
+        out.append(lines[i])
+        i += 1
+    return "\n".join(out)
 
 
 def results_row(text: str, cell: str) -> str:
@@ -213,7 +234,7 @@ def record(
         ("pilot_original", 4),
         ("full", 270),
         ("language", 6),
-        ("ablations", 30),
+        ("ablations", 33),
         ("held_out", 12),
         ("quick_ten_seeds", 45),
     ],
@@ -440,7 +461,7 @@ def test_the_quick_page_reads_the_ten_seed_runs_and_says_which_cells_have_them(r
         record(quick, seed=seed, success=0.5 + seed / 100)
         if seed < 5:
             record(quick, labels="rp", seed=seed, success=0.2)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=100))
     assert "15 runs of 180 planned" in text
     sds, rp = (cell.strip() for cell in results_row(text, "four_rooms / other_rooms").split("|")[2:7:4])
     assert sds.startswith("**0.55 [") and sds.endswith(" (10 seeds)**") and rp.startswith("0.20 [") and "seed" not in rp
@@ -456,7 +477,9 @@ def test_the_page_keeps_the_grids_records_and_says_which_accepted_code_made_them
     record(quick, seed=1, success=0.4, code="older")
     record(quick, seed=2, success=0.5, code=None)
     record(quick, labels="oracle", seed=0, success=0.2, libraries=None, dataset_sha256=None)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100, accept_code=("older", "none", "unused"))
+    text = by_cell(
+        results.build("quick", tmp_path / "records", tmp_path, reps=100, accept_code=("older", "none", "unused"))
+    )
     assert "4 runs of 180 planned" in text
     assert (
         "2 of 4 made by older code, accepted by `--accept-code` (1 by `older`, 1 by code from before records "
@@ -510,14 +533,14 @@ def test_each_record_is_checked_against_its_own_labellings_code_version(results,
     record(tmp_path / "records" / "quick", labels="sds", code=code_version(script, labelling="sds"))
     record(tmp_path / "records" / "quick", labels="oracle", code=code_version(script, labelling=made_by))
     if made_by == "oracle":
-        text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+        text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=100))
         assert "All made by the current code" in text and "older code" not in text
         return
     with pytest.raises(ValueError, match=r"labels=oracle,seed=0,task=four_rooms\.json was made by code `\w+`, not by "
                        "the current code of the oracle labelling"):  # fmt: skip
         results.build("quick", tmp_path / "records", tmp_path, reps=100)
     sds_code = code_version(script, labelling="sds")
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100, accept_code=(sds_code,))
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=100, accept_code=(sds_code,)))
     assert f"1 of 2 made by older code, accepted by `--accept-code` (1 by `{sds_code}`)" in text
 
 
@@ -547,7 +570,7 @@ def test_a_file_that_no_planned_job_writes_is_refused_naming_it(results, tmp_pat
 def test_a_folder_that_sweeps_share_holds_each_ones_records(results, tmp_path):
     record(tmp_path / "records" / "language", task="four_rooms_language")
     record(tmp_path / "records" / "quick", seed=7)  # a quick_ten_seeds job: not the language page's, not a stray
-    text = results.build("language", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("language", tmp_path / "records", tmp_path, reps=100))
     assert "1 run of 21 planned" in text
 
 
@@ -651,7 +674,7 @@ def test_records_from_before_records_carried_their_provenance_are_counted_not_re
     with pytest.raises(ValueError, match="different library versions: numpy"):  # those that carry them must agree
         results.build("quick", tmp_path / "records", tmp_path, reps=100)
     record(tmp_path / "records" / "quick", seed=2, libraries=None, dataset_sha256=None)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=100))
     assert "All made by the current code" in text
     assert "2 of 3 records do not record their library versions or dataset digest" in text
 
@@ -660,7 +683,7 @@ def test_the_language_page_adds_the_quick_sweeps_sds_runs(results, tmp_path):
     record(tmp_path / "records" / "language", task="four_rooms_language", success=0.7)
     record(tmp_path / "records" / "quick", task="four_rooms", success=0.6)
     record(tmp_path / "records" / "quick", task="four_rooms", labels="pds", success=0.1)  # not on that page
-    text = results.build("language", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("language", tmp_path / "records", tmp_path, reps=100))
     assert "2 runs of 21 planned" in text  # 6 language jobs and the quick sweep's 15 SDS jobs
     table = first_table(text)  # the results table, before the paper's
     rows = [line.split("|")[1].strip() for line in table.splitlines() if line.startswith("| four_rooms")]
@@ -685,7 +708,7 @@ def test_a_page_compares_methods_only_where_it_has_two_and_each_table_is_whole(
     for labels, seed, task in itertools.product(methods, range(2), tasks):
         record(tmp_path / "records" / sweep, labels=labels, seed=seed, task=task, success=0.5 + 0.1 * seed)
     record(tmp_path / "records" / "quick", task="four_rooms", success=0.6)  # the language page adds it
-    text = results.build(sweep, tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build(sweep, tmp_path / "records", tmp_path, reps=100))
     compared = len(methods) > 1
     for sentence in ("Per cell, the probability", "The paper's claims"):
         assert (sentence in text) == compared, sentence
@@ -701,7 +724,7 @@ def test_a_pages_aggregate_covers_its_own_tasks_not_the_rows_it_adds(results, tm
         record(tmp_path / "records" / "language", seed=seed, task=task, success=0.8)
     for seed in range(2):  # the quick sweep's SDS runs, shown on the language page
         record(tmp_path / "records" / "quick", seed=seed, task="four_rooms", success=0.2)
-    text = results.build("language", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("language", tmp_path / "records", tmp_path, reps=100))
     aggregate = json.loads((tmp_path / "results_language.json").read_text())
     assert aggregate["overall_cells"] == ["four_rooms_language / other_rooms", "random_cells_language / other_rooms"]
     assert aggregate["overall"]["sds"]["mean"] == pytest.approx(0.8)
@@ -755,7 +778,7 @@ def test_the_papers_claims_are_judged_by_the_probability_of_improvement_over_see
     for labels, values in [("rp", rp), ("pds", pds), ("oracle", oracle)]:
         for seed, success in enumerate(values):
             record(quick, labels=labels, seed=seed, success=success)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=200)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=200))
     (improvements,) = [line for line in text.splitlines() if line.startswith("| four_rooms / other_rooms | ")][1:2]
     assert improvements.count("[") == 3  # oracle, rp, pds: P(sds > it) with its interval
     judged = "\n".join(line for line in text.splitlines() if line.startswith("- "))
@@ -772,7 +795,7 @@ def test_the_aggregate_over_cells_decides_what_no_single_cell_does(results, tmp_
         for labels, values in [("sds", [0.6, 0.5, 0.7, 0.55, 0.65]), ("pds", [0.5, 0.52, 0.6, 0.45, 0.58])]:
             for seed, success in enumerate(values):
                 record(quick, labels=labels, seed=seed, task=task, success=success)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=1000)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=1000))
     judged = [line for line in text.splitlines() if line.startswith("- **SDS above each baseline**")]
     assert len(judged) == 4 and judged[0].startswith("- **SDS above each baseline**, over the 3 cells every method")
     assert "supported against pds (P(sds > pds) = 0.76 [" in judged[0] and "5 and 5 seeds" in judged[0]
@@ -792,7 +815,7 @@ def ablation_record(records: Path, ablation: str, seed: int, success: float) -> 
 def test_ablations_are_one_row_each_with_every_seed(results, tmp_path):
     for ablation, seed, success in [("default", 0, 0.6), ("default", 1, 0.4), ("loss_cql", 0, 0.1)]:
         ablation_record(tmp_path / "records", ablation, seed, success)
-    text = results.build("ablations", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("ablations", tmp_path / "records", tmp_path, reps=100))
     assert "| default | four_rooms / other_rooms | 2 | 0.60, 0.40 | 0.50 [" in text
     assert "| loss_cql | four_rooms / other_rooms | 1 | 0.10 | 0.10 | 0.10 |" in text
 
@@ -916,7 +939,7 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
         )
     for _ in range(2):  # rewriting replaces the sections instead of adding them again
         results.append_sections(tmp_path)
-    text = (tmp_path / "results.md").read_text()
+    text = by_cell((tmp_path / "results.md").read_text())
     assert text.startswith("# Results\n\n| a | b |") and text.count("| x | 1 |") == 1
     headers = {"language": "## Instructions as contexts", "antmaze": "## AntMaze"}
     for sweep, header in headers.items():
@@ -964,7 +987,7 @@ def test_the_ratio_ablations_shape_is_judged_against_the_default_ratio(results, 
     for ablation, values in runs.items():
         for seed, success in enumerate(values):
             ablation_record(tmp_path / "records", ablation, seed, success)
-    text = results.build("ablations", tmp_path / "records", tmp_path, reps=200)
+    text = by_cell(results.build("ablations", tmp_path / "records", tmp_path, reps=200))
     (claim,) = [line for line in text.splitlines() if line.startswith("- **The ratio ablation's shape**")]
     assert "0.1 is not separated from 0.5" in claim and "0.9 is below 0.5 (P(0.5 > it) = 1.00" in claim
     assert claim.count("as here") == 2 and "not as here" not in claim
@@ -979,7 +1002,7 @@ def test_the_page_says_how_far_each_mean_curve_moves_over_the_last_third(results
         data = json.loads(path.read_text())
         data["history"] = [[step, {"other_rooms": value}] for step, value in zip((10, 20, 30, 40), (0.2, 0.5, *late))]
         write_record(path, data)  # the last third: steps 30 and 40
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=100))
     assert f"| four_rooms / other_rooms | {moved} | - |" in text and "at least 4 evaluations" in text
     assert f"{flat} of 1 curves move by less than 0.05" in text
 
@@ -1022,7 +1045,7 @@ def test_the_page_names_each_curve_that_drifts_and_not_one_that_only_swings(resu
             # steps 0-60: the last third is steps 40-60
             data["history"] = [[s, {"other_rooms": v}] for s, v in zip(range(0, 70, 10), (0, 0, 0, 0, *late))]
             write_record(path, data)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=100))
     assert check in text and f"| four_rooms / other_rooms | {moved} | 0.20 |" in text
 
 
@@ -1034,7 +1057,7 @@ def test_the_late_average_is_each_runs_mean_over_its_last_third_then_over_seeds(
         data = json.loads(path.read_text())
         data["history"] = [[step, {"other_rooms": value}] for step, value in zip((20, 30, 40, 50, 60), (0, 0, *late))]
         write_record(path, data)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=100)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=100))
     final = results_row(text, "four_rooms / other_rooms")
     late = results_row(text.split("averaged over its evaluations in the last third")[1], "four_rooms / other_rooms")
     assert final.startswith("| four_rooms / other_rooms | 0.70 [")  # the final evaluations, 1.0 and 0.4
@@ -1068,7 +1091,7 @@ def test_the_claims_are_checked_on_the_late_averages_naming_each_comparison_that
             data = json.loads(path.read_text())
             data["history"].insert(1, [8, {"other_rooms": 0.0}])
             write_record(path, data)
-    text = results.build("quick", tmp_path / "records", tmp_path, reps=200)
+    text = by_cell(results.build("quick", tmp_path / "records", tmp_path, reps=200))
     assert "- **SDS above each baseline**, on four_rooms / other_rooms: supported against rp" in text
     assert check in text
 

@@ -189,7 +189,9 @@ def _toctrees() -> dict[str, list[str]]:
 
 def archived(page: str) -> bool:
     """A page of superseded, pilot or never-run material says so in its front matter (``archived: true``)."""
-    return re.match(r"---\n(?:.*\n)*?archived: true\n(?:.*\n)*?---\n", (DOCS / f"{page}.md").read_text()) is not None
+    source = DOCS / f"{page}.md"  # the tutorial is a notebook, current by construction
+    front_matter = r"---\n(?:.*\n)*?archived: true\n(?:.*\n)*?---\n"
+    return source.exists() and re.match(front_matter, source.read_text()) is not None
 
 
 def test_archived_pages_are_listed_in_the_archive_only():
@@ -204,3 +206,12 @@ def test_archived_pages_are_listed_in_the_archive_only():
     assert not misplaced, "archived pages outside the Archive, or current pages inside it: " + ", ".join(misplaced)
     every_archived = {path.stem for path in DOCS.glob("*.md") if archived(path.stem)}
     assert every_archived <= set(trees["Archive"])
+
+
+def test_math_renders_offline(site, browser):
+    tab = browser.new_page()
+    tab.goto((site / "concepts.html").as_uri())
+    tab.wait_for_selector("mjx-container", timeout=20_000)  # MathJax ships with the site
+    text = tab.inner_text("article")
+    tab.close()
+    assert "\\(" not in text and "$G_c$" not in text
