@@ -149,6 +149,8 @@ MIN_SEEDS = 5
 #: The paper's baselines, which it claims SDS beats (GP in two readings: docs/baselines.md); the oracle labels
 #: are its reference, sds_blind is ours.
 BASELINES = ("context_agnostic", "rp", "uds_rp", "pds", "goal_prediction", "goal_prediction_state")
+#: The front matter of a page the docs list in their Archive (pilots, superseded runs).
+ARCHIVED = "---\narchived: true\n---\n"
 # sections of docs/results.md copied from other sweeps' pages: (header, sweep)
 APPENDED = [
     ("## Instructions as contexts", "language"),
@@ -682,7 +684,7 @@ def build(
         )
     text = render(
         "page",
-        front_matter="---\narchived: true\n---\n\n" if page.get("archived") else "",
+        front_matter=ARCHIVED + "\n" if page.get("archived") else "",
         title=page["title"],
         intro=render(f"intro/{page['intro']}") + "\n\n" if "intro" in page else "",
         command=command,
@@ -814,8 +816,9 @@ def append_sections(docs: Path) -> None:
     text = text.rstrip("\n")
     for header, sweep in APPENDED:
         page = docs / f"{PAGES[sweep]['page']}.md"
-        if page.exists():
-            page_text = page.read_text()
+        page_text = page.read_text() if page.exists() else ""
+        # an archived page (superseded runs, which the docs keep in their Archive) is not a current result
+        if page_text and not page_text.startswith(ARCHIVED):
             table = page_text.split("\n\n|", 1)[1].split("\n\n", 1)[0] if "\n\n|" in page_text else ""
             done = re.search(r"`: (\d+ runs?(?: of \d+ planned)?)", page_text)
             # a page kept as older task definitions made it says so first; its copied table says so too

@@ -949,6 +949,18 @@ def test_results_page_ends_with_the_other_sweeps_tables_once(results, tmp_path, 
         assert text.index("## Instructions as contexts") < text.index("## AntMaze")
 
 
+def test_an_archived_page_is_not_appended_to_the_results_page(results, tmp_path):
+    (tmp_path / "results.md").write_text("# Results\n\n| a | b |\n|---|---|\n| x | 1 |\n")
+    for sweep, front in [("language", ""), ("antmaze", results.ARCHIVED + "\n")]:
+        (tmp_path / f"results_{sweep}.md").write_text(
+            f"{front}# {sweep}\n\nTrained by `x`: 3 runs\n\n| task | sds |\n|---|---|\n| {sweep}-row | 0.5 |\n"
+        )
+    results.append_sections(tmp_path)
+    text = (tmp_path / "results.md").read_text()
+    assert "## Instructions as contexts" in text and "language-row" in text
+    assert "## AntMaze" not in text and "antmaze-row" not in text
+
+
 @pytest.mark.parametrize(
     "script, argv",
     [
