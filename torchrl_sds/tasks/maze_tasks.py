@@ -458,7 +458,8 @@ class RandomCellsTask(_BallTask):
     A context is a free cell's centre plus a uniform offset of a quarter cell each way (the
     authors' ``U(-1, 1)`` m), drawn over every free cell (:attr:`train_cells`), so the balls
     overlap and cover the free space. Goal examples: :attr:`num_contexts` such training
-    contexts (one per free cell by default, as the authors draw one per cell of their list),
+    contexts (by default as many as free cells, drawn with replacement, as the authors draw as many
+    as their list holds),
     each with up to 20,000 perturbed dataset states in its ball. Test sets: ``"same"`` (the
     training distribution) and ``"shifted"`` (the paper's far sub-area of it: the training
     cells in the far corner, :data:`~torchrl_sds.tasks.paper_mazes.FAR_CORNERS`).
@@ -516,7 +517,8 @@ class RandomCellsTask(_BallTask):
 
     @property
     def num_contexts(self) -> int:
-        """Training contexts the goal examples are drawn for: one per training cell."""
+        """How many training contexts the goal examples are drawn for: as many as training cells
+        (drawn with replacement, so some cells get none)."""
         return len(self.train_cells)
 
     @property
