@@ -20,6 +20,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from results import maze_script
 from seed_stats import REPS, improvement, interval, late_success, mean_and_iqm
 
 from sds_paper.records import read_record
@@ -51,15 +52,14 @@ COMMANDS = (
     "ablation=actor_rows_relabelled,actor_rows_all,actor_tanh_normal,actor_rows_all_tanh_normal",
 )
 #: the settings an arm may change; every other setting is the first arm's, but for those that do not change
-#: what a run learns (where it runs and writes: the sweeps' folder names leave them out too)
+#: what a run learns (the driver's ``NOT_LEARNED``)
 ARM_SETTINGS = {"actor_rows", "actor"}
-NOT_LEARNED = {"output_dir", "record", "data_root", "device", "compile", "threads", "logger", "sweep"}
 
 
 def load(records: Path = RECORDS) -> dict[str, list[dict]]:
     """``{arm: [record of each seed]}``; a missing run is named with the commands that train it, and an arm
-    whose settings differ from the first arm's in more than :data:`ARM_SETTINGS` (and :data:`NOT_LEARNED`)
-    is refused."""
+    whose settings differ from the first arm's in more than :data:`ARM_SETTINGS` (and the driver's
+    ``NOT_LEARNED``) is refused."""
     runs, missing = {}, []
     for arm, (sweep, name, _) in ARMS.items():
         paths = [records / sweep / f"{name.format(seed=seed)}.json" for seed in SEEDS]
@@ -73,7 +73,7 @@ def load(records: Path = RECORDS) -> dict[str, list[dict]]:
             changed = {
                 key
                 for key in reference.keys() | record["config"].keys()
-                if key not in {"seed", *ARM_SETTINGS, *NOT_LEARNED}
+                if key not in {"seed", *ARM_SETTINGS, *maze_script().NOT_LEARNED}
             }
             changed = {key for key in changed if reference.get(key) != record["config"].get(key)}
             if changed:
